@@ -1,0 +1,23 @@
+"""hexaflex mechanism models: design data, rigid kinematics, workspace.
+
+Importing this package turns on float64 in JAX (`jax_enable_x64`): every model here is float64.
+"""
+
+import jax
+
+
+jax.config.update("jax_enable_x64", True)
+
+from . import design, geometry, kinematics, reference, rotation, units  # noqa: E402
+from .design import Design as Design, Material as Material  # noqa: E402
+from .design import paper_design as paper_design, stack_designs as stack_designs  # noqa: E402
+from .kinematics import (  # noqa: E402
+    ForwardKinematics as ForwardKinematics,
+    condition_number as condition_number,
+    jacobian as jacobian,
+    rigid_fk as rigid_fk,
+    rigid_ik as rigid_ik,
+    within_stroke as within_stroke,
+)
+from .newton import NewtonConfig as NewtonConfig  # noqa: E402
+from .units import pose_from_degrees as pose_from_degrees, pose_to_degrees as pose_to_degrees  # noqa: E402

@@ -1,0 +1,4 @@
+"""hexaflex design optimisation (optax loops over `mechanism` measures).
+
+Nothing is exported yet: the optimisation issues build this package on top of `mechanism`.
+"""
