@@ -8,7 +8,7 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-from . import design, geometry, kinematics, reference, rotation, units  # noqa: E402
+from . import design, geometry, kinematics, newton, reference, rotation, units, workspace  # noqa: E402
 from .design import Design as Design, Material as Material  # noqa: E402
 from .design import paper_design as paper_design, stack_designs as stack_designs  # noqa: E402
 from .kinematics import (  # noqa: E402
@@ -21,3 +21,8 @@ from .kinematics import (  # noqa: E402
 )
 from .newton import NewtonConfig as NewtonConfig  # noqa: E402
 from .units import pose_from_degrees as pose_from_degrees, pose_to_degrees as pose_to_degrees  # noqa: E402
+from .workspace import (  # noqa: E402
+    Workspace as Workspace,
+    workspace_volume as workspace_volume,
+    workspace_volume_monte_carlo as workspace_volume_monte_carlo,
+)

@@ -82,3 +82,10 @@ def test_sections_and_boundary_shapes():
     assert x.shape == y.shape == z.shape == (9, 17)
     with pytest.raises(ValueError, match="plane must be"):
         W.workspace_section(d, "xw")
+
+
+def test_public_entry_point_uses_design_strokes():
+    d = reference_design("a")
+    assert float(mech.workspace_volume(d)) == pytest.approx(float(W.workspace(d).volume), rel=1e-14)
+    wider = dataclasses.replace(d, stroke_min=-6.0, stroke_max=6.0)
+    assert float(mech.workspace_volume(wider)) > float(mech.workspace_volume(d))
