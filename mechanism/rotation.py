@@ -32,3 +32,56 @@ def matrix_to_euler(rotation):
     rx = jnp.arctan2(rotation[2, 1], rotation[2, 2])
     rz = jnp.arctan2(rotation[1, 0], rotation[0, 0])
     return jnp.stack([rx, ry, rz])
+
+
+def skew(v):
+    """Skew matrix [v]x with [v]x w = v x w, shape (3, 3)."""
+    return jnp.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def vee(m):
+    """Axial vector of the skew part of a 3x3 matrix: vee([v]x) = v."""
+    return 0.5 * jnp.stack([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]])
+
+
+_SMALL = 1e-6  # squared angle (rad^2) below which series replace the closed forms
+
+
+def exp_so3(phi):
+    """Rotation matrix exp([phi]x) of a rotation vector phi (rad), Rodrigues' formula.
+
+    Smooth to every order at phi = 0 (series in |phi|^2 there), so Hessians of functions of
+    exp_so3 are exact at zero rotation.
+    """
+    t2 = jnp.dot(phi, phi)
+    small = t2 < _SMALL
+    t2s = jnp.where(small, 1.0, t2)
+    t = jnp.sqrt(t2s)
+    a = jnp.where(small, 1.0 - t2 / 6.0 + t2 * t2 / 120.0, jnp.sin(t) / t)
+    b = jnp.where(small, 0.5 - t2 / 24.0 + t2 * t2 / 720.0, (1.0 - jnp.cos(t)) / t2s)
+    k = skew(phi)
+    return jnp.eye(3) + a * k + b * (k @ k)
+
+
+def log_so3(rotation):
+    """Rotation vector (rad) of a rotation matrix, for angles below pi; smooth at the identity.
+
+    Uses theta = atan2(|w|, (tr - 1) / 2) with w = vee(R), so no arccos with its singular
+    derivative at zero; for small |w| a series in |w|^2 of theta / sin(theta).
+    """
+    w = vee(rotation)
+    s2 = jnp.dot(w, w)
+    c = 0.5 * (jnp.trace(rotation) - 1.0)
+    small = s2 < _SMALL
+    s = jnp.sqrt(jnp.where(small, 1.0, s2))
+    # theta / sin(theta) with sin(theta) = |w|: asin(s)/s series near identity (c > 0).
+    factor = jnp.where(small, 1.0 + s2 / 6.0 + 3.0 * s2 * s2 / 40.0, jnp.arctan2(s, c) / s)
+    return factor * w
+
+
+def align(a, b):
+    """The smallest rotation taking unit vector a onto unit vector b (a . b > -1), shape (3, 3)."""
+    v = jnp.cross(a, b)
+    c = jnp.dot(a, b)
+    k = skew(v)
+    return jnp.eye(3) + k + (k @ k) / (1.0 + c)

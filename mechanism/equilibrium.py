@@ -1,0 +1,367 @@
+"""Nonlinear static solves: Newton-Raphson on frames of beams and on the six-limb mechanism.
+
+Rotational unknowns are updated multiplicatively (R <- exp(dphi) R, spatial increments), never by
+adding rotation vectors. Every solve reports `converged`, `iterations` and `residual` (max abs of
+the out-of-balance forces in N and moments in N*mm).
+"""
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from . import frame as frame_mod, limb as limb_mod, linalg
+from .design import Design
+from .kinematics import _fk_one, _ik_one, platform_points_world  # noqa: F401
+from .newton import NewtonConfig
+from .rotation import euler_to_matrix, exp_so3, matrix_to_euler, skew
+
+
+@dataclasses.dataclass(frozen=True)
+class SolverConfig:
+    """Numerics of the Newton-Raphson solves (hashable; static under jit).
+
+    Attributes:
+        method: "full" (exact tangent updated every iteration, quadratic convergence),
+            "modified" (the paper's modified Newton-Raphson: one tangent kept throughout, here
+            the exact tangent after the first full step) or "corotated" (the linear element stiffness turned into each
+            element's current frame, no stress stiffness: cheap, linear convergence). All three
+            solve the same exact equations; only the path differs.
+        tol: Convergence when the max out-of-balance force (N) and moment (N*mm) is below tol.
+        max_iterations: Cap on Newton iterations (per load step for frames).
+        max_backtracks: Step halvings of the line search when a step raises the residual.
+        load_steps: Load increments for `solve_frame` (continuation).
+    """
+
+    method: str = "full"
+    tol: float = 1e-7
+    max_iterations: int = 40
+    max_backtracks: int = 8
+    load_steps: int = 1
+
+    def __post_init__(self):
+        if self.method not in ("full", "modified", "corotated"):
+            raise ValueError("SolverConfig.method must be 'full', 'modified' or 'corotated', "
+                             f"got {self.method!r}")
+
+
+class FrameSolution(NamedTuple):
+    """Equilibrium of a frame: state, `converged`, total Newton `iterations`, final `residual`."""
+
+    state: frame_mod.FrameState
+    converged: jax.Array
+    iterations: jax.Array
+    residual: jax.Array
+
+
+def _apply_increment(state, delta):
+    d = delta.reshape(-1, 6)
+    rot = jax.vmap(exp_so3)(d[:, 3:])
+    return frame_mod.FrameState(state.positions + d[:, :3], rot @ state.rotations)
+
+
+def solve_frame(frame: frame_mod.Frame, fixed, forces, moments,
+                config: SolverConfig = SolverConfig(), initial=None) -> FrameSolution:
+    """Static equilibrium of a frame under nodal loads, by Newton-Raphson with load steps.
+
+    Args:
+        frame: The frame (see `frame.make_frame`).
+        fixed: (n, 6) bool, True where a dof is held at its reference value.
+        forces: (n, 3) dead nodal forces in N.
+        moments: (n, 3) nodal moments in N*mm about fixed spatial axes.
+        config: Solver numerics; `load_steps` equal increments of the load.
+        initial: Starting state (default: the rest state).
+
+    Returns:
+        FrameSolution at the full load.
+    """
+    run = jax.jit(lambda nodes, axes, props, fixed, forces, moments, initial: _solve_frame(
+        frame_mod.Frame(nodes, frame.connectivity, axes, props), fixed, forces, moments, config,
+        initial))
+    initial = frame_mod.rest_state(frame) if initial is None else initial
+    return run(frame.nodes, frame.axes, frame.props, jnp.asarray(fixed), jnp.asarray(forces),
+               jnp.asarray(moments), initial)
+
+
+def _solve_frame(frame, fixed, forces, moments, config, state0):
+    fixed = fixed.reshape(-1)
+    free = ~fixed
+    load = jnp.concatenate([jnp.asarray(forces), jnp.asarray(moments)], axis=1).reshape(-1)
+    moments = jnp.asarray(moments)
+    # A moment M about a fixed axis does work M . omega, omega = J_l(dphi) d(dphi)/dt the spatial
+    # angular velocity; its generalised force J_l^T M = M + [M]x dphi / 2 gives load stiffness [M]x/2.
+    n = moments.shape[0]
+    load_stiffness = jax.vmap(lambda m: jnp.zeros((6, 6)).at[3:, 3:].set(0.5 * skew(m)))(moments)
+    load_stiffness = jax.scipy.linalg.block_diag(*[load_stiffness[i] for i in range(n)])
+
+    def residual_and_tangent(state, lam):
+        force, tangent = frame_mod.assemble(frame, state)
+        r = jnp.where(free, force - lam * load, 0.0)
+        k = tangent - lam * load_stiffness
+        k = jnp.where(free[:, None] & free[None, :], k, jnp.diag(jnp.where(free, 0.0, 1.0)))
+        return r, k
+
+    def newton(carry, lam):
+        state, total_it = carry
+        r, k = residual_and_tangent(state, lam)
+        k0 = k
+
+        def cond(c):
+            _, r, _, it = c
+            return (jnp.max(jnp.abs(r)) > config.tol) & (it < config.max_iterations)
+
+        def body(c):
+            state, r, k, it = c
+            k_use = k0 if config.method == "modified" else k
+            delta = -jnp.linalg.solve(k_use, r)
+            new = _apply_increment(state, delta)
+            r_new, k_new = residual_and_tangent(new, lam)
+            return new, r_new, k_new, it + 1
+
+        state, r, _, it = jax.lax.while_loop(cond, body, (state, r, k, 0))
+        res = jnp.max(jnp.abs(r))
+        return (state, total_it + it), res
+
+    lams = jnp.arange(1, config.load_steps + 1) / config.load_steps
+    (state, iterations), residuals = jax.lax.scan(newton, (state0, 0), lams)
+    converged = jnp.all(residuals <= config.tol)
+    return FrameSolution(state, converged, iterations, residuals[-1])
+
+
+# ---------------------------------------------------------------------------------------------
+# The six-limb mechanism
+# ---------------------------------------------------------------------------------------------
+
+
+class Equilibrium(NamedTuple):
+    """A solved equilibrium of the loaded mechanism (batched like the poses or inputs).
+
+    Attributes:
+        pose: Platform pose [x, y, z in mm from home, rx, ry, rz in rad], (6,).
+        inputs: Slider inputs in mm, (6,).
+        corrected: inputs - rigid_ik(pose), mm (6,): the paper's "corrected values".
+        converged: Newton met the tolerance.
+        iterations: Newton iterations used.
+        residual: Max out-of-balance force (N) or moment (N*mm) at the returned state.
+        hinge_stress: Peak von Mises stress of the base and platform hinge of each limb, (6, 2) MPa.
+        actuator_forces: Force each slider exerts along its direction a_i, (6,) N.
+        limbs: Interior node state (`limb.LimbState`).
+        centre: Platform centre in the base frame, mm (3,).
+        rotation: Platform rotation matrix (3, 3).
+    """
+
+    pose: jax.Array
+    inputs: jax.Array
+    corrected: jax.Array
+    converged: jax.Array
+    iterations: jax.Array
+    residual: jax.Array
+    hinge_stress: jax.Array
+    actuator_forces: jax.Array
+    limbs: "limb_mod.LimbState"
+    centre: jax.Array
+    rotation: jax.Array
+
+
+def _wrench(load):
+    load = jnp.zeros(6) if load is None else jnp.asarray(load, dtype=jnp.float64)
+    return load
+
+
+def _condense(g, h, direction):
+    """Condenses one limb's interior nodes onto its slider input and the platform.
+
+    Args:
+        g, h: Element forces (n_e, 12) and tangents (n_e, 12, 12) of the limb.
+        direction: Slider direction a (3,).
+
+    Returns:
+        X = K_qq^-1 [g_q, k_qs, K_qp] per interior node (n_e - 1, 6, 8), the condensed platform
+        stiffness (6, 6), platform-slider coupling (6,) and platform force (6,).
+    """
+    diag = h[:-1, 6:, 6:] + h[1:, :6, :6]                 # interior nodes 1 .. n_e - 1
+    upper = h[1:-1, :6, 6:]
+    g_q = g[:-1, 6:] + g[1:, :6]
+    m = diag.shape[0]
+    k_qs = jnp.zeros((m, 6)).at[0].set(h[0, 6:, :3] @ direction)
+    k_qp = jnp.zeros((m, 6, 6)).at[-1].set(h[-1, :6, 6:])
+    rhs = jnp.concatenate([g_q[..., None], k_qs[..., None], k_qp], axis=-1)
+    x = linalg.block_tridiagonal_solve(diag, upper, rhs)
+    k_qp_last, x_last = h[-1, :6, 6:], x[-1]
+    k_pp = h[-1, 6:, 6:] - k_qp_last.T @ x_last[:, 2:]
+    k_ps = -k_qp_last.T @ x_last[:, 1]
+    g_p = g[-1, 6:] - k_qp_last.T @ x_last[:, 0]
+    return x, k_pp, k_ps, g_p
+
+
+def _residual(element_forces, load):
+    force = limb_mod.nodal_forces(element_forces)
+    interior = force[:, 1:-1]
+    platform = jnp.sum(force[:, -1], axis=0) - load
+    return jnp.maximum(jnp.max(jnp.abs(interior)), jnp.max(jnp.abs(platform)))
+
+
+def _newton(problem, mesh, limbs, inputs, centre, rotation, load, config):
+    """Newton-Raphson on the mechanism: problem "forward" (unknown platform) or "inverse"
+    (unknown slider inputs, platform fixed)."""
+    forward = problem == "forward"
+    moment_stiffness = jnp.zeros((6, 6)).at[3:, 3:].set(0.5 * skew(load[3:]))
+
+    def step(limbs, inputs, centre, rotation, force, tangent):
+        x, k_pp, k_ps, g_p = jax.vmap(_condense)(force, tangent, mesh.slider_directions)
+        x = x.reshape(x.shape[0], -1, x.shape[-1])
+        platform = jnp.sum(g_p, axis=0) - load
+        if forward:
+            dp = -jnp.linalg.solve(jnp.sum(k_pp, axis=0) - moment_stiffness, platform)
+            ds = jnp.zeros(6)
+        else:
+            dp = jnp.zeros(6)
+            ds = jnp.linalg.solve(k_ps.T, -platform)
+        dq = -(x[:, :, 0] + x[:, :, 1] * ds[:, None] + x[:, :, 2:] @ dp)
+        return dq.reshape(limbs.positions.shape[:2] + (6,)), ds, dp
+
+    def apply(state, dq, ds, dp, lam):
+        limbs, inputs, centre, rotation = state
+        rot = jax.vmap(jax.vmap(exp_so3))(lam * dq[..., 3:])
+        limbs = limb_mod.LimbState(limbs.positions + lam * dq[..., :3], rot @ limbs.rotations)
+        return limbs, inputs + lam * ds, centre + lam * dp[:3], exp_so3(lam * dp[3:]) @ rotation
+
+    def forces(state):
+        return limb_mod.element_forces(mesh, *state)
+
+    def tangents(state):
+        return limb_mod.element_tangents(mesh, *state, exact=config.method != "corotated")
+
+    state0 = (limbs, inputs, centre, rotation)
+    force0, tangent0 = tangents(state0)
+    res0 = _residual(force0, load)
+
+    def cond(carry):
+        _, _, _, res, it = carry
+        return (res > config.tol) & (it < config.max_iterations) & jnp.isfinite(res)
+
+    def body(carry):
+        state, force, tangent, res, it = carry
+        if config.method == "modified":
+            # The straight-limb start is kinked at the clamps: its tangent has the stiff axial
+            # directions of the hinge elements off by the hinge bending angle, and a fixed
+            # tangent from there diverges. So: one full step, then that state's tangent for good.
+            tangent = jax.lax.cond(it == 1, lambda: tangents(state)[1], lambda: tangent)
+        else:
+            force, tangent = tangents(state)
+        dq, ds, dp = step(*state, force, tangent)
+
+        def shrink(c):
+            lam, _, _, k = c
+            lam = 0.5 * lam
+            trial = apply(state, dq, ds, dp, lam)
+            f = forces(trial)
+            return lam, trial, f, k + 1
+
+        def worse(c):
+            _, _, f, k = c
+            r = _residual(f, load)
+            return (~(r < res) | ~jnp.isfinite(r)) & (k < config.max_backtracks)
+
+        trial = apply(state, dq, ds, dp, 1.0)
+        _, state, force, _ = jax.lax.while_loop(worse, shrink, (1.0, trial, forces(trial), 0))
+        return state, force, tangent, _residual(force, load), it + 1
+
+    state, force, _, res, it = jax.lax.while_loop(cond, body,
+                                                  (state0, force0, tangent0, res0, 0))
+    return state, force, res, it
+
+
+def _finish(design, mesh, state, force, res, it, config):
+    limbs, inputs, centre, rotation = state
+    pose = jnp.concatenate([centre - jnp.array([0.0, 0.0, 1.0]) * mesh.home_height,
+                            matrix_to_euler(rotation)])
+    rigid, _ = _ik_one(design, pose)
+    stress = limb_mod.hinge_stresses(mesh, limbs, inputs, centre, rotation,
+                                     design.elements_per_hinge)
+    actuator = jnp.sum(force[:, 0, :3] * mesh.slider_directions, axis=1)  # element 0, node 0
+    converged = (res <= config.tol) & jnp.all(jnp.isfinite(pose)) & jnp.all(jnp.isfinite(inputs))
+    return Equilibrium(pose, inputs, inputs - rigid, converged, it, res, stress, actuator, limbs,
+                       centre, rotation)
+
+
+def _forward_one(design, inputs, load, config, shear):
+    mesh = limb_mod.limb_mesh(design, shear)
+    fk = _fk_one(design, inputs, jnp.zeros(6), NewtonConfig())
+    centre = fk.pose[:3] + jnp.array([0.0, 0.0, 1.0]) * mesh.home_height
+    rotation = euler_to_matrix(fk.pose[3:])
+    limbs = limb_mod.straight_state(mesh, inputs, centre, rotation)
+    out = _newton("forward", mesh, limbs, inputs, centre, rotation, load, config)
+    return _finish(design, mesh, *out, config)
+
+
+def _inverse_one(design, pose, load, config, shear):
+    mesh = limb_mod.limb_mesh(design, shear)
+    inputs, _ = _ik_one(design, pose)
+    centre = pose[:3] + jnp.array([0.0, 0.0, 1.0]) * mesh.home_height
+    rotation = euler_to_matrix(pose[3:])
+    limbs = limb_mod.straight_state(mesh, inputs, centre, rotation)
+    out = _newton("inverse", mesh, limbs, inputs, centre, rotation, load, config)
+    return _finish(design, mesh, *out, config)
+
+
+_forward_batch = jax.jit(jax.vmap(_forward_one, in_axes=(None, 0, 0, None, None)),
+                         static_argnums=(3, 4))
+_inverse_batch = jax.jit(jax.vmap(_inverse_one, in_axes=(None, 0, 0, None, None)),
+                         static_argnums=(3, 4))
+
+
+def _batch_with_load(name, x, load):
+    from .kinematics import _as_batch
+
+    flat, lead = _as_batch(name, x)
+    load = _wrench(load)
+    if load.shape[-1:] != (6,):
+        raise ValueError(f"load must be a wrench [Fx, Fy, Fz N, Mx, My, Mz N*mm], got {load.shape}")
+    from .kinematics import _check_finite
+
+    _check_finite("load", load)
+    load = jnp.broadcast_to(load, lead + (6,)).reshape(-1, 6)
+    return flat, load, lead
+
+
+def solve_forward(design: Design, inputs, load=None, config: SolverConfig = SolverConfig(),
+                  shear: bool = True) -> Equilibrium:
+    """Platform equilibrium for given slider inputs under a platform load.
+
+    Args:
+        design: The mechanism; its mesh sizes set the limb discretisation.
+        inputs: Slider inputs in mm, (6,) or (..., 6).
+        load: Wrench [Fx, Fy, Fz in N, Mx, My, Mz in N*mm] at the platform centre, base axes
+            (forces dead, moments about fixed axes); zero by default.
+        config: Newton method, tolerance (N, N*mm) and iteration caps.
+        shear: Timoshenko (True) or shear-rigid Euler-Bernoulli elements.
+
+    Returns:
+        Equilibrium with `.pose`, `.converged`, `.iterations`, `.residual`, stresses, state.
+    """
+    flat, load, lead = _batch_with_load("inputs", inputs, load)
+    from .kinematics import _unbatch
+
+    return _unbatch(_forward_batch(design, flat, load, config, shear), lead)
+
+
+def solve_inverse(design: Design, pose, load=None, config: SolverConfig = SolverConfig(),
+                  shear: bool = True) -> Equilibrium:
+    """Slider inputs that put the loaded, compliant platform exactly on a target pose.
+
+    Args:
+        design: The mechanism.
+        pose: Target [x, y, z in mm from home, rx, ry, rz in rad], (6,) or (..., 6).
+        load: Platform wrench [N, N*mm] as in `solve_forward`.
+        config, shear: As in `solve_forward`.
+
+    Returns:
+        Equilibrium with `.inputs`, `.corrected` (= inputs - rigid_ik(pose), mm), `.converged`,
+        `.iterations`, `.residual`, stresses, state.
+    """
+    flat, load, lead = _batch_with_load("pose", pose, load)
+    from .kinematics import _unbatch
+
+    return _unbatch(_inverse_batch(design, flat, load, config, shear), lead)

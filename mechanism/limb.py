@@ -1,0 +1,163 @@
+"""The six flexure limbs as beam meshes: base hinge, strut, platform hinge, clamped at both ends.
+
+Limb i is straight and stress-free when its slider sits at the rigid-IK input of home (zero for the
+paper's designs) and the platform is at home. Its first node is clamped to the slider (moves along
+a_i, does not rotate); its last node is clamped into the rigid platform, at the platform point
+M_i: position c + R_p M_i and triad R_p E_i for platform centre c and rotation R_p, exact for finite
+rotations. The interior nodes are free.
+
+Per limb and state this module gives the element forces and tangents assembled over the limb's
+nodes; `equilibrium` condenses the interior nodes and solves for the platform or the sliders.
+"""
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from . import beam, geometry
+from .design import N_LIMBS, Design
+from .kinematics import _ik_one
+from .rotation import align
+from .section import circular
+
+
+class LimbMesh(NamedTuple):
+    """Reference data of the six limb meshes (leading axis: limb, where batched).
+
+    Attributes:
+        props: `beam.ElementProperties` of the elements of one limb (n_e,), shared by all limbs.
+        fractions: (n_e + 1,) node positions along the limb as fractions of its length.
+        axes: (6, 3, 3) reference limb frames, columns x (base to platform), y, z.
+        base_points: (6, 3) B_i in mm (slider end at zero input).
+        slider_directions: (6, 3) unit a_i.
+        platform_points: (6, 3) M_i in the platform frame, mm.
+        home_height: Platform centre height z0 at home, mm.
+    """
+
+    props: beam.ElementProperties
+    fractions: jax.Array
+    axes: jax.Array
+    base_points: jax.Array
+    slider_directions: jax.Array
+    platform_points: jax.Array
+    home_height: jax.Array
+
+
+class LimbState(NamedTuple):
+    """Free nodes of the six limbs: positions (6, n_e - 1, 3) in mm and rotations
+    (6, n_e - 1, 3, 3) relative to the reference (triad = rotation @ axes)."""
+
+    positions: jax.Array
+    rotations: jax.Array
+
+
+def _segment_props(radius, material, length, n, shear):
+    section = circular(radius, material.poisson_ratio)
+    props = beam.element_properties(section, length / n, material.youngs_modulus,
+                                    material.shear_modulus, shear)
+    return jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)), props)
+
+
+def limb_mesh(design: Design, shear: bool = True) -> LimbMesh:
+    """Meshes each limb with `design.elements_per_hinge` elements per hinge and
+    `design.elements_per_strut` in the strut; Timoshenko (shear=True) or Euler-Bernoulli elements."""
+    nh, ns = design.elements_per_hinge, design.elements_per_strut
+    hinge = _segment_props(design.hinge_radius, design.hinge_material, design.hinge_length, nh,
+                           shear)
+    strut = _segment_props(design.strut_radius, design.strut_material, design.strut_length, ns,
+                           shear)
+    props = jax.tree_util.tree_map(lambda h, s: jnp.concatenate([h, s, h]), hinge, strut)
+    lengths = jnp.concatenate([jnp.zeros(1), jnp.cumsum(props.length)])
+    fractions = lengths / lengths[-1]
+
+    z0 = geometry.home_height(design)
+    base = geometry.base_points(design)
+    dirs = geometry.slider_directions(design)
+    plat = geometry.platform_points(design)
+    s0, _ = _ik_one(design, jnp.zeros(6))
+    ends = plat + jnp.array([0.0, 0.0, 1.0])[None, :] * z0
+    starts = base + s0[:, None] * dirs
+    axes = jax.vmap(_limb_axes)(starts, ends)
+    return LimbMesh(props, fractions, axes, base, dirs, plat, z0)
+
+
+def _limb_axes(start, end):
+    ex = (end - start) / jnp.linalg.norm(end - start)
+    ey = jnp.cross(jnp.array([0.0, 0.0, 1.0]), ex)
+    ey = ey / jnp.linalg.norm(ey)
+    return jnp.stack([ex, ey, jnp.cross(ex, ey)], axis=1)
+
+
+def slider_end(mesh: LimbMesh, inputs):
+    """Base ends B_i + s_i a_i of the limbs in mm, shape (6, 3), for slider inputs s (6,) in mm."""
+    return mesh.base_points + inputs[:, None] * mesh.slider_directions
+
+
+def platform_end(mesh: LimbMesh, centre, rotation):
+    """Platform ends c + R_p M_i in mm, shape (6, 3)."""
+    return centre[None, :] + mesh.platform_points @ rotation.T
+
+
+def straight_state(mesh: LimbMesh, inputs, centre, rotation) -> LimbState:
+    """Interior nodes on straight lines from slider to platform ends, triads along the lines."""
+    start, end = slider_end(mesh, inputs), platform_end(mesh, centre, rotation)
+    f = mesh.fractions[1:-1]
+    positions = start[:, None, :] + f[None, :, None] * (end - start)[:, None, :]
+    chord = (end - start) / jnp.linalg.norm(end - start, axis=1, keepdims=True)
+    turn = jax.vmap(align)(mesh.axes[:, :, 0], chord)
+    return LimbState(positions, jnp.broadcast_to(turn[:, None], positions.shape[:2] + (3, 3)))
+
+
+def _element_nodes(mesh: LimbMesh, state: LimbState, inputs, centre, rotation):
+    """(anchor, lever, triad) of the two nodes of every element, arrays (6, n_e, ...)."""
+    n_limbs = N_LIMBS
+    zero = jnp.zeros((n_limbs, 1, 3))
+    anchors = jnp.concatenate([slider_end(mesh, inputs)[:, None], state.positions,
+                               jnp.broadcast_to(centre, (n_limbs, 1, 3))], axis=1)
+    levers = jnp.concatenate([zero, jnp.zeros_like(state.positions),
+                              (mesh.platform_points @ rotation.T)[:, None]], axis=1)
+    rotations = jnp.concatenate([
+        jnp.broadcast_to(jnp.eye(3), (n_limbs, 1, 3, 3)), state.rotations,
+        jnp.broadcast_to(rotation, (n_limbs, 1, 3, 3))], axis=1)
+    triads = rotations @ mesh.axes[:, None]
+    node = (anchors, levers, triads)
+    first = jax.tree_util.tree_map(lambda x: x[:, :-1], node)
+    second = jax.tree_util.tree_map(lambda x: x[:, 1:], node)
+    return first, second
+
+
+def _per_element(fn, mesh, state, inputs, centre, rotation):
+    first, second = _element_nodes(mesh, state, inputs, centre, rotation)
+    return jax.vmap(jax.vmap(fn, in_axes=(0, 0, 0)), in_axes=(0, 0, None))(first, second,
+                                                                          mesh.props)
+
+
+def nodal_forces(element_forces):
+    """Element forces (6, n_e, 12) -> nodal internal forces (6, n_e + 1, 6), N and N*mm. Node 0 is
+    the slider end; the last node's entries act on the platform centre (dx, dphi of the body)."""
+    pad = [(0, 0)] * (element_forces.ndim - 2)
+    first = jnp.pad(element_forces[..., :6], pad + [(0, 1), (0, 0)])
+    second = jnp.pad(element_forces[..., 6:], pad + [(1, 0), (0, 0)])
+    return first + second
+
+
+def element_forces(mesh: LimbMesh, state: LimbState, inputs, centre, rotation):
+    """Internal forces of every element, (6, n_e, 12): N and N*mm."""
+    return _per_element(beam.energy_gradient, mesh, state, inputs, centre, rotation)
+
+
+def element_tangents(mesh: LimbMesh, state: LimbState, inputs, centre, rotation,
+                     exact: bool = True):
+    """Element forces (6, n_e, 12) and tangents (6, n_e, 12, 12): exact (autodiff) or the
+    corotated linear stiffness (`beam.corotated_tangent`)."""
+    fn = beam.energy_tangent if exact else beam.corotated_tangent
+    return _per_element(fn, mesh, state, inputs, centre, rotation)
+
+
+def hinge_stresses(mesh: LimbMesh, state: LimbState, inputs, centre, rotation, n_hinge: int):
+    """Peak von Mises stress (MPa) in the base and platform hinge of each limb, shape (6, 2)."""
+    stress = _per_element(
+        lambda a, b, p: beam.peak_stress(a[0] + a[1], a[2], b[0] + b[1], b[2], p),
+        mesh, state, inputs, centre, rotation)
+    return jnp.stack([stress[:, :n_hinge].max(axis=1), stress[:, -n_hinge:].max(axis=1)], axis=1)
