@@ -6,10 +6,12 @@ the out-of-balance forces in N and moments in N*mm).
 """
 
 import dataclasses
+import functools
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from . import frame as frame_mod, limb as limb_mod, linalg
 from .design import Design
@@ -76,15 +78,16 @@ def solve_frame(frame: frame_mod.Frame, fixed, forces, moments,
     Returns:
         FrameSolution at the full load.
     """
-    run = jax.jit(lambda nodes, axes, props, fixed, forces, moments, initial: _solve_frame(
-        frame_mod.Frame(nodes, frame.connectivity, axes, props), fixed, forces, moments, config,
-        initial))
     initial = frame_mod.rest_state(frame) if initial is None else initial
-    return run(frame.nodes, frame.axes, frame.props, jnp.asarray(fixed), jnp.asarray(forces),
-               jnp.asarray(moments), initial)
+    connectivity = tuple(map(tuple, frame.connectivity.tolist()))
+    return _solve_frame_jit(frame.nodes, frame.axes, frame.props, jnp.asarray(fixed),
+                            jnp.asarray(forces), jnp.asarray(moments), initial, connectivity,
+                            config)
 
 
-def _solve_frame(frame, fixed, forces, moments, config, state0):
+@functools.partial(jax.jit, static_argnames=("connectivity", "config"))
+def _solve_frame_jit(nodes, axes, props, fixed, forces, moments, state0, connectivity, config):
+    frame = frame_mod.Frame(nodes, np.array(connectivity), axes, props)
     fixed = fixed.reshape(-1)
     free = ~fixed
     load = jnp.concatenate([jnp.asarray(forces), jnp.asarray(moments)], axis=1).reshape(-1)

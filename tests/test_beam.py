@@ -1,0 +1,138 @@
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mechanism import beam, linalg, rotation, section
+
+
+E, NU = 130_000.0, 0.30
+G = E / (2 * (1 + NU))
+SEC = section.circular(0.9, NU)
+LENGTH = 12.0
+
+
+def _cantilever_tip(k, load):
+    """Solve the 12x12 with node 1 clamped for a tip load (6,) at node 2."""
+    return np.linalg.solve(np.asarray(k)[6:, 6:], load)
+
+
+@pytest.mark.parametrize("shear", [False, True])
+def test_linear_cantilever_closed_forms(shear):
+    # Closed forms: tip deflection F L^3 / (3 E I) (+ F L / (kappa G A) with shear), tip rotation
+    # under a tip moment M L / (E I), torsion T L / (G J), extension F L / (E A).
+    k = beam.linear_stiffness(SEC, LENGTH, E, G, shear=shear)
+    f = 1.0
+    tip = _cantilever_tip(k, np.array([0, f, 0, 0, 0, 0]))
+    expected = f * LENGTH**3 / (3 * E * SEC.inertia_z)
+    if shear:
+        expected += f * LENGTH / (SEC.shear_factor_y * G * SEC.area)
+    assert tip[1] == pytest.approx(float(expected), rel=1e-12)
+    tip = _cantilever_tip(k, np.array([0, 0, 0, 0, 1.0, 0]))
+    assert tip[4] == pytest.approx(float(LENGTH / (E * SEC.inertia_y)), rel=1e-12)
+    tip = _cantilever_tip(k, np.array([0, 0, 0, 1.0, 0, 0]))
+    assert tip[3] == pytest.approx(float(LENGTH / (G * SEC.torsion)), rel=1e-12)
+    tip = _cantilever_tip(k, np.array([1.0, 0, 0, 0, 0, 0]))
+    assert tip[0] == pytest.approx(float(LENGTH / (E * SEC.area)), rel=1e-12)
+
+
+def test_linear_stiffness_symmetric_with_six_rigid_modes():
+    k = np.asarray(beam.linear_stiffness(SEC, LENGTH, E, G))
+    np.testing.assert_allclose(k, k.T, rtol=0, atol=1e-9 * np.abs(k).max())
+    eig = np.linalg.eigvalsh(k)
+    assert np.sum(np.abs(eig) < 1e-9 * eig.max()) == 6 and eig.min() > -1e-9 * eig.max()
+
+
+def _nodes(frame, x1, length=LENGTH, lever2=np.zeros(3)):
+    x2 = x1 + length * frame[:, 0]
+    return (x1, jnp.zeros(3), frame), (x2 - lever2, lever2, frame)
+
+
+def test_tangent_at_straight_unloaded_state_is_the_linear_matrix():
+    props = beam.element_properties(SEC, LENGTH, E, G)
+    frame = rotation.exp_so3(jnp.array([0.3, -0.7, 1.1]))
+    n1, n2 = _nodes(frame, jnp.array([1.0, 2.0, 3.0]))
+    g, h = beam.energy_tangent(n1, n2, props)
+    k = beam.to_global(beam.linear_stiffness(SEC, LENGTH, E, G), frame)
+    assert float(jnp.max(jnp.abs(g))) < 1e-9
+    np.testing.assert_allclose(h, k, rtol=0, atol=1e-13 * float(jnp.abs(k).max()))
+    # The cheap corotated tangent agrees there too, with a node carried on a lever arm.
+    lever = jnp.array([3.0, -1.0, 2.0])
+    n1, n2 = _nodes(frame, jnp.array([1.0, 2.0, 3.0]), lever2=lever)
+    _, h_exact = beam.energy_tangent(n1, n2, props)
+    _, h_cheap = beam.corotated_tangent(n1, n2, props)
+    np.testing.assert_allclose(h_cheap, h_exact, rtol=0, atol=1e-12 * float(jnp.abs(h_exact).max()))
+
+
+def test_objectivity():
+    props = beam.element_properties(SEC, LENGTH, E, G)
+    frame = rotation.exp_so3(jnp.array([0.2, 0.1, -0.4]))
+    x1, x2 = jnp.array([0.0, 0.0, 0.0]), LENGTH * frame[:, 0]
+    # A rigid motion of the straight element stores no energy.
+    q = rotation.exp_so3(jnp.array([1.0, 2.0, -0.5]))
+    shift = jnp.array([5.0, -3.0, 2.0])
+    assert float(beam.strain_energy(q @ x1 + shift, q @ frame, q @ x2 + shift, q @ frame,
+                                    props)) < 1e-18
+    # A deformed state, rigidly rotated, keeps its energy and its forces turn with it.
+    t1 = rotation.exp_so3(jnp.array([0.05, -0.02, 0.03])) @ frame
+    t2 = rotation.exp_so3(jnp.array([-0.04, 0.06, 0.01])) @ frame
+    x2d = x2 + jnp.array([0.1, -0.2, 0.05])
+    e0 = beam.strain_energy(x1, t1, x2d, t2, props)
+    e1 = beam.strain_energy(q @ x1 + shift, q @ t1, q @ x2d + shift, q @ t2, props)
+    assert float(e0) > 1.0 and float(e1) == pytest.approx(float(e0), rel=1e-12)
+    g0 = beam.energy_gradient((x1, jnp.zeros(3), t1), (x2d, jnp.zeros(3), t2), props)
+    g1 = beam.energy_gradient((q @ x1 + shift, jnp.zeros(3), q @ t1),
+                              (q @ x2d + shift, jnp.zeros(3), q @ t2), props)
+    np.testing.assert_allclose(g1, jnp.kron(jnp.eye(4), q) @ g0, atol=1e-9 * float(jnp.abs(g0).max()))
+    # Internal forces of a free element balance: sum of forces and of moments about the origin.
+    f1, m1, f2, m2 = g0[:3], g0[3:6], g0[6:9], g0[9:]
+    np.testing.assert_allclose(f1 + f2, 0, atol=1e-9 * float(jnp.abs(g0).max()))
+    np.testing.assert_allclose(jnp.cross(x1, f1) + jnp.cross(x2d, f2) + m1 + m2, 0,
+                               atol=1e-8 * float(jnp.abs(g0).max()))
+
+
+def test_rotation_maps_are_smooth_at_zero():
+    phi = jnp.array([1e-9, -2e-9, 3e-9])
+    np.testing.assert_allclose(rotation.log_so3(rotation.exp_so3(phi)), phi, rtol=1e-12)
+    big = jnp.array([1.0, -2.0, 0.5])
+    np.testing.assert_allclose(rotation.log_so3(rotation.exp_so3(big)), big, rtol=1e-12)
+    jac = jax.jacfwd(lambda p: rotation.log_so3(rotation.exp_so3(p)))(jnp.zeros(3))
+    np.testing.assert_allclose(jac, np.eye(3), atol=1e-15)
+    hess = jax.hessian(lambda p: jnp.trace(rotation.exp_so3(p)))(jnp.zeros(3))
+    np.testing.assert_allclose(hess, -2 * np.eye(3), atol=1e-14)  # tr exp = 1 + 2 cos|phi|
+
+
+def test_peak_stress_closed_forms():
+    # Pure bending: sigma = M r / I; pure torsion: von Mises sqrt(3) T r / J.
+    props = beam.element_properties(SEC, LENGTH, E, G)
+    frame = jnp.eye(3)
+    x1, x2 = jnp.zeros(3), jnp.array([LENGTH, 0.0, 0.0])
+    kappa = 1e-3  # uniform curvature about z (rad/mm): end rotations -+ kappa L / 2 about z
+    t1 = rotation.exp_so3(jnp.array([0.0, 0.0, -kappa * LENGTH / 2])) @ frame
+    t2 = rotation.exp_so3(jnp.array([0.0, 0.0, kappa * LENGTH / 2])) @ frame
+    sigma = beam.peak_stress(x1, t1, x2, t2, props)
+    assert float(sigma) == pytest.approx(E * kappa * 0.9, rel=1e-6)
+    twist = 1e-3  # rad over the element
+    t2 = rotation.exp_so3(jnp.array([twist, 0.0, 0.0])) @ frame
+    vm = beam.peak_stress(x1, frame, x2, t2, props)
+    assert float(vm) == pytest.approx(np.sqrt(3) * G * twist / LENGTH * 0.9, rel=1e-6)
+
+
+def test_small_solvers_match_numpy():
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=(6, 6))
+    a = a @ a.T + 6 * np.eye(6)
+    b = rng.normal(size=(6, 3))
+    np.testing.assert_allclose(linalg.spd_solve(jnp.asarray(a), jnp.asarray(b)),
+                               np.linalg.solve(a, b), rtol=1e-12)
+    m = 20
+    full = rng.normal(size=(6 * m, 6 * m)) * 0.1
+    full = full @ full.T
+    mask = np.abs(np.subtract.outer(np.arange(6 * m) // 6, np.arange(6 * m) // 6)) <= 1
+    full = full * mask + 10 * np.eye(6 * m)
+    diag = np.stack([full[6 * i:6 * i + 6, 6 * i:6 * i + 6] for i in range(m)])
+    upper = np.stack([full[6 * i:6 * i + 6, 6 * i + 6:6 * i + 12] for i in range(m - 1)])
+    rhs = rng.normal(size=(6 * m, 2))
+    x = linalg.block_tridiagonal_solve(jnp.asarray(diag), jnp.asarray(upper),
+                                       jnp.asarray(rhs.reshape(m, 6, 2)))
+    np.testing.assert_allclose(np.asarray(x).reshape(-1, 2), np.linalg.solve(full, rhs), rtol=1e-10)
