@@ -8,7 +8,10 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-from . import design, geometry, kinematics, newton, reference, rotation, units, workspace  # noqa: E402
+from . import (  # noqa: E402
+    beam, design, equilibrium, frame, geometry, kinematics, limb, linalg, newton, reference,
+    rotation, section, units, workspace,
+)
 from .design import Design as Design, Material as Material  # noqa: E402
 from .design import paper_design as paper_design, stack_designs as stack_designs  # noqa: E402
 from .kinematics import (  # noqa: E402
@@ -25,4 +28,13 @@ from .workspace import (  # noqa: E402
     Workspace as Workspace,
     workspace_volume as workspace_volume,
     workspace_volume_monte_carlo as workspace_volume_monte_carlo,
+)
+from .equilibrium import (  # noqa: E402
+    Equilibrium as Equilibrium,
+    SolverConfig as SolverConfig,
+    linear_forward as linear_forward,
+    linear_inverse as linear_inverse,
+    platform_stiffness as platform_stiffness,
+    solve_forward as solve_forward,
+    solve_inverse as solve_inverse,
 )

@@ -368,3 +368,99 @@ def solve_inverse(design: Design, pose, load=None, config: SolverConfig = Solver
     from .kinematics import _unbatch
 
     return _unbatch(_inverse_batch(design, flat, load, config, shear), lead)
+
+
+def _stiffness_one(design, inputs, load, config, shear):
+    eq = _forward_one(design, inputs, load, config, shear)
+    mesh = limb_mod.limb_mesh(design, shear)
+    g, h = limb_mod.element_tangents(mesh, eq.limbs, eq.inputs, eq.centre, eq.rotation)
+    _, k_pp, _, _ = jax.vmap(_condense)(g, h, mesh.slider_directions)
+    return jnp.sum(k_pp, axis=0), eq.converged
+
+
+_stiffness_batch = jax.jit(jax.vmap(_stiffness_one, in_axes=(None, 0, 0, None, None)),
+                           static_argnums=(3, 4))
+
+
+def platform_stiffness(design: Design, inputs=None, load=None,
+                       config: SolverConfig = SolverConfig(), shear: bool = True):
+    """The platform's 6x6 stiffness at the equilibrium for `inputs` (default zero: home) and
+    `load`, from the exact tangent with the interior limb nodes condensed and the sliders held.
+
+    Rows/columns: platform centre translation (mm) and spatial rotation increment (rad); blocks
+    N/mm, N/rad, N*mm/mm, N*mm/rad. The compliance is its inverse.
+
+    Returns:
+        (stiffness (..., 6, 6), converged (...)).
+    """
+    inputs = jnp.zeros(6) if inputs is None else inputs
+    flat, load, lead = _batch_with_load("inputs", inputs, load)
+    from .kinematics import _unbatch
+
+    return _unbatch(_stiffness_batch(design, flat, load, config, shear), lead)
+
+
+def _linear_system(design, shear):
+    """Condensed small-displacement model about home: limb element matrices from
+    `beam.linear_stiffness` in each limb's axes (Eq. 1-7 of the paper)."""
+    from . import beam
+
+    mesh = limb_mod.limb_mesh(design, shear)
+    k_local = mesh.props.local_stiffness                     # (n_e, 12, 12)
+
+    def limb_matrices(axes, lever):
+        h = jax.vmap(lambda k: beam.to_global(k, axes))(k_local)
+        # The platform end node moves with the platform: (dx, dphi) = [[I, -[m]x], [0, I]] dp.
+        t = jnp.eye(12).at[6:9, 9:12].set(-skew(lever))
+        return h.at[-1].set(t.T @ h[-1] @ t)
+
+    h = jax.vmap(limb_matrices)(mesh.axes, mesh.platform_points)
+    g = jnp.zeros(h.shape[:-1])
+    _, k_pp, k_ps, _ = jax.vmap(_condense)(g, h, mesh.slider_directions)
+    return jnp.sum(k_pp, axis=0), k_ps.T
+
+
+def _small_displacement(pose):
+    from .rotation import log_so3
+
+    return jnp.concatenate([pose[:3], log_so3(euler_to_matrix(pose[3:]))])
+
+
+@functools.partial(jax.jit, static_argnames=("shear",))
+def _linear_inverse(design, poses, loads, shear):
+    k_pp, k_ps = _linear_system(design, shear)
+    dp = jax.vmap(_small_displacement)(poses)
+    inputs = jnp.linalg.solve(k_ps, (loads - dp @ k_pp.T).T).T
+    rigid = jax.vmap(lambda p: _ik_one(design, p)[0])(poses)
+    return inputs, inputs - rigid
+
+
+@functools.partial(jax.jit, static_argnames=("shear",))
+def _linear_forward(design, inputs, loads, shear):
+    k_pp, k_ps = _linear_system(design, shear)
+    return jnp.linalg.solve(k_pp, (loads - inputs @ k_ps.T).T).T
+
+
+def linear_inverse(design: Design, pose, load=None, shear: bool = True):
+    """The paper's linear stiffness model (Eq. 1-7) solved for the slider inputs of a pose.
+
+    Small displacements about home: platform displacement [x, y, z, rotation vector], limb
+    stiffness matrices of the straight home limbs. Compared with exact rigid IK this reproduces
+    what the paper reports as "corrected values" (see experiments/README.md).
+
+    Returns:
+        (inputs, inputs - rigid_ik(pose)) in mm, shapes (..., 6).
+    """
+    flat, load, lead = _batch_with_load("pose", pose, load)
+    from .kinematics import _unbatch
+
+    return _unbatch(_linear_inverse(design, flat, load, shear), lead)
+
+
+def linear_forward(design: Design, inputs, load=None, shear: bool = True):
+    """Linear stiffness model: slider inputs (mm) and load -> platform displacement
+    [dx, dy, dz in mm, rotation vector in rad], shape (..., 6)."""
+    flat, load, lead = _batch_with_load("inputs", inputs, load)
+    from .kinematics import _unbatch
+
+    return _unbatch(_linear_forward(design, flat, load, shear), lead)
