@@ -1,4 +1,4 @@
-"""Reproduces the seed paper's results: Table II rigid inputs and the Fig. 5 workspaces.
+"""Reproduces the seed paper's results: Table II (rigid and corrected inputs), Fig. 5, Fig. 6.
 
 Run `python -m experiments.reproduce_paper [--out DIR]`; output files are described in
 experiments/README.md.
@@ -16,6 +16,13 @@ from mechanism import reference, workspace as ws_mod
 
 
 STRUCTURES = ("a", "b")
+LOAD_N = 27.0                       # the paper's load, along -z (Section IV)
+MESHES = (1, 2, 4, 8, 16, 32)       # elements per hinge in the convergence study
+DEFLECTION_LOADS = np.linspace(0.0, LOAD_N, 10)
+
+
+def _wrench(load_n):
+    return np.array([0.0, 0.0, -load_n, 0.0, 0.0, 0.0])
 
 
 def rigid_table(designs):
@@ -57,6 +64,105 @@ def workspace_summary(design, mc_samples):
     }
 
 
+def corrected_table(designs):
+    """Table II corrected values: exact nonlinear inverse at 0 N and 27 N beside the paper's and
+    the "paper method" (small-displacement linear model inverse minus exact rigid IK)."""
+    rows = []
+    paper_rows = reference.table2_rows()
+    for s, design in designs.items():
+        mine = [r for r in paper_rows if r["structure"] == s]
+        poses = mech.pose_from_degrees([r["pose"] for r in mine])
+        rigid, _ = mech.rigid_ik(design, poses)
+        for load_n in (0.0, LOAD_N):
+            eq = mech.solve_inverse(design, poses, load=_wrench(load_n))
+            _, linear = mech.linear_inverse(design, poses, load=_wrench(load_n))
+            _, linear_1 = mech.linear_inverse(mech.paper_design(s, 1, 1), poses,
+                                              load=_wrench(load_n))
+            for k, r in enumerate(mine):
+                rows.append({
+                    "structure": s, "pose": r["pose"], "load_N": load_n,
+                    "rigid": np.asarray(rigid[k]).tolist(),
+                    "inputs": np.asarray(eq.inputs[k]).tolist(),
+                    "corrected": np.asarray(eq.corrected[k]).tolist(),
+                    "paper_corrected": r["corrected"],
+                    "converged": bool(eq.converged[k]),
+                    "iterations": int(eq.iterations[k]),
+                    "residual": float(eq.residual[k]),
+                    "max_hinge_stress_MPa": float(np.max(eq.hinge_stress[k])),
+                    "paper_method_corrected": np.asarray(linear[k]).tolist(),
+                    "paper_method_corrected_one_element": np.asarray(linear_1[k]).tolist(),
+                })
+    return rows
+
+
+def deflection_study(designs):
+    """Home z-deflection (mm) versus load (N), nonlinear and linear (paper Fig. 6)."""
+    out = {"loads_N": DEFLECTION_LOADS.tolist()}
+    loads = np.stack([_wrench(f) for f in DEFLECTION_LOADS])
+    zero = np.zeros((len(loads), 6))
+    for s, design in designs.items():
+        eq = mech.solve_forward(design, zero, load=loads)
+        lin = mech.linear_forward(design, zero, load=loads)
+        out[s] = {"nonlinear_mm": np.asarray(eq.pose[:, 2]).tolist(),
+                  "linear_mm": np.asarray(lin[:, 2]).tolist(),
+                  "converged": bool(np.all(eq.converged))}
+    return out
+
+
+def mesh_convergence(designs):
+    """Corrected values at 27 N for every mesh in MESHES (one element per strut)."""
+    out = {"elements_per_hinge": list(MESHES), "elements_per_strut": 1, "load_N": LOAD_N}
+    for s in designs:
+        poses = mech.pose_from_degrees([r["pose"] for r in reference.table2_rows()
+                                        if r["structure"] == s])
+        runs = []
+        for n in MESHES:
+            t0 = time.perf_counter()
+            eq = mech.solve_inverse(mech.paper_design(s, n, 1), poses, load=_wrench(LOAD_N))
+            runs.append({"corrected": np.asarray(eq.corrected).tolist(),
+                         "converged": bool(np.all(eq.converged)),
+                         "seconds": time.perf_counter() - t0})
+            print(f"    ({s}) {n:2d} elements per hinge: {runs[-1]['seconds']:5.1f} s")
+        finest = np.asarray(runs[-1]["corrected"])
+        for run in runs:
+            run["max_abs_diff_to_finest_mm"] = float(np.max(np.abs(np.asarray(run["corrected"]) -
+                                                                   finest)))
+        out[s] = runs
+    return out
+
+
+def _plot_deflection(defl):
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6.5, 4.2))
+    ax = fig.add_subplot()
+    loads = np.asarray(defl["loads_N"])
+    for k, s in enumerate(STRUCTURES):
+        ax.plot(loads, 1e3 * np.asarray(defl[s]["nonlinear_mm"]), "o-", color=f"C{k}",
+                label=f"({s}) nonlinear (corotational beams)")
+        ax.plot(loads, 1e3 * np.asarray(defl[s]["linear_mm"]), "--", color=f"C{k}",
+                label=f"({s}) linear stiffness model")
+    ax.set(xlabel="load along -z (N)", ylabel="platform z-deflection at home (um)",
+           title="Home deflection under a platform load (paper Fig. 6)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def _print_corrected(rows):
+    print("\nTable II corrected values (mm) at 27 N: exact | paper | paper method (linear - rigid)")
+    for row in rows:
+        if row["load_N"] != LOAD_N:
+            continue
+        pose = " ".join(f"{v:g}" for v in row["pose"])
+        fmt = lambda v: " ".join(f"{x:8.4f}" for x in v)  # noqa: E731
+        print(f"({row['structure']}) [{pose:>13}] exact  {fmt(row['corrected'])}"
+              f"   converged {row['converged']}, {row['max_hinge_stress_MPa']:.0f} MPa")
+        print(f"{'':19} paper  {fmt(row['paper_corrected'])}")
+        print(f"{'':19} method {fmt(row['paper_method_corrected'])}")
+
+
 def _print_rigid(rows):
     print("\nTable II, rigid inputs (mm): ours vs the paper's input motion - corrected value")
     for row in rows:
@@ -72,17 +178,19 @@ def main(argv=None):
     parser.add_argument("--out", default="results/paper", help="output folder")
     parser.add_argument("--mc-samples", type=int, default=2_000_000,
                         help="Monte-Carlo samples for the independent volume check")
+    parser.add_argument("--skip-mesh-study", action="store_true",
+                        help="leave out the mesh-convergence study (the slowest part)")
     args = parser.parse_args(argv)
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     designs = {s: mech.paper_design(s) for s in STRUCTURES}
 
-    print("[1/3] rigid inverse kinematics of the Table II poses")
+    print("[1/7] rigid inverse kinematics of the Table II poses")
     rows = rigid_table(designs)
     (out / "table2_rigid.json").write_text(json.dumps(rows, indent=1))
     _print_rigid(rows)
 
-    print("\n[2/3] constant-orientation workspaces (strokes -5..+5 mm, zero orientation)")
+    print("\n[2/7] constant-orientation workspaces (strokes -5..+5 mm, zero orientation)")
     summary = {}
     for s, design in designs.items():
         summary[s] = workspace_summary(design, args.mc_samples)
@@ -96,14 +204,66 @@ def main(argv=None):
     print(f"  (b)/(a) volume ratio {ratio:.2f}: the paper says (b) has the larger workspace")
     (out / "workspace.json").write_text(json.dumps(summary, indent=1))
 
-    print("\n[3/3] workspace figure (paper Fig. 5)")
+    print("\n[3/7] workspace figure (paper Fig. 5)")
     from mechanism.plot import plot_workspaces
 
     fig = plot_workspaces({f"({s})": d for s, d in designs.items()},
                           volumes={f"({s})": summary[s]["volume_mm3"] for s in designs})
     fig.savefig(out / "workspace.png", dpi=120)
+
+    mesh = f"{designs['a'].elements_per_hinge} elements per hinge, " \
+           f"{designs['a'].elements_per_strut} per strut, Timoshenko"
+    print(f"\n[4/7] corrected inputs: nonlinear inverse solves ({mesh})")
+    table2 = corrected_table(designs)
+    (out / "table2.json").write_text(json.dumps(table2, indent=1))
+    _print_corrected(table2)
+    print(EXPLANATION)
+
+    print("\n[5/7] home deflection versus load (paper Fig. 6)")
+    defl = deflection_study(designs)
+    (out / "deflection.json").write_text(json.dumps(defl, indent=1))
+    _plot_deflection(defl).savefig(out / "deflection.png", dpi=120)
+    for s in STRUCTURES:
+        nl, li = defl[s]["nonlinear_mm"][-1], defl[s]["linear_mm"][-1]
+        print(f"  ({s}) at {LOAD_N:g} N: nonlinear {1e3 * nl:.4f} um, linear {1e3 * li:.4f} um, "
+              f"difference {100 * (nl / li - 1):+.4f} %")
+
+    print("\n[6/7] platform stiffness at home (exact tangent)")
+    stiffness = {}
+    for s, design in designs.items():
+        k, ok = mech.platform_stiffness(design)
+        stiffness[s] = {"matrix": np.asarray(k).tolist(), "converged": bool(ok),
+                        "units": "rows/cols [x, y, z mm, rx, ry, rz rad]: N/mm, N/rad, N*mm/mm, "
+                                 "N*mm/rad"}
+        d = np.diag(np.asarray(k))
+        print(f"  ({s}) k_x {d[0]:.0f}, k_y {d[1]:.0f}, k_z {d[2]:.0f} N/mm; "
+              f"k_rx {d[3]:.3g}, k_ry {d[4]:.3g}, k_rz {d[5]:.3g} N*mm/rad")
+    (out / "stiffness.json").write_text(json.dumps(stiffness, indent=1))
+
+    print("\n[7/7] mesh convergence of the corrected values (27 N)")
+    conv = mesh_convergence(designs) if not args.skip_mesh_study else None
+    if conv is not None:
+        (out / "mesh_convergence.json").write_text(json.dumps(conv, indent=1))
+        for s in STRUCTURES:
+            diffs = ", ".join(f"{n}: {r['max_abs_diff_to_finest_mm']:.1e}"
+                              for n, r in zip(MESHES, conv[s], strict=True))
+            print(f"  ({s}) max |corrected - corrected(32)| (mm) by elements per hinge: {diffs}")
     print(f"\nwrote {', '.join(sorted(p.name for p in out.iterdir()))} to {out}/")
-    return {"table2_rigid": rows, "workspace": summary}
+    return {"table2_rigid": rows, "workspace": summary, "table2": table2, "deflection": defl,
+            "stiffness": stiffness, "mesh_convergence": conv}
+
+
+EXPLANATION = """
+How these compare with the paper's Table II:
+- The exact corrected values (nonlinear corotational beams, Newton to 1e-7 N) are about ten times
+  smaller than the paper's for the pure-z poses. They are what a large-displacement solve of the
+  structure gives; independent FE codes are the check (experiments/verify_fe, a later issue).
+- The "paper method" row is the small-displacement linear stiffness model (Eq. 1-7, straight home
+  limbs) solved for the target pose, minus exact rigid IK. It has the paper's magnitudes and
+  pattern (the + and -2 mm asymmetry, the limb ordering of the mixed poses) but the opposite
+  sign: the paper's numbers look like rigid IK minus a linearised inverse, i.e. mostly the
+  second-order kinematic error of a linear model, not the compliance of the hinges.
+"""
 
 
 if __name__ == "__main__":
