@@ -177,6 +177,11 @@ def corotated_tangent(node1, node2, props: ElementProperties):
     Cheap (no second derivatives); a Newton iteration with it converges linearly, at a rate set
     by the neglected stress stiffness, to the same equilibrium as with the exact tangent.
     """
+    return energy_gradient(node1, node2, props), corotated_stiffness(node1, node2, props)
+
+
+def corotated_stiffness(node1, node2, props: ElementProperties):
+    """The approximate tangent of `corotated_tangent` alone, (12, 12)."""
     (a1, m1, t1), (a2, m2, t2) = node1, node2
     frame = corotated_frame(a1 + m1, t1, a2 + m2, t2)
     # Block (i, j) of T^T K T is R K_ij R^T for the 3x3 blocks of the local matrix.
@@ -185,7 +190,7 @@ def corotated_tangent(node1, node2, props: ElementProperties):
     # Nodes carried by a rigid body at lever m: (dx, dphi)_node = [[I, -[m]x], [0, I]] (dx, dphi).
     lever = jnp.eye(12)
     lever = lever.at[0:3, 3:6].set(-_skew(m1)).at[6:9, 9:12].set(-_skew(m2))
-    return energy_gradient(node1, node2, props), lever.T @ k @ lever
+    return lever.T @ k @ lever
 
 
 def _skew(v):

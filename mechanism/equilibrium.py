@@ -36,7 +36,7 @@ class SolverConfig:
         load_steps: Load increments for `solve_frame` (continuation).
     """
 
-    method: str = "full"
+    method: str = "corotated"
     tol: float = 1e-7
     max_iterations: int = 40
     max_backtracks: int = 8
@@ -237,7 +237,11 @@ def _newton(problem, mesh, limbs, inputs, centre, rotation, load, config):
         return limb_mod.element_tangents(mesh, *state, exact=config.method != "corotated")
 
     state0 = (limbs, inputs, centre, rotation)
-    force0, tangent0 = tangents(state0)
+    if config.method == "modified":
+        force0, tangent0 = tangents(state0)
+    else:  # the loop computes its own tangents; the carry only needs the shape
+        force0 = forces(state0)
+        tangent0 = jnp.zeros(force0.shape + (12,))
     res0 = _residual(force0, load)
 
     def cond(carry):
@@ -252,7 +256,12 @@ def _newton(problem, mesh, limbs, inputs, centre, rotation, load, config):
             # tangent from there diverges. So: one full step, then that state's tangent for good.
             tangent = jax.lax.cond(it == 1, lambda: tangents(state)[1], lambda: tangent)
         else:
-            force, tangent = tangents(state)
+            # The carried forces are those of the accepted trial state; only "full" needs fresh ones
+            # (its autodiff tangent brings them at no extra cost).
+            if config.method == "full":
+                force, tangent = tangents(state)
+            else:
+                tangent = limb_mod.element_tangents(mesh, *state, exact=False, forces=False)
         dq, ds, dp = step(*state, force, tangent)
 
         def shrink(c):

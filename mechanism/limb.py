@@ -148,9 +148,12 @@ def element_forces(mesh: LimbMesh, state: LimbState, inputs, centre, rotation):
 
 
 def element_tangents(mesh: LimbMesh, state: LimbState, inputs, centre, rotation,
-                     exact: bool = True):
+                     exact: bool = True, forces: bool = True):
     """Element forces (6, n_e, 12) and tangents (6, n_e, 12, 12): exact (autodiff) or the
-    corotated linear stiffness (`beam.corotated_tangent`)."""
+    corotated linear stiffness (`beam.corotated_tangent`); with forces=False (corotated only)
+    just the tangents."""
+    if not exact and not forces:
+        return _per_element(beam.corotated_stiffness, mesh, state, inputs, centre, rotation)
     fn = beam.energy_tangent if exact else beam.corotated_tangent
     return _per_element(fn, mesh, state, inputs, centre, rotation)
 

@@ -1,0 +1,107 @@
+"""Times the compliant solves: forward and inverse, single pose and batched, and the jit compile.
+
+Run `python -m experiments.benchmark [--out results/benchmark] [--batch 1000]`; writes
+`benchmark.json` (schema in experiments/README.md) and prints medians.
+"""
+
+import argparse
+import importlib.util
+import json
+import pathlib
+import statistics
+import sys
+import time
+
+import jax
+import numpy as np
+
+import mechanism as mech
+
+
+LOAD = np.array([0.0, 0.0, -27.0, 0.0, 0.0, 0.0])  # N, the paper's load
+
+
+def workspace_poses(design, n, seed=0):
+    """n random poses with real rigid IK within the strokes (translations +-2 mm, angles +-2 deg)."""
+    rng = np.random.default_rng(seed)
+    found = []
+    while sum(len(f) for f in found) < n:
+        poses = np.concatenate([rng.uniform(-2, 2, (2 * n, 3)),
+                                np.deg2rad(rng.uniform(-2, 2, (2 * n, 3)))], axis=1)
+        inputs, real = mech.rigid_ik(design, poses)
+        ok = np.all(np.asarray(real) & np.asarray(mech.within_stroke(design, inputs)), axis=1)
+        found.append(poses[ok])
+    return np.concatenate(found)[:n]
+
+
+def _median_ms(fn, args_list, repeats=1):
+    times = []
+    for args in args_list:
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn(*args))
+            times.append(1e3 * (time.perf_counter() - t0))
+    return statistics.median(times)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="results/benchmark")
+    parser.add_argument("--batch", type=int, default=1000, help="poses in the batched runs")
+    parser.add_argument("--singles", type=int, default=20, help="single-pose solves timed")
+    parser.add_argument("--hinge-elements", type=int, default=8)
+    parser.add_argument("--strut-elements", type=int, default=2)
+    args = parser.parse_args(argv)
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+
+    design = mech.paper_design("a", args.hinge_elements, args.strut_elements)
+    config = mech.SolverConfig()
+    mesh = {"elements_per_hinge": args.hinge_elements, "elements_per_strut": args.strut_elements,
+            "shear": True, "method": config.method, "tol": config.tol}
+    print(f"mesh {mesh}, structure (a), load 27 N along -z, {jax.devices()[0].platform}")
+    poses = workspace_poses(design, max(args.batch, args.singles))
+    inverse = lambda p: mech.solve_inverse(design, p, load=LOAD).inputs  # noqa: E731
+
+    t0 = time.perf_counter()
+    first = mech.solve_inverse(design, poses[0], load=LOAD)
+    jax.block_until_ready(first.inputs)
+    first_s = time.perf_counter() - t0
+    inverse_single = _median_ms(inverse, [(p,) for p in poses[1:args.singles]])
+    compile_s = first_s - inverse_single / 1e3
+    print(f"inverse: compile {compile_s:.1f} s, single {inverse_single:.2f} ms (median of "
+          f"{args.singles - 1})")
+
+    inputs = np.asarray(mech.solve_inverse(design, poses[:args.batch], load=LOAD).inputs)
+    batch_ms = _median_ms(inverse, [(poses[:args.batch],)], repeats=3)
+    inverse_batched = batch_ms / args.batch
+    print(f"inverse: batched {inverse_batched:.3f} ms per pose ({args.batch} poses)")
+
+    forward = lambda s: mech.solve_forward(design, s, load=LOAD).pose  # noqa: E731
+    jax.block_until_ready(forward(inputs[0]))
+    forward_single = _median_ms(forward, [(s,) for s in inputs[1:args.singles]])
+    jax.block_until_ready(forward(inputs[:args.batch]))
+    forward_batched = _median_ms(forward, [(inputs[:args.batch],)], repeats=3) / args.batch
+    print(f"forward: single {forward_single:.2f} ms, batched {forward_batched:.3f} ms per pose")
+
+    result = {
+        "mesh": mesh, "batch": args.batch, "device": jax.devices()[0].platform,
+        "forward_ms_single": forward_single, "forward_ms_batched": forward_batched,
+        "inverse_ms_single": inverse_single, "inverse_ms_batched": inverse_batched,
+        "compile_s": compile_s,
+        "opensees_inverse_ms": None, "speedup_vs_opensees": None,
+    }
+    if importlib.util.find_spec("openseespy") is None:
+        result["opensees_note"] = "openseespy not installed: no OpenSees timing in this run"
+        print(result["opensees_note"])
+    else:
+        result["opensees_note"] = ("openseespy is installed, but the OpenSees exporter comes with "
+                                   "the FE verification issue: not timed yet")
+        print(result["opensees_note"])
+    (out / "benchmark.json").write_text(json.dumps(result, indent=1))
+    print(f"wrote {out / 'benchmark.json'}")
+    return result
+
+
+if __name__ == "__main__":
+    sys.exit(main() and 0)
