@@ -188,8 +188,8 @@ def corotated_stiffness(node1, node2, props: ElementProperties):
     blocks = props.local_stiffness.reshape(4, 3, 4, 3)
     k = jnp.einsum("ab,ibjc,dc->iajd", frame, blocks, frame).reshape(12, 12)
     # Nodes carried by a rigid body at lever m: (dx, dphi)_node = [[I, -[m]x], [0, I]] (dx, dphi).
-    lever = jnp.eye(12)
-    lever = lever.at[0:3, 3:6].set(-_skew(m1)).at[6:9, 9:12].set(-_skew(m2))
+    z, i = jnp.zeros((3, 3)), jnp.eye(3)
+    lever = jnp.block([[i, -_skew(m1), z, z], [z, i, z, z], [z, z, i, -_skew(m2)], [z, z, z, i]])
     return lever.T @ k @ lever
 
 

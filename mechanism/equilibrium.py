@@ -187,8 +187,8 @@ def _condense(g, h, direction):
     upper = h[1:-1, :6, 6:]
     g_q = g[:-1, 6:] + g[1:, :6]
     m = diag.shape[0]
-    k_qs = jnp.zeros((m, 6)).at[0].set(h[0, 6:, :3] @ direction)
-    k_qp = jnp.zeros((m, 6, 6)).at[-1].set(h[-1, :6, 6:])
+    k_qs = jnp.pad((h[0, 6:, :3] @ direction)[None], ((0, m - 1), (0, 0)))
+    k_qp = jnp.pad(h[-1, :6, 6:][None], ((m - 1, 0), (0, 0), (0, 0)))
     rhs = jnp.concatenate([g_q[..., None], k_qs[..., None], k_qp], axis=-1)
     x = linalg.block_tridiagonal_solve(diag, upper, rhs)
     k_qp_last, x_last = h[-1, :6, 6:], x[-1]

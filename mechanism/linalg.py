@@ -18,10 +18,12 @@ def spd_solve(a, b):
     """
     n = a.shape[-1]
     m = jnp.concatenate([a, b], axis=-1)
-    for k in range(n):
+    eye = jnp.eye(n)
+    for k in range(n):  # masks, not scatters: they stay elementwise under vmap
         row = m[k] / m[k, k]
-        col = m[:, k].at[k].set(0.0)
-        m = (m - col[:, None] * row[None, :]).at[k].set(row)
+        col = m[:, k] * (1.0 - eye[k])
+        m = m - col[:, None] * row[None, :]
+        m = m + eye[k][:, None] * (row - m[k])[None, :]
     return m[:, n:]
 
 

@@ -1,3 +1,4 @@
+import dataclasses
 
 import jax
 import numpy as np
@@ -88,7 +89,8 @@ def test_tangent_at_home_equals_the_linear_model(layout):
     stiffness, ok = eq.platform_stiffness(d)
     assert bool(ok)
     expected = _dense_linear_platform_stiffness(d)
-    np.testing.assert_allclose(stiffness, expected, rtol=0, atol=1e-11 * np.abs(expected).max())
+    # Round-off level: the forward solve at home stops within 1e-7 N of balance.
+    np.testing.assert_allclose(stiffness, expected, rtol=0, atol=1e-9 * np.abs(expected).max())
     assert np.all(np.linalg.eigvalsh(0.5 * (expected + expected.T)) > 0)
 
 
@@ -139,3 +141,29 @@ def test_shear_switch_changes_little_and_in_the_right_direction():
     euler = mech.solve_inverse(d, poses, load=LOAD, shear=False)
     diff = np.abs(np.asarray(timo.corrected) - np.asarray(euler.corrected))
     assert 0 < diff.max() < 0.1 * np.abs(np.asarray(timo.corrected)).max()
+
+
+def test_rigid_limit_of_short_slender_hinges():
+    # Derivation: at zero load a slender hinge (bending stiffness -> 0) bends into a curve whose
+    # effective pivot sits inside the hinge, not at the limb's end point as rigid IK assumes. The
+    # limb's end-to-end length then falls short by O(l_f phi^2) for a limb rotation phi, so the
+    # pure-z corrections are kinematic and vanish linearly with the hinge length l_f (strut
+    # lengthened to keep L); the elastic part, O(r_f^4 / l_f), is negligible at r_f = 0.1 mm.
+    base = design("a")
+    poses = np.zeros((6, 6))
+    poses[:, 2] = 2.0
+    corrections = []
+    for lf in (12.0, 6.0, 3.0):
+        for rf in (0.1, 0.2):
+            d = dataclasses.replace(base, hinge_radius=rf, hinge_length=lf,
+                                    strut_length=100.0 - 2 * lf)
+            r = mech.solve_inverse(d, poses)
+            assert bool(np.all(r.converged))
+            corrections.append(float(r.corrected[0, 0]))
+    c = np.array(corrections).reshape(3, 2)
+    np.testing.assert_allclose(c[:, 0], c[:, 1], rtol=0.03)  # independent of the stiffness
+    rates = np.log2(c[:-1, 0] / c[1:, 0])
+    np.testing.assert_allclose(rates, 1.0, atol=0.05)
+    # The paper's hinges (r_f = 0.9 mm) add an elastic part on top of the kinematic one.
+    stiff = mech.solve_inverse(base, poses)
+    assert abs(float(stiff.corrected[0, 0])) > abs(c[0, 0])

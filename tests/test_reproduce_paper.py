@@ -1,10 +1,11 @@
 import json
 
-from experiments import reproduce_paper
+from experiments import benchmark, reproduce_paper
 
 
 def test_reproduce_paper_writes_its_files(tmp_path):
-    results = reproduce_paper.main(["--out", str(tmp_path), "--mc-samples", "250000"])
+    results = reproduce_paper.main(["--out", str(tmp_path), "--mc-samples", "250000",
+                                    "--skip-mesh-study"])
     rows = json.loads((tmp_path / "table2_rigid.json").read_text())
     assert len(rows) == 12 and {"structure", "pose", "inputs"} <= set(rows[0])
     assert rows[6]["pose"] == [0, 2, 0, 0, 0, 1]  # the fourth pose as read, not as printed
@@ -14,3 +15,25 @@ def test_reproduce_paper_writes_its_files(tmp_path):
     assert abs(ws["a"]["relative_difference"]) < 0.02
     assert (tmp_path / "workspace.png").stat().st_size > 10_000
     assert results["workspace"] == ws
+
+    table2 = json.loads((tmp_path / "table2.json").read_text())
+    assert len(table2) == 24 and all(r["converged"] for r in table2)
+    keys = {"structure", "pose", "load_N", "rigid", "inputs", "corrected", "paper_corrected",
+            "converged", "max_hinge_stress_MPa"}
+    assert keys <= set(table2[0])
+    defl = json.loads((tmp_path / "deflection.json").read_text())
+    assert defl["a"]["nonlinear_mm"][0] == 0.0 and defl["a"]["nonlinear_mm"][-1] < 0
+    assert (tmp_path / "deflection.png").stat().st_size > 10_000
+    stiffness = json.loads((tmp_path / "stiffness.json").read_text())
+    assert stiffness["b"]["converged"] and stiffness["b"]["matrix"][2][2] > 0
+
+
+def test_benchmark_small_variant(tmp_path):
+    result = benchmark.main(["--out", str(tmp_path), "--batch", "4", "--singles", "3",
+                             "--hinge-elements", "2", "--strut-elements", "1"])
+    saved = json.loads((tmp_path / "benchmark.json").read_text())
+    for key in ("mesh", "forward_ms_single", "forward_ms_batched", "inverse_ms_single",
+                "inverse_ms_batched", "compile_s"):
+        assert key in saved
+    assert saved["inverse_ms_single"] > 0 and saved["compile_s"] > 0
+    assert result["mesh"]["elements_per_hinge"] == 2
