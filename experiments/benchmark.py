@@ -72,7 +72,12 @@ def main(argv=None):
     print(f"inverse: compile {compile_s:.1f} s, single {inverse_single:.2f} ms (median of "
           f"{args.singles - 1})")
 
-    inputs = np.asarray(mech.solve_inverse(design, poses[:args.batch], load=LOAD).inputs)
+    batch_result = mech.solve_inverse(design, poses[:args.batch], load=LOAD)
+    inputs = np.asarray(batch_result.inputs)
+    iterations = np.asarray(batch_result.iterations)
+    if not bool(np.all(batch_result.converged)):
+        print(f"warning: {int(np.sum(~np.asarray(batch_result.converged)))} poses did not converge")
+    print(f"inverse: Newton iterations median {np.median(iterations):.0f}, max {iterations.max()}")
     batch_ms = _median_ms(inverse, [(poses[:args.batch],)], repeats=3)
     inverse_batched = batch_ms / args.batch
     print(f"inverse: batched {inverse_batched:.3f} ms per pose ({args.batch} poses)")
@@ -89,6 +94,9 @@ def main(argv=None):
         "forward_ms_single": forward_single, "forward_ms_batched": forward_batched,
         "inverse_ms_single": inverse_single, "inverse_ms_batched": inverse_batched,
         "compile_s": compile_s,
+        "inverse_iterations_median": float(np.median(iterations)),
+        "inverse_iterations_max": int(iterations.max()),
+        "inverse_all_converged": bool(np.all(batch_result.converged)),
         "opensees_inverse_ms": None, "speedup_vs_opensees": None,
     }
     if importlib.util.find_spec("openseespy") is None:
