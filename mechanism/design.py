@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .reference import paper_tables
 from .units import DEG
 
 
@@ -220,8 +221,6 @@ _PAPER_SLIDER_ANGLES_A = np.array([60.0, 240.0, 180.0, 0.0, -60.0, 120.0]) * DEG
 
 @functools.cache
 def _paper_table1():
-    from .reference import paper_tables
-
     return paper_tables()["table1"]
 
 

@@ -13,11 +13,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import frame as frame_mod, limb as limb_mod, linalg
+from . import beam, frame as frame_mod, limb as limb_mod, linalg
 from .design import Design
-from .kinematics import _fk_one, _ik_one, platform_points_world  # noqa: F401
+from .kinematics import _as_batch, _check_finite, _fk_one, _ik_one, _unbatch
 from .newton import NewtonConfig
-from .rotation import euler_to_matrix, exp_so3, matrix_to_euler, skew
+from .rotation import euler_to_matrix, exp_so3, log_so3, matrix_to_euler, skew
 
 
 @dataclasses.dataclass(frozen=True)
@@ -325,14 +325,10 @@ _inverse_batch = jax.jit(jax.vmap(_inverse_one, in_axes=(None, 0, 0, None, None)
 
 
 def _batch_with_load(name, x, load):
-    from .kinematics import _as_batch
-
     flat, lead = _as_batch(name, x)
     load = _wrench(load)
     if load.shape[-1:] != (6,):
         raise ValueError(f"load must be a wrench [Fx, Fy, Fz N, Mx, My, Mz N*mm], got {load.shape}")
-    from .kinematics import _check_finite
-
     _check_finite("load", load)
     load = jnp.broadcast_to(load, lead + (6,)).reshape(-1, 6)
     return flat, load, lead
@@ -354,8 +350,6 @@ def solve_forward(design: Design, inputs, load=None, config: SolverConfig = Solv
         Equilibrium with `.pose`, `.converged`, `.iterations`, `.residual`, stresses, state.
     """
     flat, load, lead = _batch_with_load("inputs", inputs, load)
-    from .kinematics import _unbatch
-
     return _unbatch(_forward_batch(design, flat, load, config, shear), lead)
 
 
@@ -374,8 +368,6 @@ def solve_inverse(design: Design, pose, load=None, config: SolverConfig = Solver
         `.iterations`, `.residual`, stresses, state.
     """
     flat, load, lead = _batch_with_load("pose", pose, load)
-    from .kinematics import _unbatch
-
     return _unbatch(_inverse_batch(design, flat, load, config, shear), lead)
 
 
@@ -404,16 +396,12 @@ def platform_stiffness(design: Design, inputs=None, load=None,
     """
     inputs = jnp.zeros(6) if inputs is None else inputs
     flat, load, lead = _batch_with_load("inputs", inputs, load)
-    from .kinematics import _unbatch
-
     return _unbatch(_stiffness_batch(design, flat, load, config, shear), lead)
 
 
 def _linear_system(design, shear):
     """Condensed small-displacement model about home: limb element matrices from
     `beam.linear_stiffness` in each limb's axes (Eq. 1-7 of the paper)."""
-    from . import beam
-
     mesh = limb_mod.limb_mesh(design, shear)
     k_local = mesh.props.local_stiffness                     # (n_e, 12, 12)
 
@@ -430,8 +418,6 @@ def _linear_system(design, shear):
 
 
 def _small_displacement(pose):
-    from .rotation import log_so3
-
     return jnp.concatenate([pose[:3], log_so3(euler_to_matrix(pose[3:]))])
 
 
@@ -461,8 +447,6 @@ def linear_inverse(design: Design, pose, load=None, shear: bool = True):
         (inputs, inputs - rigid_ik(pose)) in mm, shapes (..., 6).
     """
     flat, load, lead = _batch_with_load("pose", pose, load)
-    from .kinematics import _unbatch
-
     return _unbatch(_linear_inverse(design, flat, load, shear), lead)
 
 
@@ -470,6 +454,4 @@ def linear_forward(design: Design, inputs, load=None, shear: bool = True):
     """Linear stiffness model: slider inputs (mm) and load -> platform displacement
     [dx, dy, dz in mm, rotation vector in rad], shape (..., 6)."""
     flat, load, lead = _batch_with_load("inputs", inputs, load)
-    from .kinematics import _unbatch
-
     return _unbatch(_linear_forward(design, flat, load, shear), lead)

@@ -167,3 +167,23 @@ def test_rigid_limit_of_short_slender_hinges():
     # The paper's hinges (r_f = 0.9 mm) add an elastic part on top of the kinematic one.
     stiff = mech.solve_inverse(base, poses)
     assert abs(float(stiff.corrected[0, 0])) > abs(c[0, 0])
+
+
+@pytest.mark.parametrize("layout", "ab")
+def test_poses_across_the_workspace_converge_from_the_rigid_start(layout):
+    # 32 positions at 95 % of the way to the workspace boundary (zero orientation) and 32 random
+    # poses with rotations up to 2 deg, all under the paper's load.
+    from helpers import random_poses
+
+    from mechanism import workspace as W
+
+    d = design(layout)
+    ws = W.workspace(d, n_theta=4, n_phi=8)
+    edge = 0.95 * np.asarray(ws.radii)[:, None] * np.asarray(ws.directions)
+    poses = np.concatenate([np.hstack([edge, np.zeros_like(edge)]),
+                            random_poses(d, 32, np.random.default_rng(7))])
+    r = mech.solve_inverse(d, poses, load=LOAD)
+    assert bool(np.all(r.converged)), np.asarray(r.residual)[~np.asarray(r.converged)]
+    fwd = mech.solve_forward(d, r.inputs, load=LOAD)
+    assert bool(np.all(fwd.converged))
+    np.testing.assert_allclose(fwd.pose, poses, atol=1e-9, rtol=0)
