@@ -172,7 +172,8 @@ def peak_stress(x1, t1, x2, t2, props: ElementProperties):
 
 def corotated_tangent(node1, node2, props: ElementProperties):
     """Internal forces (12,) (exact) and an approximate tangent (12, 12): the linear stiffness
-    turned into the current corotated frame, leaving out the geometric (stress) stiffness.
+    turned into the current corotated frame plus the axial force's string stiffness, leaving out
+    the moments' stress stiffness.
 
     Cheap (no second derivatives); a Newton iteration with it converges linearly, at a rate set
     by the neglected stress stiffness, to the same equilibrium as with the exact tangent.
@@ -187,6 +188,16 @@ def corotated_stiffness(node1, node2, props: ElementProperties):
     # Block (i, j) of T^T K T is R K_ij R^T for the 3x3 blocks of the local matrix.
     blocks = props.local_stiffness.reshape(4, 3, 4, 3)
     k = jnp.einsum("ab,ibjc,dc->iajd", frame, blocks, frame).reshape(12, 12)
+    # The axial force's string stiffness (N / l) (I - e1 e1^T) on the relative translation: the
+    # one stress-stiffness term that matters for limbs whose lateral stiffness comes from soft
+    # hinges (it sets the convergence rate without it, measured ~0.25 per iteration).
+    chord = (a2 + m2) - (a1 + m1)
+    length = jnp.linalg.norm(chord)
+    axial = props.natural_stiffness[0, 0] * (length - props.length)
+    string = axial / length * (jnp.eye(3) - jnp.outer(frame[:, 0], frame[:, 0]))
+    z = jnp.zeros((3, 3))
+    k = k + jnp.block([[string, z, -string, z], [z, z, z, z], [-string, z, string, z],
+                       [z, z, z, z]])
     # Nodes carried by a rigid body at lever m: (dx, dphi)_node = [[I, -[m]x], [0, I]] (dx, dphi).
     z, i = jnp.zeros((3, 3)), jnp.eye(3)
     lever = jnp.block([[i, -_skew(m1), z, z], [z, i, z, z], [z, z, i, -_skew(m2)], [z, z, z, i]])
