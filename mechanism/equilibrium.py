@@ -251,9 +251,9 @@ def _newton(problem, mesh, limbs, inputs, centre, rotation, load, config):
     def body(carry):
         state, force, tangent, res, it = carry
         if config.method == "modified":
-            # The straight-limb start is kinked at the clamps: its tangent has the stiff axial
-            # directions of the hinge elements off by the hinge bending angle, and a fixed
-            # tangent from there diverges. So: one full step, then that state's tangent for good.
+            # The starting shape's tangent has the stiff axial directions of the hinge elements
+            # off by the error in the hinge bending angle; kept fixed from a straight-limb start
+            # it diverged (measured). So: one full step, then that state's tangent for good.
             tangent = jax.lax.cond(it == 1, lambda: tangents(state)[1], lambda: tangent)
         else:
             # The carried forces are those of the accepted trial state; only "full" needs fresh ones
@@ -303,7 +303,7 @@ def _forward_one(design, inputs, load, config, shear):
     fk = _fk_one(design, inputs, jnp.zeros(6), NewtonConfig())
     centre = fk.pose[:3] + jnp.array([0.0, 0.0, 1.0]) * mesh.home_height
     rotation = euler_to_matrix(fk.pose[3:])
-    limbs = limb_mod.straight_state(mesh, inputs, centre, rotation)
+    limbs = limb_mod.bent_state(mesh, inputs, centre, rotation, design.elements_per_hinge)
     out = _newton("forward", mesh, limbs, inputs, centre, rotation, load, config)
     return _finish(design, mesh, *out, config)
 
@@ -313,7 +313,7 @@ def _inverse_one(design, pose, load, config, shear):
     inputs, _ = _ik_one(design, pose)
     centre = pose[:3] + jnp.array([0.0, 0.0, 1.0]) * mesh.home_height
     rotation = euler_to_matrix(pose[3:])
-    limbs = limb_mod.straight_state(mesh, inputs, centre, rotation)
+    limbs = limb_mod.bent_state(mesh, inputs, centre, rotation, design.elements_per_hinge)
     out = _newton("inverse", mesh, limbs, inputs, centre, rotation, load, config)
     return _finish(design, mesh, *out, config)
 

@@ -18,7 +18,7 @@ import jax.numpy as jnp
 from . import beam, geometry
 from .design import N_LIMBS, Design
 from .kinematics import _ik_one
-from .rotation import align
+from .rotation import align, exp_so3, log_so3
 from .section import circular
 
 
@@ -164,3 +164,34 @@ def hinge_stresses(mesh: LimbMesh, state: LimbState, inputs, centre, rotation, n
         lambda a, b, p: beam.peak_stress(a[0] + a[1], a[2], b[0] + b[1], b[2], p),
         mesh, state, inputs, centre, rotation)
     return jnp.stack([stress[:, :n_hinge].max(axis=1), stress[:, -n_hinge:].max(axis=1)], axis=1)
+
+
+def bent_state(mesh: LimbMesh, inputs, centre, rotation, n_hinge: int) -> LimbState:
+    """Starting shape for Newton: each hinge turned at constant rate (geodesically) from its
+    clamp's orientation to the strut's, the strut along the slider-to-platform chord, positions
+    integrated along the bent centreline and closed onto the platform end.
+
+    Closer to the solution than `straight_state`, whose limbs are kinked at the clamps.
+    """
+    start, end = slider_end(mesh, inputs), platform_end(mesh, centre, rotation)
+    chord = (end - start) / jnp.linalg.norm(end - start, axis=1, keepdims=True)
+    strut = jax.vmap(align)(mesh.axes[:, :, 0], chord)            # (6, 3, 3)
+    to_platform = jax.vmap(lambda q: log_so3(q.T @ rotation))(strut)
+    to_strut = jax.vmap(log_so3)(strut)
+    h = mesh.fractions[n_hinge]
+
+    def turn(frac):
+        f_base = jnp.clip(frac / h, 0.0, 1.0)
+        f_plat = jnp.clip((frac - (1.0 - h)) / h, 0.0, 1.0)
+        return jax.vmap(lambda a, b: exp_so3(f_base * a) @ exp_so3(f_plat * b))(
+            to_strut, to_platform)
+
+    mids = 0.5 * (mesh.fractions[1:] + mesh.fractions[:-1])
+    rot_mid = jax.vmap(turn)(mids)                                 # (n_e, 6, 3, 3)
+    steps = jnp.einsum("e,elij,lj->lei", mesh.props.length, rot_mid, mesh.axes[:, :, 0])
+    path = start[:, None, :] + jnp.cumsum(steps, axis=1)           # nodes 1 .. n_e
+    gap = end - path[:, -1]
+    f = mesh.fractions[1:-1]
+    positions = path[:, :-1] + f[None, :, None] * gap[:, None, :]
+    rotations = jnp.moveaxis(jax.vmap(turn)(f), 0, 1)
+    return LimbState(positions, rotations)
