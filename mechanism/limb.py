@@ -99,16 +99,6 @@ def platform_end(mesh: LimbMesh, centre, rotation):
     return centre[None, :] + mesh.platform_points @ rotation.T
 
 
-def straight_state(mesh: LimbMesh, inputs, centre, rotation) -> LimbState:
-    """Interior nodes on straight lines from slider to platform ends, triads along the lines."""
-    start, end = slider_end(mesh, inputs), platform_end(mesh, centre, rotation)
-    f = mesh.fractions[1:-1]
-    positions = start[:, None, :] + f[None, :, None] * (end - start)[:, None, :]
-    chord = (end - start) / jnp.linalg.norm(end - start, axis=1, keepdims=True)
-    turn = jax.vmap(align)(mesh.axes[:, :, 0], chord)
-    return LimbState(positions, jnp.broadcast_to(turn[:, None], positions.shape[:2] + (3, 3)))
-
-
 def _element_nodes(mesh: LimbMesh, state: LimbState, inputs, centre, rotation):
     """(anchor, lever, triad) of the two nodes of every element, arrays (6, n_e, ...)."""
     n_limbs = N_LIMBS
@@ -171,7 +161,7 @@ def bent_state(mesh: LimbMesh, inputs, centre, rotation, n_hinge: int) -> LimbSt
     clamp's orientation to the strut's, the strut along the slider-to-platform chord, positions
     integrated along the bent centreline and closed onto the platform end.
 
-    Closer to the solution than `straight_state`, whose limbs are kinked at the clamps.
+    Closer to the solution than straight limbs, which are kinked at the clamps.
     """
     start, end = slider_end(mesh, inputs), platform_end(mesh, centre, rotation)
     chord = (end - start) / jnp.linalg.norm(end - start, axis=1, keepdims=True)
