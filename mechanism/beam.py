@@ -7,9 +7,14 @@ displacements in mm, rotations in rad; forces in N, moments in N*mm.
 The nonlinear element is corotational (Crisfield, "Non-linear Finite Element Analysis of Solids and
 Structures", Vol. 2, 1997, ch. 17; Battini & Pacoste, Comput. Methods Appl. Mech. Engrg. 191, 2002):
 a frame that follows the element's rigid motion, exact finite rotations measured against it
-(log map), and the linear Timoshenko element for what is left. A rigid motion stores no energy, the
+(log map), and the linear Timoshenko element for what is left, with the local axial strain taking
+the "bowing" of the bent element into account (the local shallow-arch strain of Pacoste & Eriksson,
+Comput. Methods Appl. Mech. Engrg. 144, 1997; Crisfield 1997, sec. 17.2): the chord of a bent element
+is shorter than its centreline, and without the bowing term that shortening is charged as axial
+compression, an O(h^2) error that dominates coarse meshes. A rigid motion stores no energy, the
 tangent at the straight unloaded state is exactly the linear 12x12, and internal forces and tangents
-come from the strain energy by automatic differentiation.
+come from the strain energy by automatic differentiation. For Newton's path, a closed-form
+tangent (`corotated_stiffness`) stands in for the autodiff Hessian.
 """
 
 from typing import NamedTuple
@@ -17,7 +22,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from .rotation import exp_so3, log_so3
+from .rotation import exp_so3, left_jacobian_inverse, log_so3, skew, vee
 from .section import Section
 
 
@@ -73,9 +78,10 @@ def to_global(k_local, frame):
 
 
 class ElementProperties(NamedTuple):
-    """What the corotational element needs: natural stiffness (7, 7), reference length l0 (mm),
-    and the section data for stress recovery (area mm^2, bending inertia mm^4, torsion mm^4,
-    outer radius mm)."""
+    """What the corotational element needs: natural stiffness (7, 7), local linear stiffness
+    (12, 12), reference length l0 (mm), the section data for stress recovery (area mm^2, bending
+    inertia mm^4, torsion mm^4, outer radius mm) and `bowing` (1.0: local strain with the bowing
+    term, 0.0: linear local strain, as in the plain corotational elements of most FE codes)."""
 
     natural_stiffness: jax.Array
     local_stiffness: jax.Array
@@ -84,15 +90,17 @@ class ElementProperties(NamedTuple):
     inertia: jax.Array
     torsion: jax.Array
     outer_radius: jax.Array
+    bowing: jax.Array
 
 
 def element_properties(section: Section, length, youngs_modulus, shear_modulus,
-                       shear: bool = True) -> ElementProperties:
+                       shear: bool = True, bowing: bool = True) -> ElementProperties:
     """Properties of one corotational element (circular-symmetric stress recovery)."""
     k = linear_stiffness(section, length, youngs_modulus, shear_modulus, shear)
     return ElementProperties(k[_NATURAL][:, _NATURAL], k, jnp.asarray(length, jnp.float64),
                              section.area, jnp.maximum(section.inertia_y, section.inertia_z),
-                             section.torsion, section.outer_radius)
+                             section.torsion, section.outer_radius,
+                             jnp.asarray(1.0 if bowing else 0.0))
 
 
 def corotated_frame(x1, t1, x2, t2):
@@ -119,10 +127,48 @@ def natural_deformation(x1, t1, x2, t2, length):
     return jnp.concatenate([stretch[None], log_so3(frame.T @ t1), log_so3(frame.T @ t2)])
 
 
+# Bowing: the mean axial strain of a cubic (Hermite) deflection with end slopes t1, t2 relative to
+# the chord exceeds the chord's by (2 t1^2 - t1 t2 + 2 t2^2) / 30 per bending plane.
+_BOW = jnp.array([[4.0, -1.0], [-1.0, 4.0]]) / 30.0     # its Hessian in (t1, t2)
+_BENDING = jnp.array([[2, 5], [3, 6]])                    # (t1, t2) indices in d, per plane
+
+
+def bowing_strain(d):
+    """The bowing term of the local axial strain (dimensionless) for natural deformations d."""
+    t = d[_BENDING]                                       # (2 planes, 2 nodes)
+    return 0.5 * jnp.sum(t * (t @ _BOW))
+
+
+def effective_deformation(d, props: ElementProperties):
+    """d with the stretch replaced by the effective stretch u + l0 * bowing (mm)."""
+    return d.at[0].add(props.bowing * props.length * bowing_strain(d))
+
+
+def natural_energy(d, props: ElementProperties):
+    """Strain energy (N*mm) as a function of the natural deformations d (7,)."""
+    d = effective_deformation(d, props)
+    return 0.5 * d @ props.natural_stiffness @ d
+
+
 def strain_energy(x1, t1, x2, t2, props: ElementProperties):
     """Strain energy of one corotational element in N*mm."""
-    d = natural_deformation(x1, t1, x2, t2, props.length)
-    return 0.5 * d @ props.natural_stiffness @ d
+    return natural_energy(natural_deformation(x1, t1, x2, t2, props.length), props)
+
+
+def natural_map(length):
+    """The linearised natural deformations of the local dofs, (7, 12), for length l0 in mm:
+    d ~= B u. Stretch u2x - u1x; nodal rotations less the chord's rotation ((w2 - w1) / l about
+    -y, (v2 - v1) / l about z) and, for the twist, less the mean nodal twist."""
+    inv = 1.0 / length
+    entries = [(0, 0, -1.0), (0, 6, 1.0),
+               (1, 3, 0.5), (1, 9, -0.5), (4, 3, -0.5), (4, 9, 0.5)]
+    for row, ry, rz in ((2, 4, 5), (5, 10, 11)):  # rows of t_y, t_z for node 1 and node 2
+        entries += [(row, ry, 1.0), (row, 2, -inv), (row, 8, inv),
+                    (row + 1, rz, 1.0), (row + 1, 1, inv), (row + 1, 7, -inv)]
+    b = jnp.zeros((7, 12))
+    for i, j, v in entries:
+        b = b.at[i, j].set(v)
+    return b
 
 
 def _incremented_energy(delta, node1, node2, props):
@@ -140,8 +186,14 @@ def _incremented_energy(delta, node1, node2, props):
 
 
 def energy_gradient(node1, node2, props):
-    """Internal force vector (12,) of one element at its current state: N and N*mm."""
-    return jax.grad(_incremented_energy)(jnp.zeros(12), node1, node2, props)
+    """Internal force vector (12,) of one element at its current state: N and N*mm.
+
+    dU/d(dphi) of a triad t turned to exp([dphi]x) t is 2 vee(dU/dt t^T); a lever m adds m x f.
+    """
+    (a1, m1, t1), (a2, m2, t2) = node1, node2
+    f1, d1, f2, d2 = jax.grad(strain_energy, argnums=(0, 1, 2, 3))(a1 + m1, t1, a2 + m2, t2, props)
+    return jnp.concatenate([f1, 2.0 * vee(d1 @ t1.T) + jnp.cross(m1, f1),
+                            f2, 2.0 * vee(d2 @ t2.T) + jnp.cross(m2, f2)])
 
 
 def energy_tangent(node1, node2, props):
@@ -159,8 +211,7 @@ def peak_stress(x1, t1, x2, t2, props: ElementProperties):
     tau = |T| c / J, von Mises sqrt(sigma^2 + 3 tau^2) (transverse shear, zero at the outer fibre,
     is left out).
     """
-    d = natural_deformation(x1, t1, x2, t2, props.length)
-    f = props.natural_stiffness @ d
+    f = jax.grad(natural_energy)(natural_deformation(x1, t1, x2, t2, props.length), props)
     axial, torque = f[0], f[4]
     c = props.outer_radius
     m1 = jnp.sqrt(f[2] ** 2 + f[3] ** 2 + 1e-300)
@@ -171,38 +222,112 @@ def peak_stress(x1, t1, x2, t2, props: ElementProperties):
 
 
 def corotated_tangent(node1, node2, props: ElementProperties):
-    """Internal forces (12,) (exact) and an approximate tangent (12, 12): the linear stiffness
-    turned into the current corotated frame plus the axial force's string stiffness, leaving out
-    the moments' stress stiffness.
-
-    Cheap (no second derivatives); a Newton iteration with it converges linearly, at a rate set
-    by the neglected stress stiffness, to the same equilibrium as with the exact tangent.
-    """
+    """Internal forces (12,) (exact, autodiff) and the approximate tangent (12, 12) of
+    `corotated_stiffness`."""
     return energy_gradient(node1, node2, props), corotated_stiffness(node1, node2, props)
 
 
+_BOW_GRAD = jnp.zeros((7, 7)).at[_BENDING[:, :, None], _BENDING[:, None, :]].set(_BOW)
+
+
+def frame_spin(x1, t1, x2, t2, frame):
+    """Rows (3, 12) giving the corotated frame's spatial angular increment in its own axes,
+    frame^T omega = rows @ (dx1, dphi1, dx2, dphi2), exact for `corotated_frame`.
+
+    The chord turns with the transverse relative translation over the length; the twist follows
+    the mean y axis q = q1 e1 + q2 e2 of the nodal triads: omega . e1 = (e3 . dq - q1 e3 . dx / l) / q2.
+    """
+    e1, e2, e3 = frame[:, 0], frame[:, 1], frame[:, 2]
+    length = jnp.linalg.norm(x2 - x1)
+    q = 0.5 * (t1[:, 1] + t2[:, 1])
+    q1, q2 = q @ e1, q @ e2
+    z = jnp.zeros(3)
+    shift = q1 / (length * q2) * e3
+    twist = jnp.concatenate([shift, 0.5 * jnp.cross(t1[:, 1], e3) / q2,
+                             -shift, 0.5 * jnp.cross(t2[:, 1], e3) / q2])
+    about_y = jnp.concatenate([e3, z, -e3, z]) / length
+    about_z = jnp.concatenate([-e2, z, e2, z]) / length
+    return jnp.stack([twist, about_y, about_z])
+
+
+def natural_jacobian(x1, t1, x2, t2, frame, d):
+    """Exact derivative (7, 12) of the natural deformations d with respect to the spatial
+    increments (dx1, dphi1, dx2, dphi2): d(theta_a) = J_l(theta_a)^-1 frame^T (dphi_a - omega)."""
+    spin = frame_spin(x1, t1, x2, t2, frame)
+    e1 = frame[:, 0]
+    z3, z = jnp.zeros((3, 3)), jnp.zeros(3)
+    turn1 = jnp.concatenate([z3, frame.T, z3, z3], axis=1) - spin
+    turn2 = jnp.concatenate([z3, z3, z3, frame.T], axis=1) - spin
+    return jnp.concatenate([jnp.concatenate([-e1, z, e1, z])[None],
+                            left_jacobian_inverse(d[1:4]) @ turn1,
+                            left_jacobian_inverse(d[4:7]) @ turn2]), spin
+
+
 def corotated_stiffness(node1, node2, props: ElementProperties):
-    """The approximate tangent of `corotated_tangent` alone, (12, 12)."""
+    """An approximate tangent (12, 12), in closed form: exact but for second-order terms in the
+    element's local rotations times its moments.
+
+    K = B^T H B + the frame's stress stiffness, with B the exact derivative of the natural
+    deformations (`natural_jacobian`) and H their Hessian (the element's six deformation modes
+    and the bowing terms); the stress stiffness is the nodal forces f turning with the frame,
+    -[f_b]x omega per node block b (which holds the axial force's string stiffness) and the
+    shear forces scaling with 1 / l, symmetrised (the exact tangent, a Hessian in the spatial
+    increments, is symmetric); for a node carried on a lever m, f . d2(m)/dphi2. Against the
+    autodiff tangent (tests/test_beam.py): off by ~4e-5 of its largest entry at local rotations
+    of 0.04 rad, falling quadratically; a Newton iteration with it converges as fast as with the
+    exact tangent (measured: 3-4 iterations for the mechanism) at a tenth of the cost.
+    """
     (a1, m1, t1), (a2, m2, t2) = node1, node2
-    frame = corotated_frame(a1 + m1, t1, a2 + m2, t2)
-    # Block (i, j) of T^T K T is R K_ij R^T for the 3x3 blocks of the local matrix.
-    blocks = props.local_stiffness.reshape(4, 3, 4, 3)
-    k = jnp.einsum("ab,ibjc,dc->iajd", frame, blocks, frame).reshape(12, 12)
-    # The axial force's string stiffness (N / l) (I - e1 e1^T) on the relative translation: the
-    # one stress-stiffness term that matters for limbs whose lateral stiffness comes from soft
-    # hinges (it sets the convergence rate without it, measured ~0.25 per iteration).
-    chord = (a2 + m2) - (a1 + m1)
-    length = jnp.linalg.norm(chord)
-    axial = props.natural_stiffness[0, 0] * (length - props.length)
-    string = axial / length * (jnp.eye(3) - jnp.outer(frame[:, 0], frame[:, 0]))
-    z = jnp.zeros((3, 3))
-    k = k + jnp.block([[string, z, -string, z], [z, z, z, z], [-string, z, string, z],
-                       [z, z, z, z]])
-    # Nodes carried by a rigid body at lever m: (dx, dphi)_node = [[I, -[m]x], [0, I]] (dx, dphi).
-    z, i = jnp.zeros((3, 3)), jnp.eye(3)
-    lever = jnp.block([[i, -_skew(m1), z, z], [z, i, z, z], [z, z, i, -_skew(m2)], [z, z, z, i]])
-    return lever.T @ k @ lever
+    x1, x2 = a1 + m1, a2 + m2
+    frame = corotated_frame(x1, t1, x2, t2)
+    d = natural_deformation(x1, t1, x2, t2, props.length)
+    b, spin = natural_jacobian(x1, t1, x2, t2, frame, d)
+    k = props.natural_stiffness
+    bow = props.bowing * props.length
+    dq = _BOW_GRAD @ d
+    f_eff = k @ effective_deformation(d, props)
+    f_nat = f_eff + f_eff[0] * bow * dq
+    axial = f_eff[0]
+    # Modes: stretch (with the bowing gradient), twist, and per bending plane the symmetric
+    # (t1 + t2) and antisymmetric (t1 - t2) end rotations. In (t1, t2) the energy
+    # (p t1^2 + 2 q t1 t2 + p t2^2) / 2 is ((p + q) s^2 + (p - q) a^2) / 4 for s = t1 + t2,
+    # a = t1 - t2: weights (p + q) / 2 and (p - q) / 2; the bowing Hessian N l0 (4, -1; -1, 4) / 30
+    # adds 3/2 and 5/2 of N l0 / 30.
+    modes = jnp.stack([b[0] + bow * (dq @ b), b[1] - b[4],
+                       b[2] + b[5], b[2] - b[5], b[3] + b[6], b[3] - b[6]])
+    geo = axial * bow / 30.0
+    weights = jnp.stack([
+        k[0, 0], k[1, 1],
+        0.5 * (k[2, 2] + k[2, 5]) + 1.5 * geo, 0.5 * (k[2, 2] - k[2, 5]) + 2.5 * geo,
+        0.5 * (k[3, 3] + k[3, 6]) + 1.5 * geo, 0.5 * (k[3, 3] - k[3, 6]) + 2.5 * geo])
+    f = b.T @ f_nat                                   # the element's nodal forces (exact)
+    blocks = f.reshape(4, 3)
+    omega = frame @ spin                              # (3, 12) spatial angular increment
+    e1 = frame[:, 0]
+    length = jnp.linalg.norm(x2 - x1)
+    shear = blocks[0] - (blocks[0] @ e1) * e1
+    z = jnp.zeros(3)
+    # Stress stiffness -sum_k F_k omega_k^T - shear (x) d(l)/l, F_k = (f_b x e_k) over blocks b.
+    eye = jnp.eye(3)
+    left = [-jnp.concatenate([jnp.cross(blocks[i], eye[k]) for i in range(4)]) for k in range(3)]
+    left.append(-jnp.concatenate([shear, z, -shear, z]) / length)
+    right = [omega[0], omega[1], omega[2], jnp.concatenate([-e1, z, e1, z])]
+    # A node carried by a rigid body at lever m moves by dx + dphi x m (+ dphi x (dphi x m) / 2):
+    # every vector's rotation part gains m x its translation part.
+    modes = jax.vmap(_carry, in_axes=(0, None, None))(modes, m1, m2)
+    left = [_carry(v, m1, m2) for v in left]
+    right = [_carry(v, m1, m2) for v in right]
+    k_sym = sum(weights[i] * jnp.outer(modes[i], modes[i]) for i in range(6))
+    asym = sum(jnp.outer(a, c) for a, c in zip(left, right))
+    k_sym = k_sym + 0.5 * (asym + asym.T)   # the exact tangent, a Hessian, is symmetric
+    for n, m in ((0, m1), (1, m2)):
+        fx = blocks[2 * n]
+        block = 0.5 * (jnp.outer(fx, m) + jnp.outer(m, fx)) - (fx @ m) * eye
+        k_sym = k_sym.at[6 * n + 3:6 * n + 6, 6 * n + 3:6 * n + 6].add(block)
+    return k_sym
 
 
-def _skew(v):
-    return jnp.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+def _carry(v, m1, m2):
+    """A 12-vector over node increments as one over rigid-body increments (dx, dphi) with levers."""
+    return jnp.concatenate([v[0:3], v[3:6] + jnp.cross(m1, v[0:3]),
+                            v[6:9], v[9:12] + jnp.cross(m2, v[6:9])])

@@ -146,8 +146,8 @@ class Design:
     strut_material: Material
     stroke_min: jax.Array
     stroke_max: jax.Array
-    elements_per_hinge: int = _static(8)
-    elements_per_strut: int = _static(2)
+    elements_per_hinge: int = _static(2)
+    elements_per_strut: int = _static(1)
 
     def __post_init__(self):
         scalars = {}
@@ -224,7 +224,7 @@ def _paper_table1():
     return paper_tables()["table1"]
 
 
-def paper_design(layout: str, elements_per_hinge: int = 8, elements_per_strut: int = 2) -> Design:
+def paper_design(layout: str, elements_per_hinge: int = 2, elements_per_strut: int = 1) -> Design:
     """The paper's structure (a) (two sliders per rail) or (b) (radial sliders), Table I values.
 
     Geometry as decoded in GEOMETRY.md: platform offsets d = +-10 deg alternating, Poisson's ratios

@@ -15,7 +15,7 @@ import numpy as np
 
 from . import beam, frame as frame_mod, limb as limb_mod, linalg
 from .design import Design
-from .kinematics import _as_batch, _check_finite, _fk_one, _ik_one, _unbatch
+from .kinematics import _as_batch, _check_finite, _fk_one, _ik_one, _is_traced, _unbatch
 from .newton import NewtonConfig
 from .rotation import euler_to_matrix, exp_so3, log_so3, matrix_to_euler, skew
 
@@ -25,11 +25,16 @@ class SolverConfig:
     """Numerics of the Newton-Raphson solves (hashable; static under jit).
 
     Attributes:
-        method: "full" (exact tangent updated every iteration, quadratic convergence),
-            "modified" (the paper's modified Newton-Raphson: one tangent kept throughout, here
-            the exact tangent after the first full step) or "corotated" (the linear element stiffness turned into each
-            element's current frame, no stress stiffness: cheap, linear convergence). All three
-            solve the same exact equations; only the path differs.
+        method: "full" (the exact autodiff tangent every iteration: quadratic convergence,
+            costly), "modified" (the paper's modified Newton-Raphson: the exact tangent of the
+            first two iterations kept for the rest) or "corotated" (default: the closed-form
+            tangent of `beam.corotated_stiffness`, exact but for second-order terms in the
+            elements' local rotations; measured: as few iterations as "full"). All three solve
+            the same exact equations (autodiff internal forces); only the path differs.
+        tangent_refresh: For "corotated": the iterations on which the tangent is rebuilt (and
+            condensed); later iterations keep it. The default 3 covers every iteration of
+            a typical solve (3-4 in the benchmark); with 2 the fourth iteration and those after
+            converge linearly.
         tol: Convergence when the max out-of-balance force (N) and moment (N*mm) is below tol.
         max_iterations: Cap on Newton iterations (per load step for frames).
         max_backtracks: Step halvings of the line search when a step raises the residual.
@@ -37,6 +42,7 @@ class SolverConfig:
     """
 
     method: str = "corotated"
+    tangent_refresh: int = 3
     tol: float = 1e-7
     max_iterations: int = 40
     max_backtracks: int = 8
@@ -46,6 +52,9 @@ class SolverConfig:
         if self.method not in ("full", "modified", "corotated"):
             raise ValueError("SolverConfig.method must be 'full', 'modified' or 'corotated', "
                              f"got {self.method!r}")
+        if not (isinstance(self.tangent_refresh, int) and self.tangent_refresh >= 1):
+            raise ValueError("SolverConfig.tangent_refresh must be an int >= 1, got "
+                             f"{self.tangent_refresh!r}")
 
 
 class FrameSolution(NamedTuple):
@@ -168,34 +177,44 @@ class Equilibrium(NamedTuple):
 
 
 def _wrench(load):
-    load = jnp.zeros(6) if load is None else jnp.asarray(load, dtype=jnp.float64)
-    return load
+    if load is None:
+        return np.zeros(6)
+    return jnp.asarray(load, jnp.float64) if _is_traced(load) else np.asarray(load, np.float64)
 
 
-def _condense(g, h, direction):
+class _Condensed(NamedTuple):
+    """One limb's tangent condensed onto its slider input and the platform (see `_condense`)."""
+
+    k_pp: jax.Array       # (6, 6) platform stiffness, sliders held
+    k_ps: jax.Array       # (6,) platform force per unit slider input
+    s_inv: jax.Array      # (n_e - 1, 6, 6) elimination factors of the interior nodes
+    c: jax.Array          # (n_e - 1, 6, 6)
+    z_s: jax.Array        # (n_e - 1, 6) interior response to a unit slider input (negated)
+
+
+def _condense(h, direction):
     """Condenses one limb's interior nodes onto its slider input and the platform.
 
-    Args:
-        g, h: Element forces (n_e, 12) and tangents (n_e, 12, 12) of the limb.
-        direction: Slider direction a (3,).
+    The limb is a chain: slider, interior nodes 1 .. n_e - 1, platform; eliminated from the slider
+    end onwards (`linalg.chain_factor`).
 
-    Returns:
-        X = K_qq^-1 [g_q, k_qs, K_qp] per interior node (n_e - 1, 6, 8), the condensed platform
-        stiffness (6, 6), platform-slider coupling (6,) and platform force (6,).
+    Args:
+        h: Element tangents (n_e, 12, 12) of the limb.
+        direction: Slider direction a (3,).
     """
-    diag = h[:-1, 6:, 6:] + h[1:, :6, :6]                 # interior nodes 1 .. n_e - 1
-    upper = h[1:-1, :6, 6:]
-    g_q = g[:-1, 6:] + g[1:, :6]
-    m = diag.shape[0]
-    k_qs = jnp.pad((h[0, 6:, :3] @ direction)[None], ((0, m - 1), (0, 0)))
-    k_qp = jnp.pad(h[-1, :6, 6:][None], ((m - 1, 0), (0, 0), (0, 0)))
-    rhs = jnp.concatenate([g_q[..., None], k_qs[..., None], k_qp], axis=-1)
-    x = linalg.block_tridiagonal_solve(diag, upper, rhs)
-    k_qp_last, x_last = h[-1, :6, 6:], x[-1]
-    k_pp = h[-1, 6:, 6:] - k_qp_last.T @ x_last[:, 2:]
-    k_ps = -k_qp_last.T @ x_last[:, 1]
-    g_p = g[-1, 6:] - k_qp_last.T @ x_last[:, 0]
-    return x, k_pp, k_ps, g_p
+    diag = jnp.concatenate([h[:-1, 6:, 6:] + h[1:, :6, :6], h[-1:, 6:, 6:]])
+    k_pp, s_inv, c = linalg.chain_factor(diag, h[1:, :6, 6:])
+    slider = jnp.zeros(diag.shape[:2]).at[0].set(h[0, 6:, :3] @ direction)
+    k_ps, z_s = linalg.chain_reduce(s_inv, c, slider[..., None])
+    return _Condensed(k_pp, k_ps[:, 0], s_inv, c, z_s[..., 0])
+
+
+def _condensed_forces(g, cond: _Condensed):
+    """One limb's out-of-balance forces (n_e, 12) through the condensation: the platform's
+    (6,) and the interior nodes' z (n_e - 1, 6)."""
+    forces = jnp.concatenate([g[:-1, 6:] + g[1:, :6], g[-1:, 6:]])
+    g_p, z = linalg.chain_reduce(cond.s_inv, cond.c, forces[..., None])
+    return g_p[:, 0], z[..., 0]
 
 
 def _residual(element_forces, load):
@@ -210,19 +229,28 @@ def _newton(problem, mesh, limbs, inputs, centre, rotation, load, config):
     (unknown slider inputs, platform fixed)."""
     forward = problem == "forward"
     moment_stiffness = jnp.zeros((6, 6)).at[3:, 3:].set(0.5 * skew(load[3:]))
+    exact = config.method != "corotated"
+    refresh = {"full": None, "modified": 2, "corotated": config.tangent_refresh}[config.method]
 
-    def step(limbs, inputs, centre, rotation, force, tangent):
-        x, k_pp, k_ps, g_p = jax.vmap(_condense)(force, tangent, mesh.slider_directions)
-        x = x.reshape(x.shape[0], -1, x.shape[-1])
+    def condense(state):
+        if exact:
+            h = limb_mod.element_tangents(mesh, *state)[1]
+        else:
+            h = limb_mod.element_tangents(mesh, *state, exact=False, forces=False)
+        return jax.vmap(_condense)(h, mesh.slider_directions)
+
+    def step(force, cond):
+        g_p, z = jax.vmap(_condensed_forces)(force, cond)
         platform = jnp.sum(g_p, axis=0) - load
         if forward:
-            dp = -jnp.linalg.solve(jnp.sum(k_pp, axis=0) - moment_stiffness, platform)
+            dp = -jnp.linalg.solve(jnp.sum(cond.k_pp, axis=0) - moment_stiffness, platform)
             ds = jnp.zeros(6)
         else:
             dp = jnp.zeros(6)
-            ds = jnp.linalg.solve(k_ps.T, -platform)
-        dq = -(x[:, :, 0] + x[:, :, 1] * ds[:, None] + x[:, :, 2:] @ dp)
-        return dq.reshape(limbs.positions.shape[:2] + (6,)), ds, dp
+            ds = jnp.linalg.solve(cond.k_ps.T, -platform)
+        z = -(z + cond.z_s * ds[:, None, None])
+        dq = jax.vmap(linalg.chain_back, in_axes=(0, 0, None))(cond.c, z, dp)
+        return dq, ds, dp
 
     def apply(state, dq, ds, dp, lam):
         limbs, inputs, centre, rotation = state
@@ -233,36 +261,24 @@ def _newton(problem, mesh, limbs, inputs, centre, rotation, load, config):
     def forces(state):
         return limb_mod.element_forces(mesh, *state)
 
-    def tangents(state):
-        return limb_mod.element_tangents(mesh, *state, exact=config.method != "corotated")
-
     state0 = (limbs, inputs, centre, rotation)
-    if config.method == "modified":
-        force0, tangent0 = tangents(state0)
-    else:  # the loop computes its own tangents; the carry only needs the shape
-        force0 = forces(state0)
-        tangent0 = jnp.zeros(force0.shape + (12,))
+    force0 = forces(state0)
     res0 = _residual(force0, load)
+    cond0 = jax.tree_util.tree_map(jnp.zeros_like, jax.eval_shape(condense, state0))
 
     def cond(carry):
         _, _, _, res, it = carry
         return (res > config.tol) & (it < config.max_iterations) & jnp.isfinite(res)
 
     def body(carry):
-        state, force, tangent, res, it = carry
-        if config.method == "modified":
-            # The starting shape's tangent has the stiff axial directions of the hinge elements
-            # off by the error in the hinge bending angle; kept fixed from a straight-limb start
-            # it diverged (measured). So: one full step, then that state's tangent for good.
-            tangent = jax.lax.cond(it == 1, lambda: tangents(state)[1], lambda: tangent)
+        state, force, condensed, res, it = carry
+        if refresh is None:
+            condensed = condense(state)
         else:
-            # The carried forces are those of the accepted trial state; only "full" needs fresh ones
-            # (its autodiff tangent brings them at no extra cost).
-            if config.method == "full":
-                force, tangent = tangents(state)
-            else:
-                tangent = limb_mod.element_tangents(mesh, *state, exact=False, forces=False)
-        dq, ds, dp = step(*state, force, tangent)
+            # The tangent and its condensation are rebuilt on the first `refresh` iterations only
+            # and kept after (the state hardly moves then); forces are always exact and fresh.
+            condensed = jax.lax.cond(it < refresh, condense, lambda _: condensed, state)
+        dq, ds, dp = step(force, condensed)
 
         def shrink(c):
             lam, _, _, k = c
@@ -278,10 +294,9 @@ def _newton(problem, mesh, limbs, inputs, centre, rotation, load, config):
 
         trial = apply(state, dq, ds, dp, 1.0)
         _, state, force, _ = jax.lax.while_loop(worse, shrink, (1.0, trial, forces(trial), 0))
-        return state, force, tangent, _residual(force, load), it + 1
+        return state, force, condensed, _residual(force, load), it + 1
 
-    state, force, _, res, it = jax.lax.while_loop(cond, body,
-                                                  (state0, force0, tangent0, res0, 0))
+    state, force, _, res, it = jax.lax.while_loop(cond, body, (state0, force0, cond0, res0, 0))
     return state, force, res, it
 
 
@@ -318,10 +333,35 @@ def _inverse_one(design, pose, load, config, shear):
     return _finish(design, mesh, *out, config)
 
 
-_forward_batch = jax.jit(jax.vmap(_forward_one, in_axes=(None, 0, 0, None, None)),
-                         static_argnums=(3, 4))
-_inverse_batch = jax.jit(jax.vmap(_inverse_one, in_axes=(None, 0, 0, None, None)),
-                         static_argnums=(3, 4))
+CHUNK = 16  # poses solved together (vmap); chunks run one after another (lax.map)
+
+
+def _chunked(one):
+    """jit(one) over a batch: vmap within chunks of CHUNK poses, a loop over the chunks.
+
+    One vmap over a large batch keeps every pose iterating until the slowest converges and builds
+    tangents too large for the caches; chunks keep both small (measured in experiments.benchmark).
+    """
+    batched = jax.vmap(one, in_axes=(None, 0, 0, None, None))
+
+    def run(design, x, load, config, shear):
+        n = x.shape[0]
+        size = min(CHUNK, n)
+        pad = (-n) % size
+
+        def split(a):
+            a = jnp.concatenate([a, jnp.broadcast_to(a[:1], (pad,) + a.shape[1:])])
+            return a.reshape((-1, size) + a.shape[1:])
+
+        out = jax.lax.map(lambda c: batched(design, c[0], c[1], config, shear),
+                          (split(x), split(load)))
+        return jax.tree_util.tree_map(lambda a: a.reshape((-1,) + a.shape[2:])[:n], out)
+
+    return jax.jit(run, static_argnums=(3, 4))
+
+
+_forward_batch = _chunked(_forward_one)
+_inverse_batch = _chunked(_inverse_one)
 
 
 def _batch_with_load(name, x, load):
@@ -330,7 +370,8 @@ def _batch_with_load(name, x, load):
     if load.shape[-1:] != (6,):
         raise ValueError(f"load must be a wrench [Fx, Fy, Fz N, Mx, My, Mz N*mm], got {load.shape}")
     _check_finite("load", load)
-    load = jnp.broadcast_to(load, lead + (6,)).reshape(-1, 6)
+    xnp = jnp if _is_traced(load) else np
+    load = xnp.broadcast_to(load, lead + (6,)).reshape(-1, 6)
     return flat, load, lead
 
 
@@ -374,13 +415,11 @@ def solve_inverse(design: Design, pose, load=None, config: SolverConfig = Solver
 def _stiffness_one(design, inputs, load, config, shear):
     eq = _forward_one(design, inputs, load, config, shear)
     mesh = limb_mod.limb_mesh(design, shear)
-    g, h = limb_mod.element_tangents(mesh, eq.limbs, eq.inputs, eq.centre, eq.rotation)
-    _, k_pp, _, _ = jax.vmap(_condense)(g, h, mesh.slider_directions)
-    return jnp.sum(k_pp, axis=0), eq.converged
+    _, h = limb_mod.element_tangents(mesh, eq.limbs, eq.inputs, eq.centre, eq.rotation)
+    return jnp.sum(jax.vmap(_condense)(h, mesh.slider_directions).k_pp, axis=0), eq.converged
 
 
-_stiffness_batch = jax.jit(jax.vmap(_stiffness_one, in_axes=(None, 0, 0, None, None)),
-                           static_argnums=(3, 4))
+_stiffness_batch = _chunked(_stiffness_one)
 
 
 def platform_stiffness(design: Design, inputs=None, load=None,
@@ -412,9 +451,8 @@ def _linear_system(design, shear):
         return h.at[-1].set(t.T @ h[-1] @ t)
 
     h = jax.vmap(limb_matrices)(mesh.axes, mesh.platform_points)
-    g = jnp.zeros(h.shape[:-1])
-    _, k_pp, k_ps, _ = jax.vmap(_condense)(g, h, mesh.slider_directions)
-    return jnp.sum(k_pp, axis=0), k_ps.T
+    condensed = jax.vmap(_condense)(h, mesh.slider_directions)
+    return jnp.sum(condensed.k_pp, axis=0), condensed.k_ps.T
 
 
 def _small_displacement(pose):

@@ -53,7 +53,7 @@ def element_axes(start, end, up=(0.0, 0.0, 1.0)):
 
 
 def make_frame(nodes, connectivity, section: Section, youngs_modulus, shear_modulus,
-               shear: bool = True, up=(0.0, 0.0, 1.0)) -> Frame:
+               shear: bool = True, up=(0.0, 0.0, 1.0), bowing: bool = True) -> Frame:
     """A frame with one section and material for every element.
 
     Args:
@@ -63,13 +63,15 @@ def make_frame(nodes, connectivity, section: Section, youngs_modulus, shear_modu
         youngs_modulus, shear_modulus: E and G in MPa.
         shear: Timoshenko (True) or Euler-Bernoulli (False) elements.
         up: Vector fixing the element y axes (see `element_axes`).
+        bowing: Local axial strain with the bowing term (see `beam`); False gives the plain
+            corotational element of most FE codes.
     """
     nodes = np.asarray(nodes, dtype=np.float64)
     connectivity = np.asarray(connectivity, dtype=np.int64)
     axes = np.stack([element_axes(nodes[i], nodes[j], up) for i, j in connectivity])
     lengths = np.linalg.norm(nodes[connectivity[:, 1]] - nodes[connectivity[:, 0]], axis=1)
     props = jax.vmap(lambda l: beam.element_properties(section, l, youngs_modulus, shear_modulus,
-                                                        shear))(jnp.asarray(lengths))
+                                                        shear, bowing))(jnp.asarray(lengths))
     return Frame(jnp.asarray(nodes), connectivity, jnp.asarray(axes), props)
 
 

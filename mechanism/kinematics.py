@@ -8,6 +8,7 @@ Every public function takes one pose (shape (6,)) or a batch (shape (..., 6)) an
 leading axes with `vmap`; `jax.vmap` over designs works as well (see `design.stack_designs`).
 """
 
+import functools
 from typing import NamedTuple
 
 import jax
@@ -95,15 +96,22 @@ def _check_finite(name, x):
         raise ValueError(f"{name} contains non-finite values: {np.asarray(x)}")
 
 
+def _is_traced(x):
+    return isinstance(x, jax.core.Tracer)
+
+
 def _as_batch(name, x):
-    x = jnp.asarray(x, dtype=jnp.float64)
+    """(n, 6) flat batch and the leading shape; concrete input stays on the host (numpy)."""
+    x = jnp.asarray(x, dtype=jnp.float64) if _is_traced(x) else np.asarray(x, dtype=np.float64)
     if x.ndim == 0 or x.shape[-1] != 6:
         raise ValueError(f"{name} must have shape (..., 6), got {x.shape}")
     _check_finite(name, x)
     return x.reshape(-1, 6), x.shape[:-1]
 
 
+@functools.partial(jax.jit, static_argnums=1)
 def _unbatch(tree, lead):
+    """Leading axis of every leaf back to the shape `lead` (one compiled call, not one per leaf)."""
     return jax.tree_util.tree_map(lambda a: a.reshape(lead + a.shape[1:]), tree)
 
 

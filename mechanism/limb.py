@@ -140,7 +140,7 @@ def element_forces(mesh: LimbMesh, state: LimbState, inputs, centre, rotation):
 def element_tangents(mesh: LimbMesh, state: LimbState, inputs, centre, rotation,
                      exact: bool = True, forces: bool = True):
     """Element forces (6, n_e, 12) and tangents (6, n_e, 12, 12): exact (autodiff) or the
-    corotated linear stiffness (`beam.corotated_tangent`); with forces=False (corotated only)
+    closed-form approximation (`beam.corotated_tangent`); with forces=False (closed form only)
     just the tangents."""
     if not exact and not forces:
         return _per_element(beam.corotated_stiffness, mesh, state, inputs, centre, rotation)

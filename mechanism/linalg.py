@@ -27,37 +27,56 @@ def spd_solve(a, b):
     return m[:, n:]
 
 
-def block_tridiagonal_solve(diag, upper, rhs):
-    """Solves a symmetric block-tridiagonal system by block elimination along the chain.
+def chain_factor(diag, upper):
+    """Block elimination of nodes 0 .. m-1 of a symmetric block-tridiagonal chain onto its last
+    node m (a Schur complement swept along the chain).
 
     Args:
-        diag: (m, k, k) diagonal blocks A_ii.
-        upper: (m - 1, k, k) blocks A_i,i+1 (A_i+1,i = A_i,i+1^T).
-        rhs: (m, k, r) right-hand sides.
+        diag: (m + 1, k, k) diagonal blocks A_ii (A_mm: the retained node's).
+        upper: (m, k, k) blocks A_i,i+1.
 
     Returns:
-        (m, k, r) solution.
+        The retained node's condensed matrix (k, k) and the factors of the eliminated nodes:
+        S_i^-1 (m, k, k) and C_i = S_i^-1 A_i,i+1 (m, k, k), S_i the partly condensed A_ii.
     """
-    m, k = diag.shape[0], diag.shape[1]
-    upper_padded = jnp.concatenate([upper, jnp.zeros((1, k, k))], axis=0)
-    lower_prev = jnp.concatenate([jnp.zeros((1, k, k)), upper], axis=0)  # A_i-1,i
+    k = diag.shape[-1]
+    eye = jnp.eye(k)
 
-    def forward(carry, blocks):
-        c_prev, z_prev = carry
-        d, u, l, b = blocks
-        s = d - l.T @ c_prev
-        y = spd_solve(s, jnp.concatenate([u, b - l.T @ z_prev], axis=-1))
-        c, z = y[:, :k], y[:, k:]
-        return (c, z), (c, z)
+    def step(s, blocks):
+        u, d_next = blocks
+        y = spd_solve(s, jnp.concatenate([u, eye], axis=-1))
+        c, s_inv = y[:, :k], y[:, k:]
+        return d_next - u.T @ c, (s_inv, c)
 
-    init = (jnp.zeros((k, k)), jnp.zeros((k, rhs.shape[-1])))
-    unroll = m <= 16  # short chains: unrolled, no loop overhead
-    _, (c, z) = jax.lax.scan(forward, init, (diag, upper_padded, lower_prev, rhs), unroll=unroll)
+    s, (s_inv, c) = jax.lax.scan(step, diag[0], (upper, diag[1:]), unroll=_unroll(upper))
+    return s, s_inv, c
 
-    def backward(x_next, blocks):
+
+def chain_reduce(s_inv, c, rhs):
+    """Right-hand sides (m + 1, k, r) through the elimination of `chain_factor`: the retained
+    node's condensed right-hand side (k, r) and the eliminated nodes' z_i = S_i^-1 b~_i (m, k, r)."""
+
+    def step(b, blocks):
+        s_inv_i, c_i, b_next = blocks
+        z = s_inv_i @ b
+        return b_next - c_i.T @ b, z
+
+    b, z = jax.lax.scan(step, rhs[0], (s_inv, c, rhs[1:]), unroll=_unroll(c))
+    return b, z
+
+
+def chain_back(c, z, x_last):
+    """Back-substitution: the eliminated nodes' unknowns x_i = z_i - C_i x_i+1 (m, k, ...) from
+    the retained node's x_last (k, ...)."""
+
+    def step(x_next, blocks):
         c_i, z_i = blocks
         x = z_i - c_i @ x_next
         return x, x
 
-    _, x = jax.lax.scan(backward, jnp.zeros_like(z[0]), (c, z), reverse=True, unroll=unroll)
+    _, x = jax.lax.scan(step, x_last, (c, z), reverse=True, unroll=_unroll(c))
     return x
+
+
+def _unroll(blocks):
+    return blocks.shape[0] <= 24  # short chains: unrolled, no loop overhead

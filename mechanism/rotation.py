@@ -79,6 +79,18 @@ def log_so3(rotation):
     return factor * w
 
 
+def left_jacobian_inverse(phi):
+    """J_l(phi)^-1, with exp(phi + J_l^-1 dpsi) = exp(dpsi) exp(phi) to first order, (3, 3):
+    I - [phi]x / 2 + (1 / t^2 - (1 + cos t) / (2 t sin t)) [phi]x^2, t = |phi| < pi (series at 0)."""
+    t2 = jnp.dot(phi, phi)
+    small = t2 < _SMALL
+    t = jnp.sqrt(jnp.where(small, 1.0, t2))
+    c = jnp.where(small, 1.0 / 12.0 + t2 / 720.0,
+                  1.0 / t**2 - (1.0 + jnp.cos(t)) / (2.0 * t * jnp.sin(t)))
+    k = skew(phi)
+    return jnp.eye(3) - 0.5 * k + c * (k @ k)
+
+
 def align(a, b):
     """The smallest rotation taking unit vector a onto unit vector b (a . b > -1), shape (3, 3)."""
     v = jnp.cross(a, b)

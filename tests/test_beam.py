@@ -64,6 +64,84 @@ def test_tangent_at_straight_unloaded_state_is_the_linear_matrix():
     np.testing.assert_allclose(h_cheap, h_exact, rtol=0, atol=1e-12 * float(jnp.abs(h_exact).max()))
 
 
+def _deformed(seed, scale, lever=np.zeros(3)):
+    rng = np.random.default_rng(seed)
+    frame = rotation.exp_so3(jnp.asarray(rng.normal(size=3)))
+    t1 = rotation.exp_so3(jnp.asarray(scale * rng.normal(size=3))) @ frame
+    t2 = rotation.exp_so3(jnp.asarray(scale * rng.normal(size=3))) @ frame
+    x1 = jnp.asarray(rng.normal(size=3))
+    x2 = x1 + LENGTH * (1 + 1e-4) * frame[:, 0] + 0.3 * scale * jnp.asarray(rng.normal(size=3))
+    return (x1, jnp.zeros(3), t1), (x2 - lever, jnp.asarray(lever), t2)
+
+
+def test_natural_jacobian_gives_the_autodiff_forces():
+    # f = B^T dU/dd with the closed-form derivative B of the natural deformations.
+    props = beam.element_properties(SEC, LENGTH, E, G)
+    (x1, _, t1), (x2, _, t2) = _deformed(3, 0.1)
+    frame = beam.corotated_frame(x1, t1, x2, t2)
+    d = beam.natural_deformation(x1, t1, x2, t2, LENGTH)
+    b, _ = beam.natural_jacobian(x1, t1, x2, t2, frame, d)
+    f = b.T @ jax.grad(beam.natural_energy)(d, props)
+    g = beam.energy_gradient((x1, jnp.zeros(3), t1), (x2, jnp.zeros(3), t2), props)
+    np.testing.assert_allclose(f, g, rtol=0, atol=1e-12 * float(jnp.abs(g).max()))
+
+
+def test_corotated_stiffness_approaches_the_exact_tangent():
+    # Against the autodiff Hessian: what is left out is second order in the local rotations
+    # (times the moments), so the error falls quadratically with them.
+    props = beam.element_properties(SEC, LENGTH, E, G)
+    errors = []
+    for scale in (0.01, 0.02, 0.04):
+        n1, n2 = _deformed(1, scale, lever=np.array([3.0, -1.0, 2.0]))
+        _, exact = beam.energy_tangent(n1, n2, props)
+        k = beam.corotated_stiffness(n1, n2, props)
+        np.testing.assert_allclose(k, k.T, rtol=0, atol=1e-12 * float(jnp.abs(k).max()))
+        errors.append(float(jnp.abs(k - exact).max() / jnp.abs(exact).max()))
+    assert errors[-1] < 1e-4, errors
+    assert errors[1] / errors[0] > 3.0 and errors[2] / errors[1] > 3.0, errors  # ~4: quadratic
+
+
+def test_left_jacobian_inverse():
+    # exp(phi + J_l^-1 dpsi) = exp(dpsi) exp(phi) to first order in dpsi, at a finite angle and at 0.
+    for phi in (jnp.array([0.4, -0.9, 0.3]), jnp.zeros(3)):
+        dpsi = 1e-6 * jnp.array([1.0, 2.0, -1.5])
+        lhs = rotation.exp_so3(phi + rotation.left_jacobian_inverse(phi) @ dpsi)
+        rhs = rotation.exp_so3(dpsi) @ rotation.exp_so3(phi)
+        np.testing.assert_allclose(lhs, rhs, rtol=0, atol=1e-11)
+
+
+def test_natural_map_carries_the_linear_stiffness():
+    # The local 12x12 is B^T K_nat B: the natural deformations span everything but the six
+    # rigid modes, which B maps to zero.
+    props = beam.element_properties(SEC, LENGTH, E, G)
+    b = beam.natural_map(LENGTH)
+    np.testing.assert_allclose(b.T @ props.natural_stiffness @ b, props.local_stiffness, rtol=0,
+                               atol=1e-12 * float(jnp.abs(props.local_stiffness).max()))
+
+
+@pytest.mark.parametrize("bowing", [True, False])
+def test_bowing_makes_an_inextensible_arc_stress_free_axially(bowing):
+    # Nodes on a circular arc of length L (curvature kappa) with tangent triads: the centreline
+    # keeps its length, so the exact axial force is zero. The bowing term sees the arc length to
+    # O((kappa L)^4); the plain chord strain charges the chord shortening L (kappa L)^2 / 24 as
+    # compression (Pacoste & Eriksson 1997; chord 2 sin(kappa L / 2) / kappa of an arc).
+    props = beam.element_properties(SEC, LENGTH, E, G, bowing=bowing)
+    kappa = 0.02
+    chord = 2 * np.sin(kappa * LENGTH / 2) / kappa
+    t1 = rotation.exp_so3(jnp.array([0.0, 0.0, -kappa * LENGTH / 2]))
+    t2 = rotation.exp_so3(jnp.array([0.0, 0.0, kappa * LENGTH / 2]))
+    g = beam.energy_gradient((jnp.zeros(3), jnp.zeros(3), t1),
+                             (jnp.array([chord, 0.0, 0.0]), jnp.zeros(3), t2), props)
+    axial, moment = float(g[6]), float(g[11])
+    ea, ei = float(E * SEC.area), float(E * SEC.inertia_z)
+    assert moment == pytest.approx(ei * kappa, rel=1e-3)
+    shortening = LENGTH * (kappa * LENGTH) ** 2 / 24
+    if bowing:
+        assert abs(axial) < 1e-2 * ea * shortening / LENGTH
+    else:
+        assert axial == pytest.approx(-ea * shortening / LENGTH, rel=1e-2)
+
+
 def test_objectivity():
     props = beam.element_properties(SEC, LENGTH, E, G)
     frame = rotation.exp_so3(jnp.array([0.2, 0.1, -0.4]))
@@ -106,15 +184,16 @@ def test_peak_stress_closed_forms():
     # Pure bending: sigma = M r / I; pure torsion: von Mises sqrt(3) T r / J.
     props = beam.element_properties(SEC, LENGTH, E, G)
     frame = jnp.eye(3)
-    x1, x2 = jnp.zeros(3), jnp.array([LENGTH, 0.0, 0.0])
     kappa = 1e-3  # uniform curvature about z (rad/mm): end rotations -+ kappa L / 2 about z
+    # An arc of length L has the chord L (1 - (kappa L)^2 / 24) to this order, the bowing term's.
+    x1, x2 = jnp.zeros(3), jnp.array([LENGTH * (1 - (kappa * LENGTH) ** 2 / 24), 0.0, 0.0])
     t1 = rotation.exp_so3(jnp.array([0.0, 0.0, -kappa * LENGTH / 2])) @ frame
     t2 = rotation.exp_so3(jnp.array([0.0, 0.0, kappa * LENGTH / 2])) @ frame
     sigma = beam.peak_stress(x1, t1, x2, t2, props)
     assert float(sigma) == pytest.approx(E * kappa * 0.9, rel=1e-6)
     twist = 1e-3  # rad over the element
     t2 = rotation.exp_so3(jnp.array([twist, 0.0, 0.0])) @ frame
-    vm = beam.peak_stress(x1, frame, x2, t2, props)
+    vm = beam.peak_stress(x1, frame, jnp.array([LENGTH, 0.0, 0.0]), t2, props)
     assert float(vm) == pytest.approx(np.sqrt(3) * G * twist / LENGTH * 0.9, rel=1e-6)
 
 
@@ -133,6 +212,10 @@ def test_small_solvers_match_numpy():
     diag = np.stack([full[6 * i:6 * i + 6, 6 * i:6 * i + 6] for i in range(m)])
     upper = np.stack([full[6 * i:6 * i + 6, 6 * i + 6:6 * i + 12] for i in range(m - 1)])
     rhs = rng.normal(size=(6 * m, 2))
-    x = linalg.block_tridiagonal_solve(jnp.asarray(diag), jnp.asarray(upper),
-                                       jnp.asarray(rhs.reshape(m, 6, 2)))
-    np.testing.assert_allclose(np.asarray(x).reshape(-1, 2), np.linalg.solve(full, rhs), rtol=1e-10)
+    coefficients = np.array([0.7, -1.3])
+    s_last, b_last, y = linalg.chain_eliminate(jnp.asarray(diag), jnp.asarray(upper),
+                                               jnp.asarray(rhs.reshape(m, 6, 2)))
+    x_last = np.linalg.solve(s_last, b_last @ coefficients)
+    x = linalg.chain_back(y, jnp.asarray(x_last), jnp.asarray(coefficients))
+    np.testing.assert_allclose(np.concatenate([np.asarray(x).reshape(-1), x_last]),
+                               np.linalg.solve(full, rhs @ coefficients), rtol=1e-10)

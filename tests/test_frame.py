@@ -4,6 +4,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from scipy import integrate, optimize
+
 from mechanism import equilibrium as eq, frame, rotation, section
 
 
@@ -19,47 +21,79 @@ MATTIASSON = {1: (0.05643, 0.30172), 2: (0.16064, 0.49346), 5: (0.38763, 0.71379
               10: (0.55500, 0.81061)}
 
 
-def _cantilever(n, shear=False):
+def _cantilever(n, shear=False, bowing=True, sec=SEC):
     nodes = np.stack([np.linspace(0, L, n + 1), np.zeros(n + 1), np.zeros(n + 1)], 1)
     conn = np.stack([np.arange(n), np.arange(1, n + 1)], 1)
     fixed = np.zeros((n + 1, 6), bool)
     fixed[0] = True
-    return frame.make_frame(nodes, conn, SEC, E, G, shear=shear), fixed
+    return frame.make_frame(nodes, conn, sec, E, G, shear=shear, bowing=bowing), fixed
 
 
-def _tip_load(n, k):
-    fr, fixed = _cantilever(n)
+def _tip_load(n, k, bowing=True, sec=SEC, tol=1e-9):
+    fr, fixed = _cantilever(n, bowing=bowing, sec=sec)
     forces = np.zeros((n + 1, 3))
     forces[-1, 2] = -k * EI / L**2
     sol = eq.solve_frame(fr, fixed, forces, np.zeros((n + 1, 3)),
-                         eq.SolverConfig(load_steps=10, tol=1e-9))
+                         eq.SolverConfig(load_steps=10, tol=tol))
     assert bool(sol.converged)
     tip = np.asarray(sol.state.positions[-1])
     return np.array([(L - tip[0]) / L, -tip[2] / L])
 
 
+def _elastica(k):
+    """Tip displacements (u/L, w/L) of the inextensible elastica cantilever under a tip load with
+    P L^2 / EI = k, by quadrature. With theta the tangent angle and s0 = sin(theta_tip),
+    EI theta'' = -P cos(theta) integrates to theta'^2 = 2 P / EI (s0 - sin(theta)); substituting
+    sin(theta) = s0 - v^2 removes the endpoint singularity:
+    sqrt(2 k) = int_0^sqrt(s0) 2 dv / sqrt(1 - (s0 - v^2)^2), and w / L is the same integral of
+    2 (s0 - v^2) divided by sqrt(2 k); the root moment P x_tip = EI theta'(0) gives
+    x_tip / L = sqrt(2 s0 / k)."""
+    def integral(s0, weight):
+        return integrate.quad(lambda v: 2 * weight(s0 - v * v) / np.sqrt(1 - (s0 - v * v) ** 2),
+                              0, np.sqrt(s0), epsabs=1e-12, epsrel=1e-11, limit=200)[0]
+
+    s0 = optimize.brentq(lambda s: integral(s, lambda x: 1.0) - np.sqrt(2 * k), 1e-6, 1 - 1e-4,
+                         xtol=1e-15)
+    return np.array([1 - np.sqrt(2 * s0 / k), integral(s0, lambda x: x) / np.sqrt(2 * k)])
+
+
+def test_elastica_quadrature_reproduces_mattiasson():
+    # The independent quadrature above against the published table (5 decimals).
+    for k, ref in MATTIASSON.items():
+        np.testing.assert_allclose(_elastica(k), ref, atol=6e-6)
+
+
 @pytest.fixture(scope="module")
 def cantilever_errors():
     return {n: {k: _tip_load(n, k) - np.array(ref) for k, ref in MATTIASSON.items()}
-            for n in (4, 8, 16)}
+            for n in (4, 16)}
 
 
 def test_mattiasson_cantilever(cantilever_errors):
-    # 16 shear-rigid elements: within 5e-4 L of the elliptic-integral solution at every load.
-    for k, err in cantilever_errors[16].items():
-        assert np.all(np.abs(err) < 5e-4), (k, err)
+    # Shear-rigid elements against the elliptic-integral solution at every load: 4 elements within
+    # 1e-3 L, 16 within 1e-4 L (what is left there is mostly the axial stretch, P L / EA ~ 6e-5 L
+    # at PL^2/EI = 10, which the inextensible elastica leaves out).
+    for n, bound in ((4, 1e-3), (16, 1e-4)):
+        for k, err in cantilever_errors[n].items():
+            assert np.all(np.abs(err) < bound), (n, k, err)
 
 
-def test_mattiasson_converges_quadratically(cantilever_errors):
-    # The corotational element's chord approximation of the curved centreline: error O(h^2).
+@pytest.mark.parametrize("bowing, low, high", [(True, 3.4, 4.7), (False, 1.8, 2.3)])
+def test_mattiasson_convergence_rate(bowing, low, high):
+    # A chord of an arc with turn theta is shorter than the arc by L theta^2 / 24 + O(theta^4):
+    # the plain corotational element charges that as axial strain, an O(h^2) error; the bowing
+    # term takes the h^2 part exactly, leaving O(h^4). Measured on an axially stiff section
+    # (area x 100: the stretch floor drops to ~1e-7 L) against the quadrature elastica.
+    stiff = SEC._replace(area=SEC.area * 100)
     for k in (2, 5, 10):
-        e = [np.abs(cantilever_errors[n][k][1]) for n in (4, 8, 16)]
+        ref = _elastica(k)
+        e = [np.abs(_tip_load(n, k, bowing, stiff, tol=1e-7) - ref)[1] for n in (2, 4, 8)]
         rates = np.log2([e[0] / e[1], e[1] / e[2]])
-        assert np.all((rates > 1.7) & (rates < 2.4)), (k, rates)
+        assert np.all((rates > low) & (rates < high)), (k, rates)
 
 
-def _roll_up(n):
-    fr, fixed = _cantilever(n)
+def _roll_up(n, bowing):
+    fr, fixed = _cantilever(n, bowing=bowing)
     moments = np.zeros((n + 1, 3))
     moments[-1, 1] = -2 * np.pi * EI / L  # M = 2 pi EI / L rolls the beam into a full circle
     sol = eq.solve_frame(fr, fixed, np.zeros((n + 1, 3)), moments,
@@ -68,18 +102,20 @@ def _roll_up(n):
     return sol
 
 
-def test_end_moment_rolls_into_a_circle():
+@pytest.mark.parametrize("bowing, low, high", [(True, 14.0, 18.0), (False, 3.5, 4.5)])
+def test_end_moment_rolls_into_a_circle(bowing, low, high):
     # Analytic: a circle of radius L / (2 pi); the tip returns to the root with its rotation at
-    # 2 pi (the identity); the node halfway is a diameter L / pi from the root.
+    # 2 pi (the identity); the node halfway is a diameter L / pi from the root. The error of the
+    # diameter falls as h^4 with the bowing term, h^2 without (see the Mattiasson rates).
     diameters = []
     for n in (8, 16):
-        sol = _roll_up(n)
+        sol = _roll_up(n, bowing)
         tip = np.asarray(sol.state.positions[-1])
         assert np.linalg.norm(tip) < 1e-9 * L
         np.testing.assert_allclose(sol.state.rotations[-1], np.eye(3), atol=1e-9)
         diameters.append(np.linalg.norm(np.asarray(sol.state.positions[n // 2])))
     errors = np.abs(np.array(diameters) - L / np.pi)
-    assert errors[1] < 0.01 * L / np.pi and 3.5 < errors[0] / errors[1] < 4.5
+    assert errors[1] < 0.01 * L / np.pi and low < errors[0] / errors[1] < high
 
 
 def _helix_reference(moment):
