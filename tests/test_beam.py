@@ -212,10 +212,10 @@ def test_small_solvers_match_numpy():
     diag = np.stack([full[6 * i:6 * i + 6, 6 * i:6 * i + 6] for i in range(m)])
     upper = np.stack([full[6 * i:6 * i + 6, 6 * i + 6:6 * i + 12] for i in range(m - 1)])
     rhs = rng.normal(size=(6 * m, 2))
-    coefficients = np.array([0.7, -1.3])
-    s_last, b_last, y = linalg.chain_eliminate(jnp.asarray(diag), jnp.asarray(upper),
-                                               jnp.asarray(rhs.reshape(m, 6, 2)))
-    x_last = np.linalg.solve(s_last, b_last @ coefficients)
-    x = linalg.chain_back(y, jnp.asarray(x_last), jnp.asarray(coefficients))
-    np.testing.assert_allclose(np.concatenate([np.asarray(x).reshape(-1), x_last]),
-                               np.linalg.solve(full, rhs @ coefficients), rtol=1e-10)
+    # Eliminate all but the last node, solve that one, back-substitute: the full solution.
+    s_last, s_inv, c = linalg.chain_factor(jnp.asarray(diag), jnp.asarray(upper))
+    b_last, z = linalg.chain_reduce(s_inv, c, jnp.asarray(rhs.reshape(m, 6, 2)))
+    x_last = np.linalg.solve(s_last, b_last)
+    x = linalg.chain_back(c, z, jnp.asarray(x_last))
+    np.testing.assert_allclose(np.concatenate([np.asarray(x), x_last[None]]).reshape(-1, 2),
+                               np.linalg.solve(full, rhs), rtol=1e-10)
