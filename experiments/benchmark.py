@@ -5,7 +5,6 @@ Run `python -m experiments.benchmark [--out results/benchmark] [--batch 1000]`; 
 """
 
 import argparse
-import importlib.util
 import json
 import pathlib
 import statistics
@@ -16,6 +15,7 @@ import jax
 import numpy as np
 
 import mechanism as mech
+from mechanism import opensees
 
 
 LOAD = np.array([0.0, 0.0, -27.0, 0.0, 0.0, 0.0])  # N, the paper's load
@@ -51,6 +51,8 @@ def main(argv=None):
     parser.add_argument("--singles", type=int, default=20, help="single-pose solves timed")
     parser.add_argument("--hinge-elements", type=int, default=2)
     parser.add_argument("--strut-elements", type=int, default=1)
+    parser.add_argument("--opensees-poses", type=int, default=5,
+                        help="poses solved in OpenSees where openseespy is installed (0: none)")
     args = parser.parse_args(argv)
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -99,13 +101,33 @@ def main(argv=None):
         "inverse_all_converged": bool(np.all(batch_result.converged)),
         "opensees_inverse_ms": None, "speedup_vs_opensees": None,
     }
-    if importlib.util.find_spec("openseespy") is None:
-        result["opensees_note"] = "openseespy not installed: no OpenSees timing in this run"
+    if not opensees.available():
+        result["opensees_note"] = ("openseespy not installed (or its BLAS/LAPACK libraries are "
+                                   "missing): no OpenSees timing in this run")
         print(result["opensees_note"])
-    else:
-        result["opensees_note"] = ("openseespy is installed, but the OpenSees exporter comes with "
-                                   "the FE verification issue: not timed yet")
-        print(result["opensees_note"])
+    elif args.opensees_poses > 0:
+        fe = [opensees.solve_inverse(design, p, load=LOAD) for p in poses[:args.opensees_poses]]
+        fe_ms = statistics.median(1e3 * f.seconds for f in fe)
+        ours = np.asarray(mech.solve_inverse(design, poses[:args.opensees_poses], load=LOAD,
+                                             shear=False).inputs)
+        diff = float(np.max(np.abs(np.stack([f.inputs for f in fe]) - ours)))
+        result.update({
+            "opensees_inverse_ms": fe_ms, "speedup_vs_opensees": fe_ms / inverse_batched,
+            "opensees_poses": args.opensees_poses,
+            "opensees_all_converged": all(f.converged for f in fe),
+            "opensees_outer_iterations": [f.iterations for f in fe],
+            "opensees_max_input_diff_mm": diff,
+            "opensees_note": (
+                "same poses, mesh and load; OpenSees elasticBeamColumn + Corotational "
+                "(Euler-Bernoulli, no bowing term), platform as stiff corotational spokes, "
+                "4 load steps per FE solve with Newton to a 1e-6 N unbalance norm (its "
+                "round-off floor with the spokes is ~5e-7), inverse by Broyden iteration on the "
+                "inputs to 1e-9 mm/rad of the target; max_input_diff against our shear=False "
+                "solve (which keeps the bowing term): the element difference at this mesh"),
+        })
+        print(f"OpenSees inverse: {fe_ms:.0f} ms per pose (median of {args.opensees_poses}), "
+              f"speed-up over our batched solve {result['speedup_vs_opensees']:.0f}x; "
+              f"inputs differ from ours (Euler-Bernoulli) by {diff:.1e} mm")
     (out / "benchmark.json").write_text(json.dumps(result, indent=1))
     print(f"wrote {out / 'benchmark.json'}")
     return result

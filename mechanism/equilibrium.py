@@ -26,15 +26,16 @@ class SolverConfig:
 
     Attributes:
         method: "full" (the exact autodiff tangent every iteration: quadratic convergence,
-            costly), "modified" (the paper's modified Newton-Raphson: the exact tangent of the
-            first two iterations kept for the rest) or "corotated" (default: the closed-form
+            costly), "modified" (the paper's modified Newton-Raphson: the exact tangent kept
+            over iterations, see `tangent_refresh`) or "corotated" (default: the closed-form
             tangent of `beam.corotated_stiffness`, exact but for second-order terms in the
             elements' local rotations; measured: as few iterations as "full"). All three solve
             the same exact equations (autodiff internal forces); only the path differs.
-        tangent_refresh: For "corotated": the iterations on which the tangent is rebuilt (and
-            condensed); later iterations keep it. The default 3 covers every iteration of
-            a typical solve (3-4 in the benchmark); with 2 the fourth iteration and those after
-            converge linearly.
+        tangent_refresh: For "corotated" and "modified": the first iterations, on which the
+            tangent is rebuilt (and condensed); after them it is kept while each iteration cuts
+            the residual at least tenfold, rebuilt when one does not. The default 3 covers a
+            typical solve (3-4 iterations in the benchmark); hard ones (slender hinges, large
+            rotations) rebuild as often as full Newton would.
         tol: Convergence when the max out-of-balance force (N) and moment (N*mm) is below tol.
         max_iterations: Cap on Newton iterations (per load step for frames).
         max_backtracks: Step halvings of the line search when a step raises the residual.
@@ -230,7 +231,7 @@ def _newton(problem, mesh, limbs, inputs, centre, rotation, load, config):
     forward = problem == "forward"
     moment_stiffness = jnp.zeros((6, 6)).at[3:, 3:].set(0.5 * skew(load[3:]))
     exact = config.method != "corotated"
-    refresh = {"full": None, "modified": 2, "corotated": config.tangent_refresh}[config.method]
+    refresh = None if config.method == "full" else config.tangent_refresh
 
     def condense(state):
         if exact:
@@ -267,17 +268,19 @@ def _newton(problem, mesh, limbs, inputs, centre, rotation, load, config):
     cond0 = jax.tree_util.tree_map(jnp.zeros_like, jax.eval_shape(condense, state0))
 
     def cond(carry):
-        _, _, _, res, it = carry
+        _, _, _, res, _, it = carry
         return (res > config.tol) & (it < config.max_iterations) & jnp.isfinite(res)
 
     def body(carry):
-        state, force, condensed, res, it = carry
+        state, force, condensed, res, res_prev, it = carry
         if refresh is None:
             condensed = condense(state)
         else:
-            # The tangent and its condensation are rebuilt on the first `refresh` iterations only
-            # and kept after (the state hardly moves then); forces are always exact and fresh.
-            condensed = jax.lax.cond(it < refresh, condense, lambda _: condensed, state)
+            # The tangent and its condensation are rebuilt on the first `refresh` iterations and
+            # whenever the last iteration cut the residual less than tenfold; otherwise kept
+            # (the state hardly moves then). Forces are always exact and fresh.
+            rebuild = (it < refresh) | (res > 0.1 * res_prev)
+            condensed = jax.lax.cond(rebuild, condense, lambda _: condensed, state)
         dq, ds, dp = step(force, condensed)
 
         def shrink(c):
@@ -294,9 +297,10 @@ def _newton(problem, mesh, limbs, inputs, centre, rotation, load, config):
 
         trial = apply(state, dq, ds, dp, 1.0)
         _, state, force, _ = jax.lax.while_loop(worse, shrink, (1.0, trial, forces(trial), 0))
-        return state, force, condensed, _residual(force, load), it + 1
+        return state, force, condensed, _residual(force, load), res, it + 1
 
-    state, force, _, res, it = jax.lax.while_loop(cond, body, (state0, force0, cond0, res0, 0))
+    state, force, _, res, _, it = jax.lax.while_loop(
+        cond, body, (state0, force0, cond0, res0, jnp.inf, 0))
     return state, force, res, it
 
 

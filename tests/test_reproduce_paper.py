@@ -30,10 +30,13 @@ def test_reproduce_paper_writes_its_files(tmp_path):
 
 def test_benchmark_small_variant(tmp_path):
     result = benchmark.main(["--out", str(tmp_path), "--batch", "4", "--singles", "3",
-                             "--hinge-elements", "2", "--strut-elements", "1"])
+                             "--hinge-elements", "2", "--strut-elements", "1",
+                             "--opensees-poses", "1"])
     saved = json.loads((tmp_path / "benchmark.json").read_text())
     for key in ("mesh", "forward_ms_single", "forward_ms_batched", "inverse_ms_single",
                 "inverse_ms_batched", "compile_s"):
         assert key in saved
     assert saved["inverse_ms_single"] > 0 and saved["compile_s"] > 0
     assert result["mesh"]["elements_per_hinge"] == 2
+    if saved["opensees_inverse_ms"] is not None:  # openseespy installed
+        assert saved["opensees_all_converged"] and saved["speedup_vs_opensees"] > 0
