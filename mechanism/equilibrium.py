@@ -337,7 +337,8 @@ def _inverse_one(design, pose, load, config, shear):
     return _finish(design, mesh, *out, config)
 
 
-CHUNK = 16  # poses solved together (vmap); chunks run one after another (lax.map)
+CHUNK = 8  # poses solved together (vmap); chunks run one after another (lax.map): 8 measured
+# fastest per pose on 2 CPU cores (4: +28 %, 16: +5 %, 32: +18 %)
 
 
 def _chunked(one):
