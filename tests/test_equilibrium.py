@@ -123,6 +123,8 @@ def test_bad_input_is_flagged_or_refused():
         mech.solve_inverse(d, table2_poses("a"), load=[0.0, 27.0])
     with pytest.raises(ValueError, match="method"):
         eq.SolverConfig(method="secant")
+    with pytest.raises(ValueError, match="tangent_refresh"):
+        eq.SolverConfig(tangent_refresh=0)
 
 
 def test_vmap_over_designs():
