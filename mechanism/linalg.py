@@ -19,11 +19,10 @@ def spd_solve(a, b):
     n = a.shape[-1]
     m = jnp.concatenate([a, b], axis=-1)
     eye = jnp.eye(n)
-    for k in range(n):  # masks, not scatters: they stay elementwise under vmap
+    for k in range(n):  # one rank-one update per pivot, no scatters: elementwise under vmap
         row = m[k] / m[k, k]
-        col = m[:, k] * (1.0 - eye[k])
-        m = m - col[:, None] * row[None, :]
-        m = m + eye[k][:, None] * (row - m[k])[None, :]
+        # rows i != k lose m_ik row; row k (m_kk row) becomes row: m_i - (m_ik - delta_ik) row
+        m = m - (m[:, k] - eye[k])[:, None] * row[None, :]
     return m[:, n:]
 
 
