@@ -205,13 +205,20 @@ def energy_tangent(node1, node2, props):
 
 
 def peak_stress(x1, t1, x2, t2, props: ElementProperties):
-    """Peak von Mises stress (MPa) at the outer fibre of either end of one element.
+    """Peak von Mises stress (MPa) at the outer fibre of either end of one element (see
+    `natural_stress`)."""
+    d = natural_deformation(x1, t1, x2, t2, props.length)
+    return natural_stress(jax.grad(natural_energy)(d, props), props)
+
+
+def natural_stress(f, props: ElementProperties):
+    """Peak von Mises stress (MPa) at the outer fibre of either end of one element from its
+    natural forces f = dU/dd (7,) [N, N*mm].
 
     Axial force N, bending moment M and torque T from the natural forces; sigma = |N|/A + |M| c / I,
     tau = |T| c / J, von Mises sqrt(sigma^2 + 3 tau^2) (transverse shear, zero at the outer fibre,
     is left out).
     """
-    f = jax.grad(natural_energy)(natural_deformation(x1, t1, x2, t2, props.length), props)
     axial, torque = f[0], f[4]
     c = props.outer_radius
     m1 = jnp.sqrt(f[2] ** 2 + f[3] ** 2 + 1e-300)
@@ -222,9 +229,9 @@ def peak_stress(x1, t1, x2, t2, props: ElementProperties):
 
 
 def corotated_tangent(node1, node2, props: ElementProperties):
-    """Internal forces (12,) (exact, autodiff) and the approximate tangent (12, 12) of
+    """Internal forces (12,) (exact, `internal_forces`) and the approximate tangent (12, 12) of
     `corotated_stiffness`."""
-    return energy_gradient(node1, node2, props), corotated_stiffness(node1, node2, props)
+    return internal_forces(node1, node2, props)[0], corotated_stiffness(node1, node2, props)
 
 
 _BOW_GRAD = jnp.zeros((7, 7)).at[_BENDING[:, :, None], _BENDING[:, None, :]].set(_BOW)
@@ -263,6 +270,59 @@ def natural_jacobian(x1, t1, x2, t2, frame, d):
                             left_jacobian_inverse(d[4:7]) @ turn2]), spin
 
 
+class Kinematics(NamedTuple):
+    """What forces and the closed-form tangent of one element share at its current state.
+
+    Attributes:
+        frame: Corotated frame (3, 3), columns the axes.
+        chord: Current chord length, mm.
+        d: Natural deformations (7,) [mm, rad].
+        b: Their exact derivative (7, 12) by the spatial increments (`natural_jacobian`).
+        spin: The frame's angular increment in its own axes (3, 12) (`frame_spin`).
+        lever1, lever2: The nodes' levers (3,), mm (zero for a free node).
+    """
+
+    frame: jax.Array
+    chord: jax.Array
+    d: jax.Array
+    b: jax.Array
+    spin: jax.Array
+    lever1: jax.Array
+    lever2: jax.Array
+
+
+def element_kinematics(node1, node2, props: ElementProperties) -> Kinematics:
+    """`Kinematics` of one element; nodes (anchor, lever, triad) as in `energy_tangent`."""
+    (a1, m1, t1), (a2, m2, t2) = node1, node2
+    x1, x2 = a1 + m1, a2 + m2
+    frame = corotated_frame(x1, t1, x2, t2)
+    d = natural_deformation(x1, t1, x2, t2, props.length)
+    b, spin = natural_jacobian(x1, t1, x2, t2, frame, d)
+    return Kinematics(frame, jnp.linalg.norm(x2 - x1), d, b, spin, m1, m2)
+
+
+def _natural_forces(d, props):
+    """K e for the effective deformations e, and dU/dd (with the bowing gradient)."""
+    f_eff = props.natural_stiffness @ effective_deformation(d, props)
+    return f_eff, f_eff + f_eff[0] * props.bowing * props.length * (_BOW_GRAD @ d)
+
+
+def internal_forces(node1, node2, props: ElementProperties):
+    """Internal forces (12,) of one element in closed form, B^T dU/dd with B the exact
+    `natural_jacobian` (equal to the autodiff `energy_gradient` to round-off, at a third of its
+    cost), and the natural forces dU/dd (7,) for stress recovery (`natural_stress`).
+
+    Nodes as in `energy_tangent`; forces in N, moments in N*mm.
+    """
+    return kinematic_forces(element_kinematics(node1, node2, props), props)
+
+
+def kinematic_forces(kin: Kinematics, props: ElementProperties):
+    """`internal_forces` from the element's `Kinematics`."""
+    _, f_nat = _natural_forces(kin.d, props)
+    return _carry(kin.b.T @ f_nat, kin.lever1, kin.lever2), f_nat
+
+
 def corotated_stiffness(node1, node2, props: ElementProperties):
     """An approximate tangent (12, 12), in closed form: exact but for second-order terms in the
     element's local rotations times its moments.
@@ -277,16 +337,16 @@ def corotated_stiffness(node1, node2, props: ElementProperties):
     of 0.04 rad, falling quadratically; a Newton iteration with it converges as fast as with the
     exact tangent (measured: 3-4 iterations for the mechanism) at a tenth of the cost.
     """
-    (a1, m1, t1), (a2, m2, t2) = node1, node2
-    x1, x2 = a1 + m1, a2 + m2
-    frame = corotated_frame(x1, t1, x2, t2)
-    d = natural_deformation(x1, t1, x2, t2, props.length)
-    b, spin = natural_jacobian(x1, t1, x2, t2, frame, d)
+    return kinematic_stiffness(element_kinematics(node1, node2, props), props)
+
+
+def kinematic_stiffness(kin: Kinematics, props: ElementProperties):
+    """`corotated_stiffness` from the element's `Kinematics`."""
+    frame, d, b, spin, m1, m2 = kin.frame, kin.d, kin.b, kin.spin, kin.lever1, kin.lever2
     k = props.natural_stiffness
     bow = props.bowing * props.length
     dq = _BOW_GRAD @ d
-    f_eff = k @ effective_deformation(d, props)
-    f_nat = f_eff + f_eff[0] * bow * dq
+    f_eff, f_nat = _natural_forces(d, props)
     axial = f_eff[0]
     # Modes: stretch (with the bowing gradient), twist, and per bending plane the symmetric
     # (t1 + t2) and antisymmetric (t1 - t2) end rotations. In (t1, t2) the energy
@@ -304,7 +364,7 @@ def corotated_stiffness(node1, node2, props: ElementProperties):
     blocks = f.reshape(4, 3)
     omega = frame @ spin                              # (3, 12) spatial angular increment
     e1 = frame[:, 0]
-    length = jnp.linalg.norm(x2 - x1)
+    length = kin.chord
     shear = blocks[0] - (blocks[0] @ e1) * e1
     z = jnp.zeros(3)
     # Stress stiffness -sum_k F_k omega_k^T - shear (x) d(l)/l, F_k = (f_b x e_k) over blocks b.

@@ -233,22 +233,22 @@ def _newton(problem, mesh, limbs, inputs, centre, rotation, load, config):
     exact = config.method != "corotated"
     refresh = None if config.method == "full" else config.tangent_refresh
 
-    def condense(state):
+    def condense(state, kinematics):
         if exact:
             h = limb_mod.element_tangents(mesh, *state)[1]
         else:
-            h = limb_mod.element_tangents(mesh, *state, exact=False, forces=False)
+            h = limb_mod.kinematic_tangents(mesh, kinematics)
         return jax.vmap(_condense)(h, mesh.slider_directions)
 
     def step(force, cond):
         g_p, z = jax.vmap(_condensed_forces)(force, cond)
         platform = jnp.sum(g_p, axis=0) - load
         if forward:
-            dp = -jnp.linalg.solve(jnp.sum(cond.k_pp, axis=0) - moment_stiffness, platform)
+            dp = -linalg.small_solve(jnp.sum(cond.k_pp, axis=0) - moment_stiffness, platform)
             ds = jnp.zeros(6)
         else:
             dp = jnp.zeros(6)
-            ds = jnp.linalg.solve(cond.k_ps.T, -platform)
+            ds = linalg.small_solve(cond.k_ps.T, -platform)
         z = -(z + cond.z_s * ds[:, None, None])
         dq = jax.vmap(linalg.chain_back, in_axes=(0, 0, None))(cond.c, z, dp)
         return dq, ds, dp
@@ -260,12 +260,15 @@ def _newton(problem, mesh, limbs, inputs, centre, rotation, load, config):
         return limbs, inputs + lam * ds, centre + lam * dp[:3], exp_so3(lam * dp[3:]) @ rotation
 
     def forces(state):
-        return limb_mod.element_forces(mesh, *state)
+        # (element forces, natural forces, kinematics): the kinematics serve the next tangent
+        kinematics = limb_mod.element_kinematics(mesh, *state)
+        return limb_mod.kinematic_forces(mesh, kinematics) + (kinematics,)
 
     state0 = (limbs, inputs, centre, rotation)
     force0 = forces(state0)
-    res0 = _residual(force0, load)
-    cond0 = jax.tree_util.tree_map(jnp.zeros_like, jax.eval_shape(condense, state0))
+    res0 = _residual(force0[0], load)
+    cond0 = jax.tree_util.tree_map(jnp.zeros_like,
+                                   jax.eval_shape(condense, state0, force0[2]))
 
     def cond(carry):
         _, _, _, res, _, it = carry
@@ -274,14 +277,14 @@ def _newton(problem, mesh, limbs, inputs, centre, rotation, load, config):
     def body(carry):
         state, force, condensed, res, res_prev, it = carry
         if refresh is None:
-            condensed = condense(state)
+            condensed = condense(state, force[2])
         else:
             # The tangent and its condensation are rebuilt on the first `refresh` iterations and
             # whenever the last iteration cut the residual less than tenfold; otherwise kept
             # (the state hardly moves then). Forces are always exact and fresh.
             rebuild = (it < refresh) | (res > 0.1 * res_prev)
-            condensed = jax.lax.cond(rebuild, condense, lambda _: condensed, state)
-        dq, ds, dp = step(force, condensed)
+            condensed = jax.lax.cond(rebuild, condense, lambda *_: condensed, state, force[2])
+        dq, ds, dp = step(force[0], condensed)
 
         def shrink(c):
             lam, _, _, k = c
@@ -292,12 +295,12 @@ def _newton(problem, mesh, limbs, inputs, centre, rotation, load, config):
 
         def worse(c):
             _, _, f, k = c
-            r = _residual(f, load)
+            r = _residual(f[0], load)
             return (~(r < res) | ~jnp.isfinite(r)) & (k < config.max_backtracks)
 
         trial = apply(state, dq, ds, dp, 1.0)
         _, state, force, _ = jax.lax.while_loop(worse, shrink, (1.0, trial, forces(trial), 0))
-        return state, force, condensed, _residual(force, load), res, it + 1
+        return state, force, condensed, _residual(force[0], load), res, it + 1
 
     state, force, _, res, _, it = jax.lax.while_loop(
         cond, body, (state0, force0, cond0, res0, jnp.inf, 0))
@@ -309,8 +312,8 @@ def _finish(design, mesh, state, force, res, it, config):
     pose = jnp.concatenate([centre - jnp.array([0.0, 0.0, 1.0]) * mesh.home_height,
                             matrix_to_euler(rotation)])
     rigid, _ = _ik_one(design, pose)
-    stress = limb_mod.hinge_stresses(mesh, limbs, inputs, centre, rotation,
-                                     design.elements_per_hinge)
+    force, natural, _ = force
+    stress = limb_mod.hinge_stresses(mesh, natural, design.elements_per_hinge)
     actuator = jnp.sum(force[:, 0, :3] * mesh.slider_directions, axis=1)  # element 0, node 0
     converged = (res <= config.tol) & jnp.all(jnp.isfinite(pose)) & jnp.all(jnp.isfinite(inputs))
     return Equilibrium(pose, inputs, inputs - rigid, converged, it, res, stress, actuator, limbs,

@@ -133,9 +133,28 @@ def nodal_forces(element_forces):
     return first + second
 
 
+def element_kinematics(mesh: LimbMesh, state: LimbState, inputs, centre, rotation):
+    """`beam.Kinematics` of every element, leading axes (6, n_e): what the element forces and
+    closed-form tangents at one state share (`kinematic_forces`, `kinematic_tangents`)."""
+    return _per_element(beam.element_kinematics, mesh, state, inputs, centre, rotation)
+
+
+def kinematic_forces(mesh: LimbMesh, kinematics):
+    """Element forces (6, n_e, 12) and natural forces (6, n_e, 7) from `element_kinematics`."""
+    return jax.vmap(jax.vmap(beam.kinematic_forces), in_axes=(0, None))(kinematics, mesh.props)
+
+
+def kinematic_tangents(mesh: LimbMesh, kinematics):
+    """Closed-form element tangents (6, n_e, 12, 12) (`beam.corotated_stiffness`) from
+    `element_kinematics`."""
+    return jax.vmap(jax.vmap(beam.kinematic_stiffness), in_axes=(0, None))(kinematics,
+                                                                          mesh.props)
+
+
 def element_forces(mesh: LimbMesh, state: LimbState, inputs, centre, rotation):
-    """Internal forces of every element, (6, n_e, 12): N and N*mm."""
-    return _per_element(beam.energy_gradient, mesh, state, inputs, centre, rotation)
+    """Internal forces of every element (6, n_e, 12), N and N*mm, and their natural forces
+    dU/dd (6, n_e, 7) for stress recovery (closed form, `beam.internal_forces`)."""
+    return kinematic_forces(mesh, element_kinematics(mesh, state, inputs, centre, rotation))
 
 
 def element_tangents(mesh: LimbMesh, state: LimbState, inputs, centre, rotation,
@@ -149,11 +168,11 @@ def element_tangents(mesh: LimbMesh, state: LimbState, inputs, centre, rotation,
     return _per_element(fn, mesh, state, inputs, centre, rotation)
 
 
-def hinge_stresses(mesh: LimbMesh, state: LimbState, inputs, centre, rotation, n_hinge: int):
-    """Peak von Mises stress (MPa) in the base and platform hinge of each limb, shape (6, 2)."""
-    stress = _per_element(
-        lambda a, b, p: beam.peak_stress(a[0] + a[1], a[2], b[0] + b[1], b[2], p),
-        mesh, state, inputs, centre, rotation)
+def hinge_stresses(mesh: LimbMesh, natural_forces, n_hinge: int):
+    """Peak von Mises stress (MPa) in the base and platform hinge of each limb, shape (6, 2), from
+    the elements' natural forces (6, n_e, 7) of `element_forces`."""
+    stress = jax.vmap(jax.vmap(beam.natural_stress), in_axes=(0, None))(natural_forces,
+                                                                        mesh.props)
     return jnp.stack([stress[:, :n_hinge].max(axis=1), stress[:, -n_hinge:].max(axis=1)], axis=1)
 
 

@@ -26,6 +26,32 @@ def spd_solve(a, b):
     return m[:, n:]
 
 
+def small_solve(a, b):
+    """Solves a x = b by Gauss-Jordan elimination with partial pivoting, unrolled (a small,
+    general, non-singular): no LAPACK call and no pivot-permutation loop, which for a 6x6 system
+    cost more than the arithmetic (measured in the mechanism solves).
+
+    Args:
+        a: (n, n) matrix.
+        b: (n,) or (n, r) right-hand sides.
+    """
+    vector = b.ndim == 1
+    n = a.shape[-1]
+    m = jnp.concatenate([a, b[:, None] if vector else b], axis=-1)
+    rows = jnp.arange(n)
+    for k in range(n):
+        # Bring the largest remaining entry of column k to row k (a swap by masks, no gather).
+        p = jnp.argmax(jnp.where(rows >= k, jnp.abs(m[:, k]), -1.0))
+        row_p = jnp.sum(jnp.where((rows == p)[:, None], m, 0.0), axis=0)
+        row_k = m[k]
+        m = jnp.where((rows == p)[:, None], row_k[None, :], m)
+        m = m.at[k].set(row_p)
+        row = row_p / row_p[k]
+        m = m - (m[:, k] - (rows == k))[:, None] * row[None, :]
+    x = m[:, n:]
+    return x[:, 0] if vector else x
+
+
 def chain_factor(diag, upper):
     """Block elimination of nodes 0 .. m-1 of a symmetric block-tridiagonal chain onto its last
     node m (a Schur complement swept along the chain).

@@ -86,6 +86,22 @@ def test_natural_jacobian_gives_the_autodiff_forces():
     np.testing.assert_allclose(f, g, rtol=0, atol=1e-12 * float(jnp.abs(g).max()))
 
 
+def test_closed_form_forces_equal_the_autodiff_gradient():
+    # beam.internal_forces (B^T dU/dd, carried onto a lever) against the autodiff gradient of
+    # the strain energy, on large deformations and with a rigid-body lever at node 2.
+    for bowing in (True, False):
+        props = beam.element_properties(SEC, LENGTH, E, G, bowing=bowing)
+        for seed, scale in ((4, 0.05), (5, 0.3)):
+            n1, n2 = _deformed(seed, scale, lever=np.array([3.0, -1.0, 2.0]))
+            f, natural = beam.internal_forces(n1, n2, props)
+            g = beam.energy_gradient(n1, n2, props)
+            np.testing.assert_allclose(f, g, rtol=0, atol=1e-12 * float(jnp.abs(g).max()))
+            x1, x2 = n1[0] + n1[1], n2[0] + n2[1]
+            d = beam.natural_deformation(x1, n1[2], x2, n2[2], LENGTH)
+            np.testing.assert_allclose(natural, jax.grad(beam.natural_energy)(d, props),
+                                       rtol=1e-13, atol=0)
+
+
 def test_corotated_stiffness_approaches_the_exact_tangent():
     # Against the autodiff Hessian: what is left out is second order in the local rotations
     # (times the moments), so the error falls quadratically with them.
