@@ -235,3 +235,19 @@ def test_small_solvers_match_numpy():
     x = linalg.chain_back(c, z, jnp.asarray(x_last))
     np.testing.assert_allclose(np.concatenate([np.asarray(x), x_last[None]]).reshape(-1, 2),
                                np.linalg.solve(full, rhs), rtol=1e-10)
+
+
+def test_pivoted_small_solve_matches_numpy():
+    # General (non-symmetric) systems, one with a zero leading pivot that needs a row swap;
+    # reference: numpy's LAPACK solve.
+    rng = np.random.default_rng(1)
+    for n in (1, 3, 6):
+        for trial in range(5):
+            a = rng.normal(size=(n, n))
+            if trial == 0 and n > 1:
+                a[0, 0] = 0.0
+            b = rng.normal(size=(n, 2))
+            np.testing.assert_allclose(linalg.small_solve(jnp.asarray(a), jnp.asarray(b)),
+                                       np.linalg.solve(a, b), rtol=1e-10, atol=1e-12)
+            np.testing.assert_allclose(linalg.small_solve(jnp.asarray(a), jnp.asarray(b[:, 0])),
+                                       np.linalg.solve(a, b[:, 0]), rtol=1e-10, atol=1e-12)
