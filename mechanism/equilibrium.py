@@ -13,8 +13,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import beam, frame as frame_mod, limb as limb_mod, linalg
-from .design import Design
+from . import beam, frame as frame_mod, implicit, limb as limb_mod, linalg
+from .design import N_LIMBS, Design
 from .kinematics import _as_batch, _check_finite, _fk_one, _ik_one, _is_traced, _unbatch
 from .newton import NewtonConfig
 from .rotation import euler_to_matrix, exp_so3, log_so3, matrix_to_euler, skew
@@ -210,12 +210,10 @@ def _condense(h, direction):
     return _Condensed(k_pp, k_ps[:, 0], s_inv, c, z_s[..., 0])
 
 
-def _condensed_forces(g, cond: _Condensed):
-    """One limb's out-of-balance forces (n_e, 12) through the condensation: the platform's
-    (6,) and the interior nodes' z (n_e - 1, 6)."""
-    forces = jnp.concatenate([g[:-1, 6:] + g[1:, :6], g[-1:, 6:]])
-    g_p, z = linalg.chain_reduce(cond.s_inv, cond.c, forces[..., None])
-    return g_p[:, 0], z[..., 0]
+def _limb_nodal(g):
+    """One limb's element forces (n_e, 12) as nodal forces on nodes 1 .. n_e (n_e, 6): the
+    interior nodes', then the limb's share on the platform."""
+    return jnp.concatenate([g[:-1, 6:] + g[1:, :6], g[-1:, 6:]])
 
 
 def _residual(element_forces, load):
@@ -225,39 +223,61 @@ def _residual(element_forces, load):
     return jnp.maximum(jnp.max(jnp.abs(interior)), jnp.max(jnp.abs(platform)))
 
 
+def _condense_state(mesh, state, kinematics, exact):
+    """Per-limb condensation of the tangent at `state`: exact (autodiff) or closed form (from the
+    state's `limb.element_kinematics`)."""
+    if exact:
+        h = limb_mod.element_tangents(mesh, *state)[1]
+    else:
+        h = limb_mod.kinematic_tangents(mesh, kinematics)
+    return jax.vmap(_condense)(h, mesh.slider_directions)
+
+
+def _increment(forward, cond, nodal, platform_extra, moment_stiffness):
+    """-K^-1 r through the condensation: r is the limbs' nodal forces (6, n_e, 6) on nodes
+    1 .. n_e (interior, then each limb's platform share) plus `platform_extra` (6,) on the
+    platform. Unknowns: interior increments dq (6, n_e - 1, 6) and the platform's dp (forward) or
+    the slider inputs' ds (inverse); returns (dq, ds, dp) with the other one zero."""
+    g_p, z = jax.vmap(lambda f, c: linalg.chain_reduce(c.s_inv, c.c, f[..., None]))(nodal, cond)
+    platform = jnp.sum(g_p[..., 0], axis=0) + platform_extra
+    if forward:
+        dp = -linalg.small_solve(jnp.sum(cond.k_pp, axis=0) - moment_stiffness, platform)
+        ds = jnp.zeros(6)
+    else:
+        dp = jnp.zeros(6)
+        ds = linalg.small_solve(cond.k_ps.T, -platform)
+    z = -(z[..., 0] + cond.z_s * ds[:, None, None])
+    dq = jax.vmap(linalg.chain_back, in_axes=(0, 0, None))(cond.c, z, dp)
+    return dq, ds, dp
+
+
+def _apply(state, dq, ds, dp, lam=1.0):
+    """The state moved by lam times the increments (rotations multiplicatively, spatial)."""
+    limbs, inputs, centre, rotation = state
+    rot = jax.vmap(jax.vmap(exp_so3))(lam * dq[..., 3:])
+    limbs = limb_mod.LimbState(limbs.positions + lam * dq[..., :3], rot @ limbs.rotations)
+    return limbs, inputs + lam * ds, centre + lam * dp[:3], exp_so3(lam * dp[3:]) @ rotation
+
+
+def _moment_stiffness(load):
+    return jnp.zeros((6, 6)).at[3:, 3:].set(0.5 * skew(load[3:]))
+
+
 def _newton(problem, mesh, limbs, inputs, centre, rotation, load, config):
     """Newton-Raphson on the mechanism: problem "forward" (unknown platform) or "inverse"
     (unknown slider inputs, platform fixed)."""
     forward = problem == "forward"
-    moment_stiffness = jnp.zeros((6, 6)).at[3:, 3:].set(0.5 * skew(load[3:]))
+    moment_stiffness = _moment_stiffness(load)
     exact = config.method != "corotated"
     refresh = None if config.method == "full" else config.tangent_refresh
 
     def condense(state, kinematics):
-        if exact:
-            h = limb_mod.element_tangents(mesh, *state)[1]
-        else:
-            h = limb_mod.kinematic_tangents(mesh, kinematics)
-        return jax.vmap(_condense)(h, mesh.slider_directions)
+        return _condense_state(mesh, state, kinematics, exact)
 
     def step(force, cond):
-        g_p, z = jax.vmap(_condensed_forces)(force, cond)
-        platform = jnp.sum(g_p, axis=0) - load
-        if forward:
-            dp = -linalg.small_solve(jnp.sum(cond.k_pp, axis=0) - moment_stiffness, platform)
-            ds = jnp.zeros(6)
-        else:
-            dp = jnp.zeros(6)
-            ds = linalg.small_solve(cond.k_ps.T, -platform)
-        z = -(z + cond.z_s * ds[:, None, None])
-        dq = jax.vmap(linalg.chain_back, in_axes=(0, 0, None))(cond.c, z, dp)
-        return dq, ds, dp
+        return _increment(forward, cond, jax.vmap(_limb_nodal)(force), -load, moment_stiffness)
 
-    def apply(state, dq, ds, dp, lam):
-        limbs, inputs, centre, rotation = state
-        rot = jax.vmap(jax.vmap(exp_so3))(lam * dq[..., 3:])
-        limbs = limb_mod.LimbState(limbs.positions + lam * dq[..., :3], rot @ limbs.rotations)
-        return limbs, inputs + lam * ds, centre + lam * dp[:3], exp_so3(lam * dp[3:]) @ rotation
+    apply = _apply
 
     def forces(state):
         # (element forces, natural forces, kinematics): the kinematics serve the next tangent
@@ -307,12 +327,11 @@ def _newton(problem, mesh, limbs, inputs, centre, rotation, load, config):
     return state, force, res, it
 
 
-def _finish(design, mesh, state, force, res, it, config):
+def _finish(design, mesh, state, force, natural, res, it, config):
     limbs, inputs, centre, rotation = state
     pose = jnp.concatenate([centre - jnp.array([0.0, 0.0, 1.0]) * mesh.home_height,
                             matrix_to_euler(rotation)])
     rigid, _ = _ik_one(design, pose)
-    force, natural, _ = force
     stress = limb_mod.hinge_stresses(mesh, natural, design.elements_per_hinge)
     actuator = jnp.sum(force[:, 0, :3] * mesh.slider_directions, axis=1)  # element 0, node 0
     converged = (res <= config.tol) & jnp.all(jnp.isfinite(pose)) & jnp.all(jnp.isfinite(inputs))
@@ -320,24 +339,85 @@ def _finish(design, mesh, state, force, res, it, config):
                        centre, rotation)
 
 
-def _forward_one(design, inputs, load, config, element):
-    mesh = limb_mod.limb_mesh(design, *element)
-    fk = _fk_one(design, inputs, jnp.zeros(6), NewtonConfig())
-    centre = fk.pose[:3] + jnp.array([0.0, 0.0, 1.0]) * mesh.home_height
-    rotation = euler_to_matrix(fk.pose[3:])
-    limbs = limb_mod.bent_state(mesh, inputs, centre, rotation, design.elements_per_hinge)
-    out = _newton("forward", mesh, limbs, inputs, centre, rotation, load, config)
-    return _finish(design, mesh, *out, config)
+def _implicit_state(problem, design, target, load, element, base, converged):
+    """The converged state `base` (finite) carrying implicit derivatives with respect to the
+    design, the target (inputs for "forward", pose for "inverse") and the load.
+
+    Unknowns are increments from `base`: of the interior nodes and of the platform (forward) or
+    the slider inputs (inverse); the residual is the exact out-of-balance force. The tangent
+    system is solved through the per-limb condensation of the closed-form tangent at `base`,
+    refined against the exact linearisation (`implicit.refined_solve`).
+    """
+    forward = problem == "forward"
+    limbs_b, inputs_b, centre_b, rotation_b = base = jax.lax.stop_gradient(base)
+    n_interior = limbs_b.positions.shape[1]
+
+    def state_of(delta):
+        dq, dx = delta
+        mesh = limb_mod.limb_mesh(design, *element)
+        limbs = _apply((limbs_b, inputs_b, centre_b, rotation_b), dq, jnp.zeros(6),
+                       jnp.zeros(6))[0]
+        if forward:
+            return mesh, (limbs, target, centre_b + dx[:3], exp_so3(dx[3:]) @ rotation_b)
+        centre = target[:3] + jnp.array([0.0, 0.0, 1.0]) * mesh.home_height
+        return mesh, (limbs, inputs_b + dx, centre, euler_to_matrix(target[3:]))
+
+    def residual(delta):
+        mesh, state = state_of(delta)
+        nodal = limb_mod.nodal_forces(limb_mod.element_forces(mesh, *state)[0])
+        return nodal[:, 1:-1], jnp.sum(nodal[:, -1], axis=0) - load
+
+    fixed_mesh = limb_mod.limb_mesh(jax.lax.stop_gradient(design), *element)
+    cond = _condense_state(fixed_mesh, base, limb_mod.element_kinematics(fixed_mesh, *base),
+                           exact=False)
+    moment_stiffness = _moment_stiffness(jax.lax.stop_gradient(load))
+
+    def approximate_solve(y):
+        y_interior, y_platform = y
+        nodal = jnp.concatenate([y_interior, jnp.zeros((N_LIMBS, 1, 6))], axis=1)
+        dq, ds, dp = _increment(forward, cond, nodal, y_platform, moment_stiffness)
+        return -dq, -(dp if forward else ds)
+
+    zero = (jnp.zeros((N_LIMBS, n_interior, 6)), jnp.zeros(6))
+    delta = implicit.implicit_root(
+        residual, zero, lambda g, y: implicit.refined_solve(g, y, approximate_solve, steps=3),
+        converged)
+    return state_of(delta)
 
 
-def _inverse_one(design, pose, load, config, element):
-    mesh = limb_mod.limb_mesh(design, *element)
-    inputs, _ = _ik_one(design, pose)
+def _solve_one(problem, design, target, load, config, element):
+    """One forward or inverse solve: Newton on values (never differentiated), then the converged
+    state with implicit derivatives, then the outputs (derivatives zero where not converged)."""
+    fixed_design, fixed_target, fixed_load = jax.lax.stop_gradient((design, target, load))
+    mesh = limb_mod.limb_mesh(fixed_design, *element)
+    if problem == "forward":
+        inputs = fixed_target
+        fk = _fk_one(fixed_design, inputs, jnp.zeros(6), NewtonConfig())
+        pose = fk.pose
+    else:
+        pose = fixed_target
+        inputs, _ = _ik_one(fixed_design, pose)
     centre = pose[:3] + jnp.array([0.0, 0.0, 1.0]) * mesh.home_height
     rotation = euler_to_matrix(pose[3:])
     limbs = limb_mod.bent_state(mesh, inputs, centre, rotation, design.elements_per_hinge)
-    out = _newton("inverse", mesh, limbs, inputs, centre, rotation, load, config)
-    return _finish(design, mesh, *out, config)
+    start = (limbs, inputs, centre, rotation)
+    state, force, res, it = _newton(problem, mesh, *start, fixed_load, config)
+    finite = jnp.all(jnp.array([jnp.all(jnp.isfinite(a)) for a in jax.tree_util.tree_leaves(state)]))
+    converged = (res <= config.tol) & finite
+    base = jax.tree_util.tree_map(lambda a, b: jnp.where(finite, a, b), state, start)
+    mesh, state = _implicit_state(problem, design, target, load, element, base, converged)
+    force, natural = implicit.reuse_value(
+        lambda st, m: limb_mod.element_forces(m, *st)[:2], force[:2], state, mesh)
+    eq = _finish(design, mesh, state, force, natural, res, it, config)
+    return implicit.zero_derivatives_unless(eq.converged, eq)
+
+
+def _forward_one(design, inputs, load, config, element):
+    return _solve_one("forward", design, inputs, load, config, element)
+
+
+def _inverse_one(design, pose, load, config, element):
+    return _solve_one("inverse", design, pose, load, config, element)
 
 
 CHUNK = 8  # poses solved together (vmap); chunks run one after another (lax.map): 8 measured

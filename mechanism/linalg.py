@@ -29,7 +29,8 @@ def spd_solve(a, b):
 def small_solve(a, b):
     """Solves a x = b by Gauss-Jordan elimination with partial pivoting, unrolled (a small,
     general, non-singular): no LAPACK call and no pivot-permutation loop, which for a 6x6 system
-    cost more than the arithmetic (measured in the mechanism solves).
+    cost more than the arithmetic (measured in the mechanism solves). The row operations act on
+    a and b separately, so the solve is linear in b and transposable (reverse-mode derivatives).
 
     Args:
         a: (n, n) matrix.
@@ -37,18 +38,20 @@ def small_solve(a, b):
     """
     vector = b.ndim == 1
     n = a.shape[-1]
-    m = jnp.concatenate([a, b[:, None] if vector else b], axis=-1)
+    x = b[:, None] if vector else b
     rows = jnp.arange(n)
     for k in range(n):
         # Bring the largest remaining entry of column k to row k (a swap by masks, no gather).
-        p = jnp.argmax(jnp.where(rows >= k, jnp.abs(m[:, k]), -1.0))
-        row_p = jnp.sum(jnp.where((rows == p)[:, None], m, 0.0), axis=0)
-        row_k = m[k]
-        m = jnp.where((rows == p)[:, None], row_k[None, :], m)
-        m = m.at[k].set(row_p)
-        row = row_p / row_p[k]
-        m = m - (m[:, k] - (rows == k))[:, None] * row[None, :]
-    x = m[:, n:]
+        p = jnp.argmax(jnp.where(rows >= k, jnp.abs(a[:, k]), -1.0))
+        swap = (rows == p)[:, None]
+        a_p = jnp.sum(jnp.where(swap, a, 0.0), axis=0)
+        x_p = jnp.sum(jnp.where(swap, x, 0.0), axis=0)
+        a = jnp.where(swap, a[k][None, :], a).at[k].set(a_p)
+        x = jnp.where(swap, x[k][None, :], x).at[k].set(x_p)
+        factor = (a[:, k] - (rows == k))[:, None]
+        pivot = a_p[k]
+        a = a - factor * (a_p / pivot)[None, :]
+        x = x - factor * (x_p / pivot)[None, :]
     return x[:, 0] if vector else x
 
 

@@ -1,7 +1,9 @@
 """Damped Newton-Raphson for small dense systems (the rigid forward kinematics).
 
 One `lax.while_loop`, no Python loop over iterations, so it jits once and vmaps over poses and
-designs. Each solve reports whether it converged, its iteration count and its residual.
+designs. Each solve reports whether it converged, its iteration count and its residual. The root
+is differentiable with respect to `args` by implicit differentiation (`implicit.implicit_root`),
+never through the iterations.
 """
 
 import dataclasses
@@ -9,6 +11,8 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+
+from .implicit import dense_tangent_solve, implicit_root
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,17 +45,20 @@ def newton_solve(fn, x0, args, config: NewtonConfig = NewtonConfig()) -> NewtonR
     Args:
         fn: Residual function (x, args) -> array of x's shape; traceable by JAX.
         x0: Starting point, shape (n,).
-        args: Pytree of data passed to fn (not differentiated through the iterations).
+        args: Pytree of data passed to fn; x is differentiable with respect to it (implicit
+            function theorem; zero derivatives where the solve did not converge).
         config: Tolerance and iteration caps.
 
     Returns:
-        NewtonResult; x is the last iterate when the solve did not converge.
+        NewtonResult; x is the last iterate when the solve did not converge (x0 where that is
+        not finite).
     """
+    fixed = jax.lax.stop_gradient(args)
     def norm(r):
         return jnp.max(jnp.abs(r))
 
     def residual(x):
-        return fn(x, args)
+        return fn(x, fixed)
 
     def not_done(state):
         x, r, it = state
@@ -78,9 +85,12 @@ def newton_solve(fn, x0, args, config: NewtonConfig = NewtonConfig()) -> NewtonR
         _, x_new, r_new, _ = jax.lax.while_loop(worse, shrink, (1.0, x_full, residual(x_full), 0))
         return x_new, r_new, it + 1
 
-    x0 = jnp.asarray(x0, dtype=jnp.float64)
+    x0 = jax.lax.stop_gradient(jnp.asarray(x0, dtype=jnp.float64))
     r0 = residual(x0)
     x, r, it = jax.lax.while_loop(not_done, step, (x0, r0, jnp.asarray(0)))
     res = norm(r)
-    converged = (res <= config.tol) & jnp.all(jnp.isfinite(x))
+    finite = jnp.all(jnp.isfinite(x))
+    converged = (res <= config.tol) & finite
+    x = implicit_root(lambda y: fn(y, args), jnp.where(finite, x, x0), dense_tangent_solve,
+                      converged)
     return NewtonResult(x, converged, it, res)
