@@ -350,7 +350,6 @@ def _implicit_state(problem, design, target, load, element, base, converged):
     """
     forward = problem == "forward"
     limbs_b, inputs_b, centre_b, rotation_b = base = jax.lax.stop_gradient(base)
-    n_interior = limbs_b.positions.shape[1]
 
     def state_of(delta):
         dq, dx = delta
@@ -378,7 +377,10 @@ def _implicit_state(problem, design, target, load, element, base, converged):
         dq, ds, dp = _increment(forward, cond, nodal, y_platform, moment_stiffness)
         return -dq, -(dp if forward else ds)
 
-    zero = (jnp.zeros((N_LIMBS, n_interior, 6)), jnp.zeros(6))
+    # Zero increments built from the base state, so that under vmap they are batched like it
+    # (an unbatched root with batched derivatives trips JAX's linearisation of jit).
+    zero = (0.0 * jnp.concatenate([limbs_b.positions, limbs_b.positions], axis=-1),
+            0.0 * inputs_b)
     delta = implicit.implicit_root(
         residual, zero, lambda g, y: implicit.refined_solve(g, y, approximate_solve, steps=3),
         converged)

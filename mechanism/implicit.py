@@ -2,11 +2,13 @@
 
 A solve finds x* with F(x*, theta) = 0 by iterations that are never differentiated (no unrolling).
 `implicit_root` returns x* with the derivatives of the implicit function theorem,
-dx* = -(dF/dx)^-1 dF/dtheta dtheta, through `jax.lax.custom_root`: forward mode (jvp) solves the
+dx* = -(dF/dx)^-1 dF/dtheta dtheta, by a `jax.custom_jvp` rule: forward mode (jvp) solves the
 tangent system once per tangent, reverse mode (grad, vjp) once per cotangent with its transpose,
 and both work under `jit` and `vmap`. Where a solve did not converge its derivatives are zero, not
 NaN (the caller reports the flag); callers pass a finite point there.
 """
+
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -21,7 +23,8 @@ def implicit_root(residual, solution, tangent_solve, converged=True):
             of x*.
         solution: The converged root (its own derivatives are ignored), finite.
         tangent_solve: (g, y) -> x with g(x) = y for g the linearisation of F at x* (a linear
-            function); must be linear in y and transposable (no while loops on y).
+            function); must be linear in y and transposable (no while loops on y). It may close
+            over arrays (factorisations), which are not differentiated.
         converged: Bool scalar; where False the derivatives are zero.
 
     Returns:
@@ -29,12 +32,31 @@ def implicit_root(residual, solution, tangent_solve, converged=True):
     """
     solution = jax.lax.stop_gradient(solution)
     converged = jax.lax.stop_gradient(jnp.asarray(converged))
+    # Closed-over tracers become explicit arguments, so that the rule below sees their tangents
+    # (jax.lax.custom_root does the same, but its batching under jit mislays a batch axis here).
+    f, consts = jax.closure_convert(residual, solution)
+    solve, solve_consts = jax.closure_convert(
+        lambda y: tangent_solve(lambda v: _linear(f, solution, consts, v), y), solution)
+    solve_consts = jax.lax.stop_gradient(solve_consts)
+    return _implicit(f, solve, solution, converged, tuple(consts), tuple(solve_consts))
 
-    def masked_solve(g, y):
-        x = tangent_solve(g, y)
-        return jax.tree_util.tree_map(lambda a: jnp.where(converged, a, 0.0), x)
 
-    return jax.lax.custom_root(residual, solution, lambda f, x0: x0, masked_solve)
+def _linear(f, x, consts, v):
+    return jax.jvp(lambda y: f(y, *consts), (x,), (v,))[1]
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0, 1))
+def _implicit(f, solve, solution, converged, consts, solve_consts):
+    return solution
+
+
+@_implicit.defjvp
+def _implicit_jvp(f, solve, primals, tangents):
+    solution, converged, consts, solve_consts = primals
+    _, _, dconsts, _ = tangents
+    _, rhs = jax.jvp(lambda *c: f(solution, *c), consts, dconsts)
+    x = solve(rhs, *solve_consts)
+    return solution, jax.tree_util.tree_map(lambda a: -jnp.where(converged, a, 0.0), x)
 
 
 def dense_tangent_solve(g, y):

@@ -43,7 +43,19 @@ def platform_points_world(design: Design, pose):
     return centre[None, :] + geometry.platform_points(design) @ euler_to_matrix(pose[3:]).T
 
 
+def _ik_roots(design: Design, pose):
+    """Per limb the slider input of the closed-form IK (6,) mm and the discriminant of its
+    quadratic (6,) mm^2 (negative: the limb cannot reach)."""
+    s, real, disc = _ik_full(design, pose)
+    return s, disc
+
+
 def _ik_one(design: Design, pose):
+    s, real, _ = _ik_full(design, pose)
+    return s, real
+
+
+def _ik_full(design: Design, pose):
     w = geometry.base_points(design) - platform_points_world(design, pose)
     a = geometry.slider_directions(design)
     b = jnp.sum(a * w, axis=-1)
@@ -56,7 +68,7 @@ def _ik_one(design: Design, pose):
     small = -c / jnp.where(large == 0, 1.0, large)
     small = jnp.where(large == 0, 0.0, small)
     # Without a real root, report the slider position closest to reach (finite, flagged).
-    return jnp.where(real, small, -b), real
+    return jnp.where(real, small, -b), real, disc
 
 
 def _limb_length_error(pose, args):

@@ -6,6 +6,10 @@ A platform position p (mm, relative to home) belongs to the workspace at orienta
 the volume is the spherical integral V = int r(u)^3 / 3 dOmega over a Gauss-Legendre (in cos theta)
 x trapezoid (in phi) product rule. This assumes the workspace is star-shaped about home; the
 Monte-Carlo count `workspace_volume_monte_carlo` assumes nothing and is the independent check.
+
+The ray-cast volume is differentiable in the design: each boundary distance is the root of the
+margin of the constraint active there (a stroke limit, or a limb's reach), differentiated
+implicitly (`implicit.implicit_root`), not through the march and bisection.
 """
 
 import functools
@@ -15,8 +19,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import implicit
 from .design import Design
-from .kinematics import _ik_one
+from .kinematics import _ik_one, _ik_roots
 
 
 class Workspace(NamedTuple):
@@ -67,8 +72,22 @@ def _ray_exit(design, orientation, direction, t_max, n_march, n_bisect):
         ok = is_feasible(design, mid * direction, orientation)
         return jnp.where(ok, mid, lo), jnp.where(ok, hi, mid)
 
-    lo, hi = jax.lax.fori_loop(0, n_bisect, bisect, (lo, hi))
-    return jnp.where(found, 0.5 * (lo + hi), t_max), found
+    fixed = jax.lax.stop_gradient((design, orientation, direction))
+    lo, hi = jax.lax.fori_loop(0, n_bisect, bisect, jax.lax.stop_gradient((lo, hi)))
+    # The constraint that fails just outside is the active one; its margin is zero at the exit.
+    active = jnp.argmin(_margins(*fixed, hi))
+    exit_t = implicit.implicit_root(
+        lambda t: _margins(design, orientation, direction, t)[active], 0.5 * (lo + hi),
+        lambda g, y: y / g(1.0), found)
+    return jnp.where(found, exit_t, t_max), found
+
+
+def _margins(design, orientation, direction, t):
+    """Constraint margins at distance t (mm) along a ray, (18,), all in mm, negative where
+    violated: stroke_max - s_i, s_i - stroke_min and the reach margin disc_i / (2 L)."""
+    s, disc = _ik_roots(design, jnp.concatenate([t * direction, orientation]))
+    return jnp.concatenate([design.stroke_max - s, s - design.stroke_min,
+                            disc / (2.0 * design.limb_length)])
 
 
 @functools.cache
