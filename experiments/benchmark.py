@@ -54,6 +54,46 @@ def _median_ms(fn, args_list, repeats=1):
     return statistics.median(times)
 
 
+def gradient_timing(design, poses, repeats=5, step=1e-6):
+    """Times one reverse-mode gradient of sum(corrected^2) over the poses with respect to every
+    float parameter of the design, against the objective itself and against central differences
+    over all parameters (2 n_params objective evaluations, relative step `step`)."""
+    poses = jax.numpy.asarray(poses)
+
+    def objective(d):
+        return jax.numpy.sum(mech.solve_inverse(d, poses, load=LOAD).corrected ** 2)
+
+    value = jax.jit(objective)
+    grad = jax.jit(jax.grad(objective))
+    jax.block_until_ready((value(design), grad(design)))
+    objective_ms = _median_ms(value, [(design,)], repeats)
+    grad_ms = _median_ms(grad, [(design,)], repeats)
+    g = grad(design)
+    leaves, tree = jax.tree_util.tree_flatten(design)
+    flat = np.concatenate([np.ravel(x) for x in leaves])
+    sizes = np.cumsum([0] + [np.size(x) for x in leaves])
+
+    def at(x):
+        return jax.tree_util.tree_unflatten(tree, [x[a:b].reshape(np.shape(leaf)) for a, b, leaf
+                                                   in zip(sizes[:-1], sizes[1:], leaves,
+                                                          strict=True)])
+
+    t0 = time.perf_counter()
+    fd = np.empty(flat.size)
+    for i in range(flat.size):
+        h = step * max(abs(flat[i]), 1.0)
+        e = np.zeros(flat.size)
+        e[i] = h
+        fd[i] = (float(value(at(flat + e))) - float(value(at(flat - e)))) / (2 * h)
+    fd_ms = 1e3 * (time.perf_counter() - t0)
+    ad = np.concatenate([np.ravel(x) for x in jax.tree_util.tree_leaves(g)])
+    diff = np.abs(ad - fd) / max(np.abs(ad).max(), 1e-300)
+    return {"n_params": int(flat.size), "poses": int(poses.shape[0]), "objective_ms": objective_ms,
+            "grad_ms": grad_ms, "grad_over_forward": grad_ms / objective_ms, "fd_ms": fd_ms,
+            "fd_speedup": fd_ms / grad_ms, "fd_step": step,
+            "fd_max_rel_diff": float(diff.max())}
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="results/benchmark")
@@ -61,6 +101,8 @@ def main(argv=None):
     parser.add_argument("--singles", type=int, default=100, help="single-pose solves timed")
     parser.add_argument("--hinge-elements", type=int, default=2)
     parser.add_argument("--strut-elements", type=int, default=1)
+    parser.add_argument("--grad-poses", type=int, default=64,
+                        help="poses in the gradient timing")
     parser.add_argument("--opensees-poses", type=int, default=5,
                         help="poses solved in OpenSees where openseespy is installed (0: none)")
     args = parser.parse_args(argv)
@@ -102,6 +144,13 @@ def main(argv=None):
     forward_batched = _median_ms(forward, [(inputs[:args.batch],)], repeats=3) / args.batch
     print(f"forward: single {forward_single:.2f} ms, batched {forward_batched:.3f} ms per pose")
 
+    grads = gradient_timing(design, poses[:args.grad_poses])
+    print(f"gradient of sum(corrected^2) over {args.grad_poses} poses, {grads['n_params']} "
+          f"design parameters: {grads['grad_ms']:.0f} ms against {grads['objective_ms']:.0f} ms "
+          f"for the objective (ratio {grads['grad_over_forward']:.2f}); central differences "
+          f"{grads['fd_ms']:.0f} ms, speed-up {grads['fd_speedup']:.1f}x "
+          f"(max rel. difference {grads['fd_max_rel_diff']:.1e})")
+
     result = {
         "mesh": mesh, "batch": args.batch, "device": jax.devices()[0].platform,
         "devices": jax.local_device_count(), "xla_flags": os.environ.get("XLA_FLAGS", ""),
@@ -112,6 +161,8 @@ def main(argv=None):
         "inverse_iterations_max": int(iterations.max()),
         "inverse_all_converged": bool(np.all(batch_result.converged)),
         "opensees_inverse_ms": None, "speedup_vs_opensees": None,
+        "grad_over_forward": grads["grad_over_forward"], "fd_speedup": grads["fd_speedup"],
+        "n_params": grads["n_params"], "gradient": grads,
     }
     if not fe.opensees_available():
         result["opensees_note"] = ("openseespy not installed (or its BLAS/LAPACK libraries are "

@@ -51,17 +51,26 @@ def leaf_groups(params):
 
 @functools.cache
 def _compiled(fn, mode):
-    def phi(params, c, args):
-        return jnp.sum(jnp.asarray(fn(params, *args)) * c)
+    def outputs(params, args):
+        out = fn(params, *args)
+        return {k: jnp.asarray(v) for k, v in out.items()} if isinstance(out, dict) \
+            else {"": jnp.asarray(out)}
+
+    def phi(params, c, args):            # one scalar per output: <c_k, out_k>
+        out = outputs(params, args)
+        return jnp.stack([jnp.sum(out[k] * c[k]) for k in sorted(out)])
 
     if mode == "reverse":
-        derivative = jax.jit(lambda p, c, v, args: _dot(jax.grad(phi)(p, c, args), v))
+        def derivative(p, c, v, args):
+            value, pullback = jax.vjp(lambda q: phi(q, c, args), p)
+            rows = jax.vmap(pullback)(jnp.eye(value.shape[0]))[0]
+            return jax.vmap(lambda row: _dot(row, v))(rows)
     else:
-        derivative = jax.jit(lambda p, c, v, args: jax.jvp(lambda q: phi(q, c, args), (p,),
-                                                           (v,))[1])
+        def derivative(p, c, v, args):
+            return jax.jvp(lambda q: phi(q, c, args), (p,), (v,))[1]
     batch = jax.jit(jax.vmap(phi, in_axes=(0, None, None)))
-    shape = jax.jit(lambda p, args: jnp.asarray(fn(p, *args)))
-    return derivative, batch, shape
+    shape = jax.jit(outputs)
+    return jax.jit(derivative), batch, shape
 
 
 def _dot(a, b):
@@ -70,11 +79,12 @@ def _dot(a, b):
 
 
 def check_gradients(fn, params, args=(), groups=None, steps=STEPS, orders=(2, 4),
-                    mode: str = "reverse", seed: int = 0, chunk: int = 256):
+                    mode: str = "reverse", seed: int = 0, chunk: int = 256, floor: float = 0.0):
     """Checks the derivatives of fn(params, *args) with respect to params.
 
     Args:
-        fn: (params, *args) -> array; params a pytree (e.g. a Design, or (design, pose, load)).
+        fn: (params, *args) -> array, or a dict of arrays (each output checked on its own,
+            reported as "output:group"); params a pytree (e.g. a Design, or (design, pose)).
             Must be hashable (a module-level function or a lambda kept alive): its compiled
             derivative and batch evaluation are cached on it.
         params: Where to check.
@@ -85,9 +95,13 @@ def check_gradients(fn, params, args=(), groups=None, steps=STEPS, orders=(2, 4)
         mode: "reverse" (one grad for all groups) or "forward" (a jvp per group).
         seed: Seed of the cotangent and the directions.
         chunk: Perturbed points evaluated per batched call.
+        floor: Errors are relative to max(|ad|, |fd|, floor * D), D the largest |ad| over the
+            groups of the same output: a group whose derivative is tiny against the others is
+            judged against that scale, not against its own size, where solver noise in the
+            finite differences would dominate (0: purely relative).
 
     Returns:
-        {group name: GroupCheck}.
+        {group name: GroupCheck} ({"output:group": ...} for dict outputs).
     """
     if mode not in ("reverse", "forward"):
         raise ValueError(f"mode must be 'reverse' or 'forward', got {mode!r}")
@@ -100,7 +114,8 @@ def check_gradients(fn, params, args=(), groups=None, steps=STEPS, orders=(2, 4)
               else x for x in leaves]
     rng = np.random.default_rng(seed)
     out = shape(params, args)
-    c = jnp.asarray(rng.normal(size=out.shape))
+    c = {k: jnp.asarray(rng.normal(size=v.shape)) for k, v in out.items()}
+    names = sorted(out)
 
     directions, ad = {}, {}
     for name, index in groups.items():
@@ -108,7 +123,7 @@ def check_gradients(fn, params, args=(), groups=None, steps=STEPS, orders=(2, 4)
              rng.normal(size=np.shape(x)) * max(float(np.max(np.abs(x), initial=0.0)), 1.0)
              for i, x in enumerate(leaves)]
         directions[name] = v
-        ad[name] = float(derivative(params, c, jax.tree_util.tree_unflatten(tree, v), args))
+        ad[name] = np.asarray(derivative(params, c, jax.tree_util.tree_unflatten(tree, v), args))
 
     offsets = (-2, -1, 1, 2)
     points, keys = [], []
@@ -128,19 +143,22 @@ def check_gradients(fn, params, args=(), groups=None, steps=STEPS, orders=(2, 4)
     phi = dict(zip(keys, np.concatenate(values)[:len(points)], strict=True))
 
     report = {}
-    for name in directions:
-        best = None
-        for h in steps:
-            p = {k: phi[(name, h, k)] for k in offsets}
-            estimates = {2: (p[1] - p[-1]) / (2 * h),
-                         4: (8 * (p[1] - p[-1]) - (p[2] - p[-2])) / (12 * h)}
-            for order in orders:
-                fd = float(estimates[order])
-                scale = max(abs(ad[name]), abs(fd))
-                error = 0.0 if scale == 0 else abs(ad[name] - fd) / scale
-                if best is None or error < best.error:
-                    best = GroupCheck(error, h, order, ad[name], fd)
-        report[name] = best
+    for j, output in enumerate(names):
+        largest = max(abs(float(ad[name][j])) for name in directions)
+        for name in directions:
+            best = None
+            for h in steps:
+                p = {k: phi[(name, h, k)][j] for k in offsets}
+                estimates = {2: (p[1] - p[-1]) / (2 * h),
+                             4: (8 * (p[1] - p[-1]) - (p[2] - p[-2])) / (12 * h)}
+                a = float(ad[name][j])
+                for order in orders:
+                    fd = float(estimates[order])
+                    scale = max(abs(a), abs(fd), floor * largest)
+                    error = 0.0 if scale == 0 else abs(a - fd) / scale
+                    if best is None or error < best.error:
+                        best = GroupCheck(error, h, order, a, fd)
+            report[f"{output}:{name}" if output else name] = best
     return report
 
 

@@ -70,12 +70,15 @@ def dense_tangent_solve(g, y):
 def refined_solve(g, y, approximate_solve, steps: int = 2):
     """Solves g(x) = y with an approximate inverse and `steps` of iterative refinement against
     the exact linear map g: x <- x + approximate_solve(y - g(x)). The error falls by the
-    approximation's relative error per step (about 1e-5 for the mechanism's closed-form tangent)."""
-    x = approximate_solve(y)
-    for _ in range(steps):
+    approximation's relative error per step (measured for the mechanism's closed-form tangent:
+    5e-4 at large loads and moments, so 3 steps leave 6e-11). A scan, so that the step is
+    compiled once (and transposed once for reverse mode)."""
+
+    def refine(x, _):
         r = jax.tree_util.tree_map(jnp.subtract, y, g(x))
-        x = jax.tree_util.tree_map(jnp.add, x, approximate_solve(r))
-    return x
+        return jax.tree_util.tree_map(jnp.add, x, approximate_solve(r)), None
+
+    return jax.lax.scan(refine, approximate_solve(y), None, length=steps)[0]
 
 
 def reuse_value(fn, value, *args):
