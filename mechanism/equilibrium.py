@@ -501,6 +501,9 @@ def solve_forward(design: Design, inputs, load=None, config: SolverConfig = Solv
 
     Returns:
         Equilibrium with `.pose`, `.converged`, `.iterations`, `.residual`, stresses, state.
+        Differentiable (jax.grad, jvp, vmap, jit) in design, inputs and load by implicit
+        differentiation at the converged state; where not converged the derivatives are zero,
+        and where the last iterate is not finite the state returned is the starting one.
     """
     flat, load, lead = _batch_with_load("inputs", inputs, load)
     return _unbatch(_forward_batch(design, flat, load, config, (shear, bowing)), lead)
@@ -518,7 +521,7 @@ def solve_inverse(design: Design, pose, load=None, config: SolverConfig = Solver
 
     Returns:
         Equilibrium with `.inputs`, `.corrected` (= inputs - rigid_ik(pose), mm), `.converged`,
-        `.iterations`, `.residual`, stresses, state.
+        `.iterations`, `.residual`, stresses, state; differentiable as in `solve_forward`.
     """
     flat, load, lead = _batch_with_load("pose", pose, load)
     return _unbatch(_inverse_batch(design, flat, load, config, (shear, bowing)), lead)
