@@ -11,6 +11,7 @@ A random cotangent c reduces the output to the scalar phi = <c, fn(params)>; eac
 random direction v, and the directional derivative grad(phi) . v from one reverse pass (or a jvp)
 is compared with central differences of phi along v, second order
 (phi(+h) - phi(-h)) / 2h and fourth order (8 (phi(+h) - phi(-h)) - (phi(+2h) - phi(-2h))) / 12h,
+and sixth order (45 (phi(+h) - phi(-h)) - 9 (phi(+2h) - phi(-2h)) + (phi(+3h) - phi(-3h))) / 60h,
 for a sweep of steps h (relative to each leaf's magnitude, at least 1). The best relative error
 |ad - fd| / max(|ad|, |fd|) per group is reported with its step and order: too large a step leaves
 truncation error, too small a step the round-off and solver noise of phi.
@@ -36,6 +37,8 @@ class GroupCheck(NamedTuple):
 
 
 STEPS = (1e-2, 1e-3, 1e-4, 1e-5, 1e-6)
+# central-difference weights w_k of phi(+kh) - phi(-kh), k = 1, 2, 3, per order; fd = sum / h
+_WEIGHTS = {2: (1 / 2,), 4: (2 / 3, -1 / 12), 6: (3 / 4, -3 / 20, 1 / 60)}
 
 
 def leaf_groups(params):
@@ -91,7 +94,7 @@ def check_gradients(fn, params, args=(), groups=None, steps=STEPS, orders=(2, 4)
         args: Further inputs, not differentiated (passed traced: no recompile across cases).
         groups: {name: [leaf indices]} (default `leaf_groups`).
         steps: Relative step sizes swept.
-        orders: Finite-difference orders tried (2 and/or 4).
+        orders: Finite-difference orders tried (any of 2, 4, 6).
         mode: "reverse" (one grad for all groups) or "forward" (a jvp per group).
         seed: Seed of the cotangent and the directions.
         chunk: Perturbed points evaluated per batched call.
@@ -105,8 +108,8 @@ def check_gradients(fn, params, args=(), groups=None, steps=STEPS, orders=(2, 4)
     """
     if mode not in ("reverse", "forward"):
         raise ValueError(f"mode must be 'reverse' or 'forward', got {mode!r}")
-    if not set(orders) <= {2, 4}:
-        raise ValueError(f"orders must be 2 and/or 4, got {orders}")
+    if not orders or not set(orders) <= set(_WEIGHTS):
+        raise ValueError(f"orders must be among 2, 4, 6, got {orders}")
     groups = leaf_groups(params) if groups is None else groups
     derivative, batch, shape = _compiled(fn, mode)
     leaves, tree = jax.tree_util.tree_flatten(params)
@@ -125,7 +128,8 @@ def check_gradients(fn, params, args=(), groups=None, steps=STEPS, orders=(2, 4)
         directions[name] = v
         ad[name] = np.asarray(derivative(params, c, jax.tree_util.tree_unflatten(tree, v), args))
 
-    offsets = (-2, -1, 1, 2)
+    reach = max(orders) // 2
+    offsets = tuple(k for k in range(-reach, reach + 1) if k)
     points, keys = [], []
     for name, v in directions.items():
         for h in steps:
@@ -149,11 +153,10 @@ def check_gradients(fn, params, args=(), groups=None, steps=STEPS, orders=(2, 4)
             best = None
             for h in steps:
                 p = {k: phi[(name, h, k)][j] for k in offsets}
-                estimates = {2: (p[1] - p[-1]) / (2 * h),
-                             4: (8 * (p[1] - p[-1]) - (p[2] - p[-2])) / (12 * h)}
                 a = float(ad[name][j])
                 for order in orders:
-                    fd = float(estimates[order])
+                    fd = float(sum(w * (p[k] - p[-k])
+                                   for k, w in enumerate(_WEIGHTS[order], 1)) / h)
                     scale = max(abs(a), abs(fd), floor * largest)
                     error = 0.0 if scale == 0 else abs(a - fd) / scale
                     if best is None or error < best.error:

@@ -210,11 +210,12 @@ def bent_state(mesh: LimbMesh, inputs, centre, rotation, n_hinge: int,
     def unit(v):
         return v / jnp.linalg.norm(v, axis=1, keepdims=True)
 
-    direction = unit(end - start)
-    for _ in range(passes):
+    def correct(_, direction):
         steps, _ = shape(direction)
         hinges = jnp.sum(steps[:, :n_hinge], 1) + jnp.sum(steps[:, n_hinge + n_strut:], 1)
-        direction = unit(end - start - hinges)
+        return unit(end - start - hinges)
+
+    direction = jax.lax.fori_loop(0, passes, correct, unit(end - start))  # a loop: traced once
     steps, turn = shape(direction)
     path = start[:, None, :] + jnp.cumsum(steps, axis=1)               # nodes 1 .. n_e
     gap = end - path[:, -1]

@@ -12,10 +12,21 @@ import jax.numpy as jnp
 def spd_solve(a, b):
     """Solves a x = b by Gauss-Jordan elimination without pivoting (a SPD), unrolled.
 
+    The system is first scaled symmetrically to a unit diagonal (D a D y = D b, x = D y,
+    D = diag(a)^-1/2): stiffness blocks mix N/mm and N*mm/rad entries five orders apart, and
+    unscaled the elimination's round-off was measured to make a condensed platform stiffness
+    noisy at 1e-11 of its size (7e-5 N*mm/rad); scaled, 2e-15.
+
     Args:
         a: (n, n) matrix, n small (it is unrolled).
         b: (n, r) right-hand sides.
     """
+    d = 1.0 / jnp.sqrt(jnp.diagonal(a))
+    x = _gauss_jordan(d[:, None] * a * d[None, :], d[:, None] * b)
+    return d[:, None] * x
+
+
+def _gauss_jordan(a, b):
     n = a.shape[-1]
     m = jnp.concatenate([a, b], axis=-1)
     eye = jnp.eye(n)

@@ -237,6 +237,22 @@ def test_small_solvers_match_numpy():
                                np.linalg.solve(full, rhs), rtol=1e-10)
 
 
+def test_spd_solve_is_accurate_on_badly_scaled_systems():
+    # Stiffness blocks mix N/mm and N*mm/rad: a = D s D, s a well-conditioned SPD matrix, D spread
+    # over six decades; the exact x is set and b = a x formed, so the reference is x itself. The
+    # error, in the scaled unknowns D x, stays at round-off (unscaled elimination: 2e-9).
+    rng = np.random.default_rng(3)
+    worst = 0.0
+    for _ in range(50):
+        m = rng.normal(size=(6, 6))
+        d = 10.0 ** rng.uniform(-3, 3, 6)
+        a = d[:, None] * (m @ m.T + 6 * np.eye(6)) * d[None, :]
+        x = rng.normal(size=(6, 2)) / d[:, None]
+        y = np.asarray(linalg.spd_solve(jnp.asarray(a), jnp.asarray(a @ x)))
+        worst = max(worst, np.max(np.abs((y - x) * d[:, None])) / np.max(np.abs(x * d[:, None])))
+    assert worst < 1e-13, worst
+
+
 def test_pivoted_small_solve_matches_numpy():
     # General (non-symmetric) systems, one with a zero leading pivot that needs a row swap;
     # reference: numpy's LAPACK solve.
