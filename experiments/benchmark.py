@@ -54,17 +54,31 @@ def _median_ms(fn, args_list, repeats=1):
     return statistics.median(times)
 
 
+def corrected_objective(design, poses):
+    """sum(corrected^2) over the poses (mm^2) at the paper's load, and the converged flags."""
+    eq = mech.solve_inverse(design, poses, load=LOAD)
+    return jax.numpy.sum(eq.corrected ** 2), eq.converged
+
+
+objective_value = jax.jit(lambda d, p: corrected_objective(d, p)[0])
+# Reverse mode with respect to the design, with the flags (tests/test_gradients.py uses it too).
+objective_gradient = jax.jit(jax.grad(corrected_objective, has_aux=True))
+
+
 def gradient_timing(design, poses, repeats=5, step=1e-6):
     """Times one reverse-mode gradient of sum(corrected^2) over the poses with respect to every
     float parameter of the design, against the objective itself and against central differences
     over all parameters (2 n_params objective evaluations, relative step `step`)."""
     poses = jax.numpy.asarray(poses)
+    # float64 arrays throughout, as the finite differences below pass them: one compile
+    design = jax.tree_util.tree_map(lambda x: np.asarray(x, np.float64), design)
 
-    def objective(d):
-        return jax.numpy.sum(mech.solve_inverse(d, poses, load=LOAD).corrected ** 2)
+    def value(d):
+        return objective_value(d, poses)
 
-    value = jax.jit(objective)
-    grad = jax.jit(jax.grad(objective))
+    def grad(d):
+        return objective_gradient(d, poses)[0]
+
     jax.block_until_ready((value(design), grad(design)))
     objective_ms = _median_ms(value, [(design,)], repeats)
     grad_ms = _median_ms(grad, [(design,)], repeats)

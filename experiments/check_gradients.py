@@ -73,11 +73,11 @@ def mechanism_quantities(params):
     """The compliant quantities at one (design, pose, inputs, load) point."""
     design, pose, inputs, load = params
     inverse = mech.solve_inverse(design, pose, load=load, config=TOL)
-    stiffness, _ = mech.platform_stiffness(design, inputs, load=load, config=TOL)
-    return {"forward_pose": mech.solve_forward(design, inputs, load=load, config=TOL).pose,
+    forward = mech.solve_forward(design, inputs, load=load, config=TOL)
+    return {"forward_pose": forward.pose,
             "corrected": inverse.corrected,
             "peak_hinge_stress": jnp.max(inverse.hinge_stress),
-            "stiffness": stiffness}
+            "stiffness": mech.stiffness_at(design, forward)}
 
 
 def workspace_volume(design):

@@ -35,6 +35,7 @@ from .equilibrium import (  # noqa: E402
     linear_forward as linear_forward,
     linear_inverse as linear_inverse,
     platform_stiffness as platform_stiffness,
+    stiffness_at as stiffness_at,
     solve_forward as solve_forward,
     solve_inverse as solve_inverse,
 )

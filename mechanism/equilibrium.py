@@ -428,7 +428,8 @@ CHUNK = 8  # poses solved together (vmap); chunks run one after another (lax.map
 
 def _chunked(one):
     """one(design, x, load, config, element) over a batch: vmap within chunks of CHUNK poses, a
-    loop over the chunks, and the chunks spread over the local devices where there are several.
+    loop over the chunks (lax.map when traced; for concrete batches one compiled chunk called per
+    chunk, `_in_chunks`), and the chunks spread over the local devices where there are several.
 
     One vmap over a large batch keeps every pose iterating until the slowest converges and builds
     tangents too large for the caches; chunks keep both small (measured in experiments.benchmark).
@@ -452,14 +453,17 @@ def _chunked(one):
         return jax.tree_util.tree_map(lambda a: a.reshape((-1,) + a.shape[2:])[:n], out)
 
     single = jax.jit(run, static_argnums=(3, 4))
+    chunk = jax.jit(batched, static_argnums=(3, 4))
     spread = jax.pmap(run, in_axes=(None, 0, 0), static_broadcasted_argnums=(3, 4))
 
     def solve(design, x, load, config, element):
         devices = jax.local_device_count()
         n = x.shape[0]
         traced = any(_is_traced(a) for a in jax.tree_util.tree_leaves((design, x, load)))
-        if devices == 1 or traced or n < 2 * devices * CHUNK:
+        if traced or n == 1:
             return single(design, x, load, config, element)
+        if devices == 1 or n < 2 * devices * CHUNK:
+            return _in_chunks(chunk, design, x, load, config, element)
         pad = (-n) % devices
         x, load = (np.concatenate([a, np.broadcast_to(a[:1], (pad,) + a.shape[1:])])
                    for a in (np.asarray(x), np.asarray(load)))
@@ -468,6 +472,19 @@ def _chunked(one):
         return jax.tree_util.tree_map(lambda a: a.reshape((-1,) + a.shape[2:])[:n], out)
 
     return solve
+
+
+def _in_chunks(chunk, design, x, load, config, element):
+    """A concrete batch through one compiled chunk of CHUNK poses (the last one padded), called
+    once per chunk: any batch size reuses the same executable, where a batch compiled whole
+    recompiles (about 10 s) for every new size. Dispatch is asynchronous, so the calls overlap."""
+    n = x.shape[0]
+    pad = (-n) % CHUNK
+    x, load = (np.concatenate([a, np.broadcast_to(a[:1], (pad,) + a.shape[1:])])
+               for a in (np.asarray(x), np.asarray(load)))
+    parts = [chunk(design, x[i:i + CHUNK], load[i:i + CHUNK], config, element)
+             for i in range(0, n + pad, CHUNK)]
+    return jax.tree_util.tree_map(lambda *a: jnp.asarray(np.concatenate(a)[:n]), *parts)
 
 
 _forward_batch = _chunked(_forward_one)
@@ -527,14 +544,28 @@ def solve_inverse(design: Design, pose, load=None, config: SolverConfig = Solver
     return _unbatch(_inverse_batch(design, flat, load, config, (shear, bowing)), lead)
 
 
-def _stiffness_one(design, inputs, load, config, element):
-    eq = _forward_one(design, inputs, load, config, element)
+def _stiffness_of(design, eq, element):
     mesh = limb_mod.limb_mesh(design, *element)
     _, h = limb_mod.element_tangents(mesh, eq.limbs, eq.inputs, eq.centre, eq.rotation)
-    return jnp.sum(jax.vmap(_condense)(h, mesh.slider_directions).k_pp, axis=0), eq.converged
+    return jnp.sum(jax.vmap(_condense)(h, mesh.slider_directions).k_pp, axis=0)
 
 
-_stiffness_batch = _chunked(_stiffness_one)
+def stiffness_at(design: Design, eq: Equilibrium, shear: bool = True, bowing: bool = True):
+    """The platform's 6x6 stiffness (as `platform_stiffness`, sliders held) at an equilibrium
+    already solved by `solve_forward` or `solve_inverse` with the same design and element
+    switches; batched like `eq`, differentiable through its implicit derivatives.
+
+    Returns:
+        (..., 6, 6) stiffness: N/mm, N/rad, N*mm/mm, N*mm/rad blocks. Check `eq.converged`.
+    """
+    lead = jnp.shape(eq.converged)
+    flat = jax.tree_util.tree_map(lambda a: jnp.reshape(a, (-1,) + jnp.shape(a)[len(lead):]), eq)
+    return _stiffness_flat(design, flat, (shear, bowing)).reshape(lead + (6, 6))
+
+
+@functools.partial(jax.jit, static_argnums=2)
+def _stiffness_flat(design, eq, element):
+    return jax.vmap(_stiffness_of, in_axes=(None, 0, None))(design, eq, element)
 
 
 def platform_stiffness(design: Design, inputs=None, load=None,
@@ -549,9 +580,9 @@ def platform_stiffness(design: Design, inputs=None, load=None,
     Returns:
         (stiffness (..., 6, 6), converged (...)).
     """
-    inputs = jnp.zeros(6) if inputs is None else inputs
-    flat, load, lead = _batch_with_load("inputs", inputs, load)
-    return _unbatch(_stiffness_batch(design, flat, load, config, (shear, bowing)), lead)
+    inputs = np.zeros(6) if inputs is None else inputs
+    eq = solve_forward(design, inputs, load, config, shear, bowing)
+    return stiffness_at(design, eq, shear, bowing), eq.converged
 
 
 def _linear_system(design, shear):

@@ -72,8 +72,7 @@ def _compiled(fn, mode):
         def derivative(p, c, v, args):
             return jax.jvp(lambda q: phi(q, c, args), (p,), (v,))[1]
     batch = jax.jit(jax.vmap(phi, in_axes=(0, None, None)))
-    shape = jax.jit(outputs)
-    return jax.jit(derivative), batch, shape
+    return jax.jit(derivative), batch, functools.partial(jax.eval_shape, outputs)
 
 
 def _dot(a, b):

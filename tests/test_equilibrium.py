@@ -91,6 +91,8 @@ def test_tangent_at_home_equals_the_linear_model(layout):
     expected = _dense_linear_platform_stiffness(d)
     # Round-off level: the forward solve at home stops within 1e-7 N of balance.
     np.testing.assert_allclose(stiffness, expected, rtol=0, atol=1e-9 * np.abs(expected).max())
+    at_home = eq.stiffness_at(d, mech.solve_forward(d, np.zeros(6)))   # same, from a solve
+    np.testing.assert_allclose(at_home, expected, rtol=0, atol=1e-9 * np.abs(expected).max())
     assert np.all(np.linalg.eigvalsh(0.5 * (expected + expected.T)) > 0)
 
 

@@ -4,8 +4,8 @@ The reference is finite differences of the same quantities from separate converg
 perturbed parameters: independent of the implicit-differentiation code under test. The checker
 sweeps steps 1e-2 .. 1e-6 (relative to each parameter's magnitude, at least 1 in its unit) with
 2nd- and 4th-order central stencils and reports the best per group with its step. The full study
-(10 random cases for every quantity) is `python -m experiments.check_gradients`; here run the
-rigid quantities on 10 cases and a one-case variant of the compliant ones.
+(10 random cases for every quantity) is `python -m experiments.check_gradients`; the tests run
+10 random cases per quantity too (the compliant quantities on the study's own cases).
 """
 
 import jax
@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import mechanism as mech
-from experiments import check_gradients as study
+from experiments import benchmark, check_gradients as study
 from mechanism import gradcheck
 
 
@@ -32,6 +32,17 @@ def test_checker_finds_a_wrong_derivative():
     good = gradcheck.worst(gradcheck.check_gradients(exact, x))[1]
     assert 0.005 < bad.error < 0.02, bad
     assert good.error < 1e-10, good
+
+
+def test_stencils_are_exact_to_their_order():
+    # A central stencil of order p differentiates polynomials of degree <= p exactly (its error
+    # is a multiple of h^p f^(p+1)): y^4 with orders 4 and 6, y^6 only with 6, even at step 0.1.
+    x = jnp.array([0.7, -1.3])
+    for degree, exact_orders in ((2, (2, 4, 6)), (4, (4, 6)), (6, (6,))):
+        for order in (2, 4, 6):
+            check = gradcheck.worst(gradcheck.check_gradients(
+                lambda y, k=degree: y ** k, x, steps=(1e-1,), orders=(order,)))[1]
+            assert (check.error < 1e-12) == (order in exact_orders), (degree, order, check)
 
 
 def test_workspace_volume_gradient_matches_finite_differences():
@@ -56,44 +67,40 @@ def test_rigid_fk_gradient_matches_finite_differences():
         assert check.error <= study.BAR, (i, name, check)
 
 
-def _inverse_quantities(params):
-    design, pose, load = params
-    inverse = mech.solve_inverse(design, pose, load=load, config=study.TOL)
-    return {"corrected": inverse.corrected, "peak_hinge_stress": jnp.max(inverse.hinge_stress)}
-
-
-def test_inverse_gradients_match_finite_differences_one_case():
-    # The fast variant of experiments.check_gradients: one random case, forward mode.
-    design, pose, load = study.cases(1, seed=4)[0]
-    report = gradcheck.check_gradients(_inverse_quantities, (design, pose, load), mode="forward",
-                                       floor=study.FLOOR)
-    assert len(report) == 2 * 18          # 16 design groups, pose, load; two outputs
-    name, check = gradcheck.worst(report)
-    assert check.error <= study.BAR, (name, check)
+def test_compliant_gradients_match_finite_differences():
+    # experiments.check_gradients on its 10 random cases (both structures, every float parameter
+    # perturbed, six-component loads): forward-solve pose, corrected inputs, peak hinge stress and
+    # platform stiffness, forward mode, each against central differences for every group (16
+    # design fields, pose, inputs, load).
+    for i, case in enumerate(study.cases(10)):
+        report = study.check_mechanism(case)
+        assert len(report) == 4 * 19
+        name, check = gradcheck.worst(report)
+        assert check.error <= study.BAR, (i, name, check)
+        # the derivatives compared are not all zero: the load moves every quantity
+        for quantity in study.QUANTITIES:
+            assert abs(report[f"{quantity}:3"].ad) > 0, (i, quantity)
 
 
 def test_gradient_through_vmap_equals_per_pose_gradients():
-    # d/dposes of sum_k <c, corrected_k> over a batch of 64 poses (reverse mode through vmap,
-    # chunks and jit) against single-pose gradients; one unreachable pose in the batch gets a
-    # zero gradient and converged=False, and poisons nothing.
-    design = mech.paper_design("b")
+    # The design gradient of sum_k |corrected_k|^2 over a batch of 64 poses (reverse mode through
+    # vmap, chunks and jit: the benchmark's gradient) equals the sum of the 64 single-pose
+    # gradients; one unreachable pose in the batch has converged=False and a zero gradient of its
+    # own, and poisons nothing.
+    design = jax.tree_util.tree_map(lambda x: np.asarray(x, np.float64), mech.paper_design("b"))
     rng = np.random.default_rng(5)
     poses = np.concatenate([rng.uniform(-1.5, 1.5, (64, 3)),
                             np.deg2rad(rng.uniform(-1, 1, (64, 3)))], axis=1)
     poses[17] = [0.0, 0.0, 60.0, 0.0, 0.0, 0.0]        # far beyond reach
-    c = jnp.asarray(rng.normal(size=6))
-    config = mech.SolverConfig(max_iterations=10)
-
-    def objective(p):
-        eq = mech.solve_inverse(design, p, load=study.LOAD, config=config)
-        return jnp.sum(eq.corrected @ c), eq.converged
-
-    gradient = jax.jit(jax.grad(objective, has_aux=True))
-    batch, flags = gradient(jnp.asarray(poses))
-    assert np.all(np.isfinite(batch))
+    batch, flags = benchmark.objective_gradient(design, jnp.asarray(poses))
     assert not flags[17] and int(np.sum(flags)) == 63
-    np.testing.assert_array_equal(np.asarray(batch[17]), 0.0)
-    for k in (0, 16, 18, 63):
-        single, ok = gradient(jnp.asarray(poses[k]))
-        assert ok
-        np.testing.assert_allclose(batch[k], single, rtol=1e-10, atol=1e-14)
+    singles = [benchmark.objective_gradient(design, jnp.asarray(poses[k:k + 1]))
+               for k in range(64)]
+    assert [bool(ok[0]) for _, ok in singles] == list(np.asarray(flags))
+    assert all(np.all(np.asarray(g) == 0.0) for g in jax.tree_util.tree_leaves(singles[17][0]))
+    total = jax.tree_util.tree_map(lambda *g: sum(g), *[g for g, _ in singles])
+    for name, b, t in zip(gradcheck.leaf_groups(design), jax.tree_util.tree_leaves(batch),
+                          jax.tree_util.tree_leaves(total), strict=True):
+        assert np.all(np.isfinite(b)), name
+        np.testing.assert_allclose(b, t, rtol=1e-10, atol=1e-10 * np.max(np.abs(t)), err_msg=name)
+    assert np.max(np.abs(batch.hinge_radius)) > 0

@@ -29,7 +29,8 @@ def test_reproduce_paper_writes_its_files(tmp_path):
 
 
 def test_benchmark_small_variant(tmp_path):
-    result = benchmark.main(["--out", str(tmp_path), "--batch", "4", "--singles", "3",
+    # 64 poses: the gradient timing shares its compile with tests/test_gradients.py
+    result = benchmark.main(["--out", str(tmp_path), "--batch", "64", "--singles", "3",
                              "--hinge-elements", "2", "--strut-elements", "1",
                              "--opensees-poses", "1"])
     saved = json.loads((tmp_path / "benchmark.json").read_text())
@@ -38,7 +39,7 @@ def test_benchmark_small_variant(tmp_path):
         assert key in saved
     assert saved["inverse_ms_single"] > 0 and saved["compile_s"] > 0
     assert result["mesh"]["elements_per_hinge"] == 2
-    # The gradient timing ran (on the 4 poses there are): 31 float parameters in a Design.
+    # The gradient timing ran (on its 64 poses): 31 float parameters in a Design.
     assert saved["n_params"] == 31 and saved["grad_over_forward"] > 0 and saved["fd_speedup"] > 0
     assert saved["gradient"]["fd_max_rel_diff"] < 1e-5
     if saved["opensees_inverse_ms"] is not None:  # openseespy installed
