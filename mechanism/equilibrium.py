@@ -484,7 +484,7 @@ def _in_chunks(chunk, design, x, load, config, element):
                for a in (np.asarray(x), np.asarray(load)))
     parts = [chunk(design, x[i:i + CHUNK], load[i:i + CHUNK], config, element)
              for i in range(0, n + pad, CHUNK)]
-    return jax.tree_util.tree_map(lambda *a: jnp.asarray(np.concatenate(a)[:n]), *parts)
+    return jax.tree_util.tree_map(lambda *a: jnp.concatenate(a)[:n], *parts)
 
 
 _forward_batch = _chunked(_forward_one)
@@ -547,7 +547,8 @@ def solve_inverse(design: Design, pose, load=None, config: SolverConfig = Solver
 def _stiffness_of(design, eq, element):
     mesh = limb_mod.limb_mesh(design, *element)
     _, h = limb_mod.element_tangents(mesh, eq.limbs, eq.inputs, eq.centre, eq.rotation)
-    return jnp.sum(jax.vmap(_condense)(h, mesh.slider_directions).k_pp, axis=0)
+    k = jnp.sum(jax.vmap(_condense)(h, mesh.slider_directions).k_pp, axis=0)
+    return implicit.zero_derivatives_unless(eq.converged, k)
 
 
 def stiffness_at(design: Design, eq: Equilibrium, shear: bool = True, bowing: bool = True):

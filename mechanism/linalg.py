@@ -13,15 +13,17 @@ def spd_solve(a, b):
     """Solves a x = b by Gauss-Jordan elimination without pivoting (a SPD), unrolled.
 
     The system is first scaled symmetrically to a unit diagonal (D a D y = D b, x = D y,
-    D = diag(a)^-1/2): stiffness blocks mix N/mm and N*mm/rad entries five orders apart, and
-    unscaled the elimination's round-off was measured to make a condensed platform stiffness
-    noisy at 1e-11 of its size (7e-5 N*mm/rad); scaled, 2e-15.
+    D = |diag(a)|^-1/2, 1 where a diagonal entry is 0): stiffness blocks mix N/mm and N*mm/rad
+    entries five orders apart, and unscaled the elimination's round-off was measured to make a
+    condensed platform stiffness noisy at 1e-11 of its size (7e-5 N*mm/rad); scaled, 1.5e-15
+    (1e-8 N*mm/rad).
 
     Args:
         a: (n, n) matrix, n small (it is unrolled).
         b: (n, r) right-hand sides.
     """
-    d = 1.0 / jnp.sqrt(jnp.diagonal(a))
+    diag = jnp.abs(jnp.diagonal(a))
+    d = 1.0 / jnp.sqrt(jnp.where(diag > 0, diag, 1.0))   # a stays finite if indefinite
     x = _gauss_jordan(d[:, None] * a * d[None, :], d[:, None] * b)
     return d[:, None] * x
 

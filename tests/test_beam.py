@@ -242,15 +242,17 @@ def test_spd_solve_is_accurate_on_badly_scaled_systems():
     # over six decades; the exact x is set and b = a x formed, so the reference is x itself. The
     # error, in the scaled unknowns D x, stays at round-off (unscaled elimination: 2e-9).
     rng = np.random.default_rng(3)
-    worst = 0.0
+    worst = {"scaled": 0.0, "unscaled": 0.0}
     for _ in range(50):
         m = rng.normal(size=(6, 6))
         d = 10.0 ** rng.uniform(-3, 3, 6)
         a = d[:, None] * (m @ m.T + 6 * np.eye(6)) * d[None, :]
         x = rng.normal(size=(6, 2)) / d[:, None]
-        y = np.asarray(linalg.spd_solve(jnp.asarray(a), jnp.asarray(a @ x)))
-        worst = max(worst, np.max(np.abs((y - x) * d[:, None])) / np.max(np.abs(x * d[:, None])))
-    assert worst < 1e-13, worst
+        for name, solve in (("scaled", linalg.spd_solve), ("unscaled", linalg._gauss_jordan)):
+            y = np.asarray(solve(jnp.asarray(a), jnp.asarray(a @ x)))
+            error = np.max(np.abs((y - x) * d[:, None])) / np.max(np.abs(x * d[:, None]))
+            worst[name] = max(worst[name], error)
+    assert worst["scaled"] < 1e-13 < 1e-11 < worst["unscaled"], worst
 
 
 def test_pivoted_small_solve_matches_numpy():

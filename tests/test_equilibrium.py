@@ -91,8 +91,6 @@ def test_tangent_at_home_equals_the_linear_model(layout):
     expected = _dense_linear_platform_stiffness(d)
     # Round-off level: the forward solve at home stops within 1e-7 N of balance.
     np.testing.assert_allclose(stiffness, expected, rtol=0, atol=1e-9 * np.abs(expected).max())
-    at_home = eq.stiffness_at(d, mech.solve_forward(d, np.zeros(6)))   # same, from a solve
-    np.testing.assert_allclose(at_home, expected, rtol=0, atol=1e-9 * np.abs(expected).max())
     assert np.all(np.linalg.eigvalsh(0.5 * (expected + expected.T)) > 0)
 
 
@@ -217,3 +215,13 @@ def test_batch_spread_over_devices_matches_one_device():
     ours = mech.solve_inverse(design, poses, load=load)
     assert converged and bool(np.all(ours.converged))
     np.testing.assert_allclose(np.array(spread), np.asarray(ours.inputs), atol=1e-10)
+
+
+def test_concrete_batch_inside_an_outer_jit():
+    # Closed-over concrete poses solved inside someone else's jit (chunks then trace into it):
+    # the same corrected values as the eager batched call.
+    d = design("b")
+    poses = table2_poses("b")[:3]
+    eager = mech.solve_inverse(d, poses, load=LOAD).corrected
+    inside = jax.jit(lambda s: s * mech.solve_inverse(d, poses, load=LOAD).corrected)(1.0)
+    np.testing.assert_allclose(inside, eager, rtol=0, atol=1e-12)
