@@ -187,7 +187,7 @@ def main(argv=None):
                   for p in poses[:args.opensees_poses]]
         fe_ms = statistics.median(1e3 * f.seconds for f in solves)
         ours = np.asarray(mech.solve_inverse(design, poses[:args.opensees_poses], load=LOAD,
-                                             shear=False, bowing=False).inputs)
+                                             model=mech.PLAIN_COROTATIONAL).inputs)
         diff = float(np.max(np.abs(np.stack([f.inputs for f in solves]) - ours)))
         result.update({
             "opensees_inverse_ms": fe_ms, "speedup_vs_opensees": fe_ms / inverse_batched,
@@ -202,7 +202,7 @@ def main(argv=None):
                 "it fails) with Newton to a 1e-10 displacement-increment norm, each FE solve "
                 "from the unloaded mesh (mechanism.fe), inverse by Broyden iteration on the "
                 "inputs to 1e-9 mm/rad of the target (fe.fe_inverse); max_input_diff against "
-                "our solve with the same element theory (shear=False, bowing=False)"),
+                "our solve with the same element theory (mech.PLAIN_COROTATIONAL)"),
         })
         print(f"OpenSees inverse: {fe_ms:.0f} ms per pose (median of {args.opensees_poses}), "
               f"speed-up over our batched solve {result['speedup_vs_opensees']:.0f}x; "

@@ -43,8 +43,10 @@ def random_design(rng, layout):
         slider_tilts=rng.uniform(-2, 2, 6) * deg,
         hinge_radius=scale(d.hinge_radius), hinge_length=scale(d.hinge_length),
         strut_radius=scale(d.strut_radius), strut_length=scale(d.strut_length, 0.02),
-        hinge_material=mech.Material(scale(d.hinge_material.youngs_modulus, 0.1), 0.3),
-        strut_material=mech.Material(scale(d.strut_material.youngs_modulus, 0.1), 0.33))
+        hinge_material=mech.Material(scale(d.hinge_material.youngs_modulus, 0.1), 0.3,
+                                     d.hinge_material.yield_strength),
+        strut_material=mech.Material(scale(d.strut_material.youngs_modulus, 0.1), 0.33,
+                                     d.strut_material.yield_strength))
 
 
 def random_pose(rng, design):

@@ -36,7 +36,7 @@ QUICK_POSES = {"a": [0, 2, 0, 0, 0, 1], "b": [0, 0, 0, 3, 3, 3]}  # mm, deg (Tab
 
 # Which of our element theories each code is compared with: OpenSees has the same one
 # (Euler-Bernoulli, plain corotational strain); CalculiX's bricks carry shear, so our default.
-OURS = {"opensees": {"shear": False, "bowing": False}, "calculix": {"shear": True, "bowing": True}}
+OURS = {"opensees": {"model": mech.PLAIN_COROTATIONAL}, "calculix": {"model": mech.BeamModel()}}
 FORWARD = {"opensees": fe.opensees_forward, "calculix": fe.calculix_forward}
 
 

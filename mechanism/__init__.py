@@ -1,7 +1,37 @@
-"""hexaflex mechanism models: design data, rigid kinematics, workspace.
+"""hexaflex mechanism models: design data, rigid kinematics, workspace, compliant solves.
 
 Importing this package turns on float64 in JAX (`jax_enable_x64`): every model here is float64.
+Units inside: mm, N, MPa, rad (degrees only at the edges, `units`).
+
+Module map (module: the concept it holds):
+    units          unit system, degree conversions at the edges
+    reference      the seed paper's published tables (reference values, never model outputs)
+    pytree         frozen dataclasses as JAX pytrees (designs, results)
+    design         `Material`, `Design`, the paper's designs, `design_margins` (validity rules)
+    geometry       design -> attachment points, slider directions, home height
+    rotation       rotation matrices, exp/log maps of SO(3)
+    section        beam cross-sections
+    beam           one 3D beam element: linear and corotational, `BeamModel` (element theory)
+    frame          a general frame of beams: assembly
+    frame_solve    static equilibrium of a frame (Newton, load steps), differentiable
+    limb           the six limbs as beam meshes; element forces, tangents, stresses per limb
+    condensation   the limbs' tangents condensed onto sliders and platform; the Newton increment
+    equilibrium    the mechanism's forward and inverse solves, platform stiffness
+    linear_model   the paper's small-displacement stiffness model (Eq. 1-7)
+    kinematics     rigid inverse and forward kinematics, Jacobian, conditioning
+    workspace      constant-orientation workspace: ray casting, volume, sections
+    newton         the one Newton-Raphson driver and `SolverConfig`
+    solution       result codes (`Result`, `describe`) and the statistics every result carries
+    implicit       implicit differentiation of converged solves (the one rule)
+    batching       the one batching path: buckets, shard_map over a device mesh, chunks
+    linalg         small unrolled linear solves (Gauss-Jordan, block chains)
+    gradcheck      automatic derivatives against finite differences
+    cache          JAX's persistent compilation cache (`enable_compilation_cache`)
+    fe             the mechanism in OpenSees and CalculiX (independent checks)
+    plot           figures shared by experiments and notebooks
 """
+
+import os
 
 import jax
 
@@ -9,11 +39,27 @@ import jax
 jax.config.update("jax_enable_x64", True)
 
 from . import (  # noqa: E402
-    beam, design, equilibrium, frame, geometry, kinematics, limb, linalg, newton, reference,
-    rotation, section, units, workspace,
+    batching, beam, cache, condensation, design, equilibrium, frame, frame_solve, geometry,
+    implicit, kinematics, limb, linalg, linear_model, newton, reference, rotation, section,
+    solution, units, workspace,
 )
-from .design import Design as Design, Material as Material  # noqa: E402
-from .design import paper_design as paper_design, stack_designs as stack_designs  # noqa: E402
+from .beam import BeamModel as BeamModel, PLAIN_COROTATIONAL as PLAIN_COROTATIONAL  # noqa: E402
+from .cache import enable_compilation_cache as enable_compilation_cache  # noqa: E402
+from .design import (  # noqa: E402
+    Design as Design,
+    Material as Material,
+    design_margins as design_margins,
+    paper_design as paper_design,
+    stack_designs as stack_designs,
+)
+from .equilibrium import (  # noqa: E402
+    Equilibrium as Equilibrium,
+    platform_stiffness as platform_stiffness,
+    solve_forward as solve_forward,
+    solve_inverse as solve_inverse,
+    stiffness_at as stiffness_at,
+)
+from .frame_solve import FrameSolution as FrameSolution, solve_frame as solve_frame  # noqa: E402
 from .kinematics import (  # noqa: E402
     ForwardKinematics as ForwardKinematics,
     condition_number as condition_number,
@@ -22,20 +68,15 @@ from .kinematics import (  # noqa: E402
     rigid_ik as rigid_ik,
     within_stroke as within_stroke,
 )
-from .newton import NewtonConfig as NewtonConfig  # noqa: E402
+from .linear_model import linear_forward as linear_forward, linear_inverse as linear_inverse  # noqa: E402,E501
+from .newton import SolverConfig as SolverConfig  # noqa: E402
+from .solution import Result as Result, Solution as Solution, describe as describe  # noqa: E402
 from .units import pose_from_degrees as pose_from_degrees, pose_to_degrees as pose_to_degrees  # noqa: E402
 from .workspace import (  # noqa: E402
     Workspace as Workspace,
     workspace_volume as workspace_volume,
     workspace_volume_monte_carlo as workspace_volume_monte_carlo,
 )
-from .equilibrium import (  # noqa: E402
-    Equilibrium as Equilibrium,
-    SolverConfig as SolverConfig,
-    linear_forward as linear_forward,
-    linear_inverse as linear_inverse,
-    platform_stiffness as platform_stiffness,
-    stiffness_at as stiffness_at,
-    solve_forward as solve_forward,
-    solve_inverse as solve_inverse,
-)
+
+if os.environ.get(cache.ENV):
+    enable_compilation_cache()

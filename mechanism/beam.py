@@ -12,15 +12,26 @@ the "bowing" of the bent element into account (the local shallow-arch strain of 
 Comput. Methods Appl. Mech. Engrg. 144, 1997; Crisfield 1997, sec. 17.2): the chord of a bent element
 is shorter than its centreline, and without the bowing term that shortening is charged as axial
 compression, an O(h^2) error that dominates coarse meshes. A rigid motion stores no energy, the
-tangent at the straight unloaded state is exactly the linear 12x12, and internal forces and tangents
-come from the strain energy by automatic differentiation. For Newton's path, a closed-form
-tangent (`corotated_stiffness`) stands in for the autodiff Hessian.
+tangent at the straight unloaded state is exactly the linear 12x12.
+
+Forces and tangents of one element come in a grid of four:
+
+    | by nodes (anchor, lever, triad)  | exact: autodiff of the energy | closed form            |
+    | internal forces (12,)            | `exact_forces`                | `closed_form_forces`   |
+    | forces and tangent (12, 12)      | `exact_tangent`               | `closed_form_tangent`  |
+
+The closed-form pair works from the element's `Kinematics` (`element_kinematics`), which the
+forces at a state and the next tangent share. The closed-form forces equal the exact ones to
+round-off; the closed-form tangent is exact but for second-order terms in the local rotations
+(Newton's path only: every solve balances the exact forces). `BeamModel` holds the element theory.
 """
 
+import dataclasses
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .rotation import exp_so3, left_jacobian_inverse, log_so3, skew, vee
 from .section import Section
@@ -28,7 +39,44 @@ from .section import Section
 
 # Local deformation modes of the corotational element, as indices into the 12 local dofs:
 # axial stretch (ux at node 2) and the three rotations at each node.
-_NATURAL = jnp.array([6, 3, 4, 5, 9, 10, 11])
+_NATURAL = np.array([6, 3, 4, 5, 9, 10, 11])
+
+
+@dataclasses.dataclass(frozen=True)
+class BeamModel:
+    """The element theory (hashable: static under jit; results that re-evaluate a state carry it).
+
+    Attributes:
+        shear: Timoshenko elements (True) or shear-rigid Euler-Bernoulli ones (False).
+        bowing: The local axial strain with the bowing term (True: converges as h^4) or the plain
+            corotational strain of most FE codes (False: h^2; for like-for-like FE checks).
+    """
+
+    shear: bool = True
+    bowing: bool = True
+
+    def __post_init__(self):
+        for name in ("shear", "bowing"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"BeamModel.{name} must be a bool, got {getattr(self, name)!r}")
+
+
+PLAIN_COROTATIONAL = BeamModel(shear=False, bowing=False)
+"""Euler-Bernoulli elements with the plain corotational strain: OpenSees' elasticBeamColumn with
+its Corotational transformation (`mechanism.fe`)."""
+
+
+def element_axes(start, end, up=(0.0, 0.0, 1.0)):
+    """Reference frame of a beam from `start` to `end` (mm): x along it, y = up x x normalised
+    (the global y, or x where the beam is parallel to y, if the beam is parallel to `up`),
+    z = x cross y. Shape (3, 3), columns the axes."""
+    start, end, up = (jnp.asarray(v, dtype=jnp.float64) for v in (start, end, up))
+    ex = (end - start) / jnp.linalg.norm(end - start)
+    ey = jnp.cross(up, ex)
+    other = jnp.where(jnp.abs(ex[1]) < 0.9, jnp.array([0.0, 1.0, 0.0]), jnp.array([1.0, 0.0, 0.0]))
+    ey = jnp.where(jnp.linalg.norm(ey) < 1e-9, jnp.cross(other, ex), ey)
+    ey = ey / jnp.linalg.norm(ey)
+    return jnp.stack([ex, ey, jnp.cross(ex, ey)], axis=1)
 
 
 def linear_stiffness(section: Section, length, youngs_modulus, shear_modulus, shear: bool = True):
@@ -94,13 +142,14 @@ class ElementProperties(NamedTuple):
 
 
 def element_properties(section: Section, length, youngs_modulus, shear_modulus,
-                       shear: bool = True, bowing: bool = True) -> ElementProperties:
-    """Properties of one corotational element (circular-symmetric stress recovery)."""
-    k = linear_stiffness(section, length, youngs_modulus, shear_modulus, shear)
+                       model: BeamModel = BeamModel()) -> ElementProperties:
+    """Properties of one corotational element (circular-symmetric stress recovery); length in mm,
+    moduli in MPa."""
+    k = linear_stiffness(section, length, youngs_modulus, shear_modulus, model.shear)
     return ElementProperties(k[_NATURAL][:, _NATURAL], k, jnp.asarray(length, jnp.float64),
                              section.area, jnp.maximum(section.inertia_y, section.inertia_z),
                              section.torsion, section.outer_radius,
-                             jnp.asarray(1.0 if bowing else 0.0))
+                             jnp.asarray(1.0 if model.bowing else 0.0))
 
 
 def corotated_frame(x1, t1, x2, t2):
@@ -129,8 +178,8 @@ def natural_deformation(x1, t1, x2, t2, length):
 
 # Bowing: the mean axial strain of a cubic (Hermite) deflection with end slopes t1, t2 relative to
 # the chord exceeds the chord's by (2 t1^2 - t1 t2 + 2 t2^2) / 30 per bending plane.
-_BOW = jnp.array([[4.0, -1.0], [-1.0, 4.0]]) / 30.0     # its Hessian in (t1, t2)
-_BENDING = jnp.array([[2, 5], [3, 6]])                    # (t1, t2) indices in d, per plane
+_BOW = np.array([[4.0, -1.0], [-1.0, 4.0]]) / 30.0     # its Hessian in (t1, t2)
+_BENDING = np.array([[2, 5], [3, 6]])                    # (t1, t2) indices in d, per plane
 
 
 def bowing_strain(d):
@@ -185,8 +234,9 @@ def _incremented_energy(delta, node1, node2, props):
     return strain_energy(x1, r1 @ t1, x2, r2 @ t2, props)
 
 
-def energy_gradient(node1, node2, props):
-    """Internal force vector (12,) of one element at its current state: N and N*mm.
+def exact_forces(node1, node2, props):
+    """Internal force vector (12,) of one element at its current state, N and N*mm, by autodiff
+    of the strain energy (nodes as in `exact_tangent`).
 
     dU/d(dphi) of a triad t turned to exp([dphi]x) t is 2 vee(dU/dt t^T); a lever m adds m x f.
     """
@@ -196,9 +246,10 @@ def energy_gradient(node1, node2, props):
                             f2, 2.0 * vee(d2 @ t2.T) + jnp.cross(m2, f2)])
 
 
-def energy_tangent(node1, node2, props):
-    """Internal forces (12,) and tangent stiffness (12, 12) of one element at its current state,
-    with respect to spatial increments (dx1, dphi1, dx2, dphi2)."""
+def exact_tangent(node1, node2, props):
+    """Internal forces (12,) and the exact tangent stiffness (12, 12) of one element at its current
+    state (autodiff of the strain energy), with respect to spatial increments (dx1, dphi1, dx2,
+    dphi2). A node is (anchor, lever, triad), see `_incremented_energy`."""
     grad = jax.grad(_incremented_energy)
     zero = jnp.zeros(12)
     return grad(zero, node1, node2, props), jax.jacfwd(grad)(zero, node1, node2, props)
@@ -228,13 +279,8 @@ def natural_stress(f, props: ElementProperties):
     return jnp.sqrt(sigma**2 + 3 * tau**2)
 
 
-def corotated_tangent(node1, node2, props: ElementProperties):
-    """Internal forces (12,) (exact, `internal_forces`) and the approximate tangent (12, 12) of
-    `corotated_stiffness`."""
-    return internal_forces(node1, node2, props)[0], corotated_stiffness(node1, node2, props)
-
-
-_BOW_GRAD = jnp.zeros((7, 7)).at[_BENDING[:, :, None], _BENDING[:, None, :]].set(_BOW)
+_BOW_GRAD = np.zeros((7, 7))
+_BOW_GRAD[_BENDING[:, :, None], _BENDING[:, None, :]] = _BOW
 
 
 def frame_spin(x1, t1, x2, t2, frame):
@@ -292,7 +338,7 @@ class Kinematics(NamedTuple):
 
 
 def element_kinematics(node1, node2, props: ElementProperties) -> Kinematics:
-    """`Kinematics` of one element; nodes (anchor, lever, triad) as in `energy_tangent`."""
+    """`Kinematics` of one element; nodes (anchor, lever, triad) as in `exact_tangent`."""
     (a1, m1, t1), (a2, m2, t2) = node1, node2
     x1, x2 = a1 + m1, a2 + m2
     frame = corotated_frame(x1, t1, x2, t2)
@@ -307,25 +353,18 @@ def _natural_forces(d, props):
     return f_eff, f_eff + f_eff[0] * props.bowing * props.length * (_BOW_GRAD @ d)
 
 
-def internal_forces(node1, node2, props: ElementProperties):
-    """Internal forces (12,) of one element in closed form, B^T dU/dd with B the exact
-    `natural_jacobian` (equal to the autodiff `energy_gradient` to round-off, at a third of its
-    cost), and the natural forces dU/dd (7,) for stress recovery (`natural_stress`).
-
-    Nodes as in `energy_tangent`; forces in N, moments in N*mm.
-    """
-    return kinematic_forces(element_kinematics(node1, node2, props), props)
-
-
-def kinematic_forces(kin: Kinematics, props: ElementProperties):
-    """`internal_forces` from the element's `Kinematics`."""
+def closed_form_forces(kin: Kinematics, props: ElementProperties):
+    """Internal forces (12,) of one element in closed form from its `Kinematics`, B^T dU/dd with B
+    the exact `natural_jacobian` (equal to the autodiff `exact_forces` to round-off, at a third of
+    its cost), and the natural forces dU/dd (7,) for stress recovery (`natural_stress`); forces
+    in N, moments in N*mm."""
     _, f_nat = _natural_forces(kin.d, props)
     return _carry(kin.b.T @ f_nat, kin.lever1, kin.lever2), f_nat
 
 
-def corotated_stiffness(node1, node2, props: ElementProperties):
-    """An approximate tangent (12, 12), in closed form: exact but for second-order terms in the
-    element's local rotations times its moments.
+def closed_form_tangent(kin: Kinematics, props: ElementProperties):
+    """An approximate tangent (12, 12) from the element's `Kinematics`, in closed form: exact but
+    for second-order terms in the element's local rotations times its moments.
 
     K = B^T H B + the frame's stress stiffness, with B the exact derivative of the natural
     deformations (`natural_jacobian`) and H their Hessian (the element's six deformation modes
@@ -337,11 +376,6 @@ def corotated_stiffness(node1, node2, props: ElementProperties):
     of 0.04 rad, falling quadratically; a Newton iteration with it converges as fast as with the
     exact tangent (measured: 3-4 iterations for the mechanism) at a tenth of the cost.
     """
-    return kinematic_stiffness(element_kinematics(node1, node2, props), props)
-
-
-def kinematic_stiffness(kin: Kinematics, props: ElementProperties):
-    """`corotated_stiffness` from the element's `Kinematics`."""
     frame, d, b, spin, m1, m2 = kin.frame, kin.d, kin.b, kin.spin, kin.lever1, kin.lever2
     k = props.natural_stiffness
     bow = props.bowing * props.length

@@ -3,54 +3,23 @@
 Every physical number is a float64 leaf (differentiable); integers that set array shapes (mesh
 sizes) are static metadata. Constructing a `Design` by hand validates concrete values and raises a
 `ValueError` naming the field; JAX's own reconstructions of the pytree (inside `jit`, `vmap`,
-`grad`, `tree_map`) bypass validation, because there the leaves are tracers or cotangents.
+`grad`, `tree_map`) bypass validation, because there the leaves are tracers or cotangents. There,
+`design_margins` says in jnp, differentiably, how far a design is inside (or outside) the valid
+set: the same rules that validation applies, in one place.
 """
 
-import dataclasses
 import functools
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import pytree
 from .reference import paper_tables
 from .units import DEG
 
 
 N_LIMBS = 6
-
-
-def _pytree_dataclass(cls):
-    """Registers a frozen dataclass as a pytree whose unflattening skips `__init__`.
-
-    Fields with `metadata={"static": True}` are static (hashable, shape-setting); the rest are
-    leaves. Unflattening must not validate: gradients and tracers travel in the same structure.
-    """
-    fields = dataclasses.fields(cls)
-    data = tuple(f.name for f in fields if not f.metadata.get("static", False))
-    meta = tuple(f.name for f in fields if f.metadata.get("static", False))
-
-    def flatten_with_keys(obj):
-        children = tuple((jax.tree_util.GetAttrKey(n), getattr(obj, n)) for n in data)
-        return children, tuple(getattr(obj, n) for n in meta)
-
-    def flatten(obj):
-        return tuple(getattr(obj, n) for n in data), tuple(getattr(obj, n) for n in meta)
-
-    def unflatten(aux, children):
-        obj = object.__new__(cls)
-        for n, v in zip(data, children, strict=True):
-            object.__setattr__(obj, n, v)
-        for n, v in zip(meta, aux, strict=True):
-            object.__setattr__(obj, n, v)
-        return obj
-
-    jax.tree_util.register_pytree_with_keys(cls, flatten_with_keys, unflatten, flatten)
-    return cls
-
-
-def _static(default):
-    return dataclasses.field(default=default, metadata={"static": True})
 
 
 def _is_concrete(value) -> bool:
@@ -59,7 +28,7 @@ def _is_concrete(value) -> bool:
     )
 
 
-def _as_float(obj, name, shape):
+def _as_float(obj, name, shape, allow_inf=False):
     """Stores field `name` as a float64 array of `shape`, if it is concrete; returns numpy copy."""
     value = getattr(obj, name)
     if not _is_concrete(value):
@@ -69,32 +38,38 @@ def _as_float(obj, name, shape):
         raise ValueError(
             f"{type(obj).__name__}.{name} must have shape {shape}, got {array.shape}"
         )
-    if not np.all(np.isfinite(array)):
+    if not np.all(np.isfinite(array) | (allow_inf & (array == np.inf))):
         raise ValueError(f"{type(obj).__name__}.{name} must be finite, got {array}")
     object.__setattr__(obj, name, jnp.asarray(array))
     return array
 
 
-@_pytree_dataclass
-@dataclasses.dataclass(frozen=True)
+@pytree.dataclass
 class Material:
     """Isotropic linear-elastic material.
 
     Attributes:
         youngs_modulus: Young's modulus E in MPa (N/mm^2).
         poisson_ratio: Poisson's ratio nu, dimensionless, in (-1, 0.5).
+        yield_strength: 0.2 % proof stress in MPa: a solve whose peak von Mises stress exceeds it
+            is flagged OVER_STRESS (`solution.Result`). inf (the default) means none is given and
+            nothing is flagged; `BERYLLIUM_BRONZE` and `HARD_ALUMINIUM` carry cited values.
     """
 
     youngs_modulus: jax.Array
     poisson_ratio: jax.Array
+    yield_strength: jax.Array = float("inf")
 
     def __post_init__(self):
         e = _as_float(self, "youngs_modulus", ())
         nu = _as_float(self, "poisson_ratio", ())
+        y = _as_float(self, "yield_strength", (), allow_inf=True)
         if e is not None and not e > 0:
             raise ValueError(f"Material.youngs_modulus must be positive (MPa), got {float(e)}")
         if nu is not None and not -1.0 < nu < 0.5:
             raise ValueError(f"Material.poisson_ratio must lie in (-1, 0.5), got {float(nu)}")
+        if y is not None and not y > 0:
+            raise ValueError(f"Material.yield_strength must be positive (MPa), got {float(y)}")
 
     @property
     def shear_modulus(self):
@@ -102,8 +77,7 @@ class Material:
         return self.youngs_modulus / (2.0 * (1.0 + self.poisson_ratio))
 
 
-@_pytree_dataclass
-@dataclasses.dataclass(frozen=True)
+@pytree.dataclass
 class Design:
     """Geometry, materials and strokes of a six-limb flexure-hinge platform (6-PSS).
 
@@ -146,8 +120,8 @@ class Design:
     strut_material: Material
     stroke_min: jax.Array
     stroke_max: jax.Array
-    elements_per_hinge: int = _static(2)
-    elements_per_strut: int = _static(1)
+    elements_per_hinge: int = pytree.static_field(2)
+    elements_per_strut: int = pytree.static_field(1)
 
     def __post_init__(self):
         scalars = {}
@@ -168,8 +142,11 @@ class Design:
             if not isinstance(n, int) or isinstance(n, bool) or n < 1:
                 raise ValueError(f"Design.{name} must be a positive int, got {n!r}")
         if any(v is None for v in (*scalars.values(), *vectors.values())):
-            return  # traced values: nothing concrete to check
-        _check_design(scalars, vectors)
+            return  # traced values: nothing concrete to check (design_margins does that)
+        margins = design_margins(self, np)
+        for rule, message in _RULES.items():
+            if not np.all(margins[rule] > 0):
+                raise ValueError(message(scalars, vectors, margins[rule]))
 
     @property
     def limb_length(self):
@@ -177,44 +154,93 @@ class Design:
         return 2.0 * self.hinge_length + self.strut_length
 
 
-def _check_design(s, v):
-    for name in ("platform_radius", "base_radius", "hinge_radius", "hinge_length",
-                 "strut_radius", "strut_length"):
-        if not s[name] > 0:
-            raise ValueError(f"Design.{name} must be positive (mm), got {float(s[name])}")
-    if not 0 < s["alpha"] < 120 * DEG:
-        raise ValueError(f"Design.alpha must lie in (0, 120) deg, got {float(s['alpha']) / DEG} deg")
-    if not s["hinge_radius"] < s["strut_radius"]:
-        raise ValueError(
-            f"Design.hinge_radius ({float(s['hinge_radius'])} mm) must be smaller than "
-            f"strut_radius ({float(s['strut_radius'])} mm): a hinge is thinner than its strut"
-        )
-    if not s["stroke_min"] < s["stroke_max"]:
-        raise ValueError(
-            f"Design.stroke_min ({float(s['stroke_min'])} mm) must be below "
-            f"stroke_max ({float(s['stroke_max'])} mm)"
-        )
-    if not np.all(np.abs(v["slider_tilts"]) < 90 * DEG):
-        raise ValueError(f"Design.slider_tilts must lie in (-90, 90) deg, got {v['slider_tilts'] / DEG}")
-    # The limbs must bridge the horizontal gap between base and platform points at home.
-    t = _attachment_angles_np(s["alpha"])
-    base = s["base_radius"] * np.stack([-np.sin(t), np.cos(t)], axis=-1)
-    tp = t + v["platform_offsets"]
-    plat = s["platform_radius"] * np.stack([-np.sin(tp), np.cos(tp)], axis=-1)
-    gap = np.linalg.norm(base - plat, axis=-1).max()
-    length = 2 * s["hinge_length"] + s["strut_length"]
-    if not length > gap:
-        raise ValueError(
-            f"Design.strut_length/hinge_length: the limb length 2 l_f + l_s = {length:.4g} mm is not "
-            f"longer than the horizontal base-to-platform gap {gap:.4g} mm, so no home pose exists"
-        )
-
-
-def _attachment_angles_np(alpha):
+def attachment_angles(alpha, xp=jnp):
+    """Angles t_i (rad) of the base attachment points, measured from +y towards -x, shape (6,):
+    [a/2, a/2 + b, 180 - b/2, 180 + b/2, -(a/2 + b), -a/2] deg with a = alpha, b = 120 deg - a.
+    `xp` is the array module (jnp, or numpy for host-side checks)."""
     beta = 120 * DEG - alpha
-    return np.array([alpha / 2, alpha / 2 + beta, np.pi - beta / 2, np.pi + beta / 2,
+    return xp.stack([alpha / 2, alpha / 2 + beta, np.pi - beta / 2, np.pi + beta / 2,
                      -(alpha / 2 + beta), -alpha / 2])
 
+
+def _plane_points(radius, angles, xp):
+    return radius * xp.stack([-xp.sin(angles), xp.cos(angles)], axis=-1)
+
+
+_POSITIVE = ("platform_radius", "base_radius", "hinge_radius", "hinge_length", "strut_radius",
+             "strut_length")
+
+
+def design_margins(design: Design, xp=jnp) -> dict:
+    """Signed margins of every validity rule of a design: > 0 inside the valid set, 0 on its
+    boundary, < 0 outside. Differentiable, usable under jit and vmap (xp=jnp); `Design`
+    validation calls it with numpy. An optimiser keeps every margin >= 0.
+
+    Rules (name: margin, unit):
+        platform_radius, base_radius, hinge_radius, hinge_length, strut_radius, strut_length:
+            the value itself, mm (positive sizes);
+        hinge_thinner: strut_radius - hinge_radius, mm (a hinge is thinner than its strut);
+        alpha: min(alpha, 120 deg - alpha), rad (alpha in (0, 120) deg);
+        slider_tilts: 90 deg - |tilt_i|, rad, shape (6,) (tilts in (-90, 90) deg);
+        reach: L - max_i |B_i - M_i|_xy, mm (the limbs, L = 2 l_f + l_s, bridge the widest
+            horizontal base-to-platform gap at home, so that a home pose exists);
+        strokes: stroke_max - stroke_min, mm (ordered strokes);
+        hinge_youngs_modulus, strut_youngs_modulus: E, MPa;
+        hinge_poisson_ratio, strut_poisson_ratio: min(nu + 1, 0.5 - nu);
+        hinge_yield_strength, strut_yield_strength: the yield strength, MPa.
+    """
+    m = {name: xp.asarray(getattr(design, name)) for name in _POSITIVE}
+    m["hinge_thinner"] = design.strut_radius - design.hinge_radius
+    m["alpha"] = xp.minimum(design.alpha, 120 * DEG - design.alpha)
+    m["slider_tilts"] = 90 * DEG - xp.abs(design.slider_tilts)
+    t = attachment_angles(design.alpha, xp)
+    gap = (_plane_points(design.base_radius, t, xp)
+           - _plane_points(design.platform_radius, t + design.platform_offsets, xp))
+    length = 2 * design.hinge_length + design.strut_length
+    m["reach"] = length - xp.max(xp.sqrt(xp.sum(gap * gap, axis=-1)))
+    m["strokes"] = design.stroke_max - design.stroke_min
+    for part in ("hinge", "strut"):
+        material = getattr(design, f"{part}_material")
+        nu = material.poisson_ratio
+        m[f"{part}_youngs_modulus"] = xp.asarray(material.youngs_modulus)
+        m[f"{part}_poisson_ratio"] = xp.minimum(nu + 1.0, 0.5 - nu)
+        m[f"{part}_yield_strength"] = xp.asarray(material.yield_strength)
+    return m
+
+
+def _positive(name):
+    return lambda s, v, m: f"Design.{name} must be positive (mm), got {float(s[name])}"
+
+
+# What validation says when a rule fails (materials validate themselves on construction).
+_RULES = {
+    **{name: _positive(name) for name in _POSITIVE},
+    "alpha": lambda s, v, m: (f"Design.alpha must lie in (0, 120) deg, got "
+                              f"{float(s['alpha']) / DEG} deg"),
+    "hinge_thinner": lambda s, v, m: (
+        f"Design.hinge_radius ({float(s['hinge_radius'])} mm) must be smaller than "
+        f"strut_radius ({float(s['strut_radius'])} mm): a hinge is thinner than its strut"),
+    "strokes": lambda s, v, m: (f"Design.stroke_min ({float(s['stroke_min'])} mm) must be below "
+                                f"stroke_max ({float(s['stroke_max'])} mm)"),
+    "slider_tilts": lambda s, v, m: (f"Design.slider_tilts must lie in (-90, 90) deg, got "
+                                     f"{v['slider_tilts'] / DEG}"),
+    "reach": lambda s, v, m: (
+        f"Design.strut_length/hinge_length: the limb length 2 l_f + l_s = "
+        f"{2 * s['hinge_length'] + s['strut_length']:.4g} mm is not longer than the horizontal "
+        f"base-to-platform gap {2 * s['hinge_length'] + s['strut_length'] - m:.4g} mm, so no "
+        f"home pose exists"),
+}
+
+
+# Yield strengths (0.2 % proof stress, MPa), specification minima for round bar, the stock that
+# flexure hinges and struts are turned from:
+# - beryllium bronze C17200 (CuBe2) precipitation hardened (TF00 / AT): 125 ksi = 862 MPa,
+#   ASTM B196/B196M (copper-beryllium alloy rod and bar), tensile requirements after
+#   precipitation heat treatment;
+# - hard aluminium, 2024-T4 (duralumin, the Chinese LY12 "hard aluminium" of the paper's
+#   country): 42 ksi = 290 MPa, ASTM B211 (aluminium-alloy bar, rod and wire), 2024-T4 rod.
+BERYLLIUM_BRONZE_YIELD = 862.0
+HARD_ALUMINIUM_YIELD = 290.0
 
 _PAPER_SLIDER_ANGLES_A = np.array([60.0, 240.0, 180.0, 0.0, -60.0, 120.0]) * DEG
 
@@ -228,7 +254,9 @@ def paper_design(layout: str, elements_per_hinge: int = 2, elements_per_strut: i
     """The paper's structure (a) (two sliders per rail) or (b) (radial sliders), Table I values.
 
     Geometry as decoded in GEOMETRY.md: platform offsets d = +-10 deg alternating, Poisson's ratios
-    0.30 (beryllium bronze hinges) and 0.33 (hard aluminium struts), strokes -5..+5 mm.
+    0.30 (beryllium bronze hinges) and 0.33 (hard aluminium struts), strokes -5..+5 mm; yield
+    strengths 862 MPa (beryllium bronze) and 290 MPa (hard aluminium), cited at
+    `BERYLLIUM_BRONZE_YIELD`.
 
     Args:
         layout: "a" or "b".
@@ -242,7 +270,7 @@ def paper_design(layout: str, elements_per_hinge: int = 2, elements_per_strut: i
     if layout == "a":
         slider_angles = _PAPER_SLIDER_ANGLES_A
     else:  # radial: a_i = B_i / |B_i| = [-sin t_i, cos t_i, 0], i.e. angle t_i + 90 deg
-        slider_angles = _attachment_angles_np(alpha) + 90 * DEG
+        slider_angles = attachment_angles(alpha, np) + 90 * DEG
     return Design(
         platform_radius=float(t1["r"]),
         base_radius=float(t1["R"]),
@@ -254,8 +282,8 @@ def paper_design(layout: str, elements_per_hinge: int = 2, elements_per_strut: i
         hinge_length=float(t1["hinge_length"]),
         strut_radius=float(t1["strut_radius"]),
         strut_length=float(t1["strut_length"]),
-        hinge_material=Material(float(t1["E_hinge"]), 0.30),
-        strut_material=Material(float(t1["E_strut"]), 0.33),
+        hinge_material=Material(float(t1["E_hinge"]), 0.30, BERYLLIUM_BRONZE_YIELD),
+        strut_material=Material(float(t1["E_strut"]), 0.33, HARD_ALUMINIUM_YIELD),
         stroke_min=-5.0,
         stroke_max=5.0,
         elements_per_hinge=elements_per_hinge,

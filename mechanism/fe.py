@@ -9,7 +9,7 @@ rotation fitted to the six platform ends (Kabsch), never from accumulated rotati
 
 - OpenSees (`openseespy`; Debian libblas3 and liblapack3): elasticBeamColumn elements with
   Corotational transformations, Euler-Bernoulli and with a linear local strain (compare with our
-  `shear=False, bowing=False`). `opensees_script` writes the model as a runnable Python script.
+  `model=beam.PLAIN_COROTATIONAL`). `opensees_script` writes the model as a runnable Python script.
 - CalculiX (`ccx`, Debian calculix-ccx): B32R beams of circular section, `*STATIC` with NLGEOM.
   CalculiX expands every beam into 20-node bricks (one quadratic face per circular section), which
   is not beam theory: `experiments.verify_fe` measures the gap on a single hinge. `calculix_deck`
@@ -29,7 +29,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import limb
+from . import beam, limb
 from .design import N_LIMBS, Design
 from .kinematics import jacobian, rigid_ik
 from .rotation import matrix_to_euler
@@ -91,7 +91,7 @@ class _Geometry(NamedTuple):
 
 
 def _geometry(design: Design) -> _Geometry:
-    mesh = limb.limb_mesh(design, shear=False)
+    mesh = limb.limb_mesh(design, beam.PLAIN_COROTATIONAL)
     dirs = np.asarray(mesh.slider_directions)
     s0 = np.asarray(rigid_ik(design, np.zeros(6))[0])
     z0 = float(mesh.home_height)

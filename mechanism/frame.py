@@ -4,7 +4,7 @@ Used for any beam structure, not only the limb (the published large-deflection b
 on it). The state is the node positions (n, 3) in mm and node rotations (n, 3, 3) relative to the
 reference (identity at rest); element e's nodal triads are rotation_i @ axes_e. Assembly gives the
 dense internal force vector and tangent in the order (ux, uy, uz, rx, ry, rz) per node, with respect
-to spatial increments (rotations as exp(dphi) @ rotation). Static solves live in `equilibrium`.
+to spatial increments (rotations as exp(dphi) @ rotation). Static solves: `frame_solve`.
 """
 
 from typing import NamedTuple
@@ -40,39 +40,26 @@ class FrameState(NamedTuple):
     rotations: jax.Array
 
 
-def element_axes(start, end, up=(0.0, 0.0, 1.0)):
-    """Frame of a beam from `start` to `end`: x along it, y = normalised up x x (or the global y if
-    the beam is parallel to `up`), z = x cross y. Shape (3, 3), columns the axes."""
-    start, end, up = (np.asarray(v, dtype=np.float64) for v in (start, end, up))
-    ex = (end - start) / np.linalg.norm(end - start)
-    ey = np.cross(up, ex)
-    if np.linalg.norm(ey) < 1e-9:
-        ey = np.cross([0.0, 1.0, 0.0], ex) if abs(ex[1]) < 0.9 else np.cross([1.0, 0.0, 0.0], ex)
-    ey = ey / np.linalg.norm(ey)
-    return np.stack([ex, ey, np.cross(ex, ey)], axis=1)
-
-
 def make_frame(nodes, connectivity, section: Section, youngs_modulus, shear_modulus,
-               shear: bool = True, up=(0.0, 0.0, 1.0), bowing: bool = True) -> Frame:
+               model: beam.BeamModel = beam.BeamModel(), up=(0.0, 0.0, 1.0)) -> Frame:
     """A frame with one section and material for every element.
 
     Args:
         nodes: (n, 3) node positions in mm.
         connectivity: (m, 2) node indices.
         section: Section shared by all elements (mm^2, mm^4).
-        youngs_modulus, shear_modulus: E and G in MPa.
-        shear: Timoshenko (True) or Euler-Bernoulli (False) elements.
-        up: Vector fixing the element y axes (see `element_axes`).
-        bowing: Local axial strain with the bowing term (see `beam`); False gives the plain
-            corotational element of most FE codes.
+        youngs_modulus, shear_modulus: E and G in MPa (may be traced: differentiable).
+        model: The element theory (`beam.BeamModel`: shear, bowing).
+        up: Vector fixing the element y axes (see `beam.element_axes`).
     """
     nodes = np.asarray(nodes, dtype=np.float64)
     connectivity = np.asarray(connectivity, dtype=np.int64)
-    axes = np.stack([element_axes(nodes[i], nodes[j], up) for i, j in connectivity])
-    lengths = np.linalg.norm(nodes[connectivity[:, 1]] - nodes[connectivity[:, 0]], axis=1)
+    start, end = nodes[connectivity[:, 0]], nodes[connectivity[:, 1]]
+    axes = jax.vmap(beam.element_axes, in_axes=(0, 0, None))(start, end, jnp.asarray(up))
+    lengths = np.linalg.norm(end - start, axis=1)
     props = jax.vmap(lambda l: beam.element_properties(section, l, youngs_modulus, shear_modulus,
-                                                        shear, bowing))(jnp.asarray(lengths))
-    return Frame(jnp.asarray(nodes), connectivity, jnp.asarray(axes), props)
+                                                        model))(jnp.asarray(lengths))
+    return Frame(jnp.asarray(nodes), connectivity, axes, props)
 
 
 def rest_state(frame: Frame) -> FrameState:
@@ -94,15 +81,30 @@ def _element_dofs(frame: Frame):
     return dofs.reshape(len(frame.connectivity), 12)
 
 
-def assemble(frame: Frame, state: FrameState):
-    """Internal forces (6n,) in N, N*mm and tangent (6n, 6n) at `state` (dense)."""
+def element_kinematics(frame: Frame, state: FrameState):
+    """`beam.Kinematics` of every element (leading axis m)."""
     node1, node2 = _element_nodes(frame, state)
-    g, h = jax.vmap(beam.energy_tangent)(node1, node2, frame.props)
+    return jax.vmap(beam.element_kinematics)(node1, node2, frame.props)
+
+
+def assemble_forces(frame: Frame, kinematics):
+    """Internal forces (6n,) in N, N*mm from the elements' `element_kinematics` (closed form,
+    equal to the autodiff gradient of the energy to round-off)."""
+    g, _ = jax.vmap(beam.closed_form_forces)(kinematics, frame.props)
+    return jnp.zeros(6 * frame.nodes.shape[0]).at[_element_dofs(frame)].add(g)
+
+
+def assemble_tangent(frame: Frame, state: FrameState, kinematics=None, exact: bool = True):
+    """Tangent (6n, 6n) at `state` (dense): exact (autodiff, `beam.exact_tangent`) or closed
+    form (`beam.closed_form_tangent`, from `kinematics`)."""
+    if exact:
+        node1, node2 = _element_nodes(frame, state)
+        h = jax.vmap(beam.exact_tangent)(node1, node2, frame.props)[1]
+    else:
+        h = jax.vmap(beam.closed_form_tangent)(kinematics, frame.props)
     dofs = _element_dofs(frame)
     ndof = 6 * frame.nodes.shape[0]
-    force = jnp.zeros(ndof).at[dofs].add(g)
-    tangent = jnp.zeros((ndof, ndof)).at[dofs[:, :, None], dofs[:, None, :]].add(h)
-    return force, tangent
+    return jnp.zeros((ndof, ndof)).at[dofs[:, :, None], dofs[:, None, :]].add(h)
 
 
 def energy(frame: Frame, state: FrameState):

@@ -6,16 +6,14 @@ points are given in the moving frame o'-x'y'z' centred on the moving platform. L
 
 import jax.numpy as jnp
 
+from . import design as design_mod
 from .design import Design
-from .units import DEG
 
 
 def attachment_angles(design: Design):
-    """Angles t_i (rad) of the base attachment points, measured from +y towards -x, shape (6,)."""
-    alpha = design.alpha
-    beta = 120 * DEG - alpha
-    return jnp.stack([alpha / 2, alpha / 2 + beta, jnp.pi - beta / 2, jnp.pi + beta / 2,
-                      -(alpha / 2 + beta), -alpha / 2])
+    """Angles t_i (rad) of the base attachment points, measured from +y towards -x, shape (6,)
+    (`design.attachment_angles`)."""
+    return design_mod.attachment_angles(design.alpha)
 
 
 def _on_circle(radius, angles):

@@ -8,33 +8,29 @@ Every public function takes one pose (shape (6,)) or a batch (shape (..., 6)) an
 leading axes with `vmap`; `jax.vmap` over designs works as well (see `design.stack_designs`).
 """
 
-import functools
-from typing import NamedTuple
-
 import jax
 import jax.numpy as jnp
-import numpy as np
 
-from . import geometry
+from . import batching, geometry, implicit, pytree
 from .design import Design
-from .newton import NewtonConfig, newton_solve
+from .newton import SolverConfig, newton
 from .rotation import euler_to_matrix
+from .solution import Result, Solution, combine, flag
 
 
-class ForwardKinematics(NamedTuple):
-    """Result of `rigid_fk` (batched like the inputs).
+FK_CONFIG = SolverConfig(tol=1e-11, max_iterations=50, max_backtracks=12, refresh="always")
+"""Rigid FK's default numerics: residual in mm of limb length, full Newton."""
 
-    Attributes:
-        pose: Platform pose [mm, mm, mm, rad, rad, rad], shape (..., 6).
-        converged: Whether Newton met the tolerance, shape (...).
-        iterations: Newton iterations used, shape (...).
-        residual: max_i | |limb_i| - L | in mm at the returned pose, shape (...).
-    """
+CHUNK = 64  # poses per vmapped chunk: the closed-form IK and the 6x6 FK are cheap per pose
+
+
+@pytree.dataclass
+class ForwardKinematics(Solution):
+    """Result of `rigid_fk` (batched like the inputs): the statistics of `solution.Solution`
+    (residual: max_i | |limb_i| - L | in mm; result OUTSIDE_STROKE where an input lies beyond
+    the strokes) and `pose` [mm, mm, mm, rad, rad, rad], shape (..., 6)."""
 
     pose: jax.Array
-    converged: jax.Array
-    iterations: jax.Array
-    residual: jax.Array
 
 
 def platform_points_world(design: Design, pose):
@@ -43,19 +39,10 @@ def platform_points_world(design: Design, pose):
     return centre[None, :] + geometry.platform_points(design) @ euler_to_matrix(pose[3:]).T
 
 
-def _ik_roots(design: Design, pose):
-    """Per limb the slider input of the closed-form IK (6,) mm and the discriminant of its
-    quadratic (6,) mm^2 (negative: the limb cannot reach)."""
-    s, real, disc = _ik_full(design, pose)
-    return s, disc
-
-
-def _ik_one(design: Design, pose):
-    s, real, _ = _ik_full(design, pose)
-    return s, real
-
-
-def _ik_full(design: Design, pose):
+def ik_one(design: Design, pose):
+    """Closed-form rigid IK of one pose: slider inputs (6,) mm, per-limb real-solution flags (6,),
+    and the discriminant of each limb's quadratic (6,) mm^2 (negative: the limb cannot reach).
+    Where a limb cannot reach, its input is the slider position closest to reach (finite)."""
     w = geometry.base_points(design) - platform_points_world(design, pose)
     a = geometry.slider_directions(design)
     b = jnp.sum(a * w, axis=-1)
@@ -67,64 +54,60 @@ def _ik_full(design: Design, pose):
     large = b + jnp.where(b >= 0, 1.0, -1.0) * root
     small = -c / jnp.where(large == 0, 1.0, large)
     small = jnp.where(large == 0, 0.0, small)
-    # Without a real root, report the slider position closest to reach (finite, flagged).
     return jnp.where(real, small, -b), real, disc
 
 
-def _limb_length_error(pose, args):
-    design, inputs = args
+def limb_length_error(design: Design, inputs, pose):
+    """|limb_i| - L in mm (6,) for slider inputs (mm) and a pose: the rigid FK residual."""
     ends = geometry.base_points(design) + inputs[:, None] * geometry.slider_directions(design)
     vectors = platform_points_world(design, pose) - ends
     return jnp.sqrt(jnp.sum(vectors**2, axis=-1)) - design.limb_length
 
 
-def _fk_one(design: Design, inputs, initial_pose, config):
-    result = newton_solve(_limb_length_error, initial_pose, (design, inputs), config)
-    return ForwardKinematics(result.x, result.converged, result.iterations, result.residual)
+def stroke_flag(design: Design, inputs):
+    """OUTSIDE_STROKE where some input (mm, (..., 6)) lies beyond the strokes, else 0."""
+    return flag(~jnp.all(within_stroke(design, inputs), axis=-1), Result.OUTSIDE_STROKE)
 
 
-def _jacobian_one(design: Design, pose):
-    return jax.jacfwd(lambda q: _ik_one(design, q)[0])(pose)
+def fk_one(design: Design, inputs, initial_pose, config: SolverConfig = FK_CONFIG):
+    """Rigid FK of one set of inputs by `newton.newton` (dense Jacobian by autodiff, additive
+    steps), differentiable in design and inputs (implicit function theorem)."""
+    fixed = jax.lax.stop_gradient((design, inputs))
+
+    def residual(x):
+        return limb_length_error(*fixed, x), None
+
+    def linearise(x, _):
+        return jax.jacfwd(lambda y: residual(y)[0])(x)
+
+    x0 = jax.lax.stop_gradient(jnp.asarray(initial_pose, dtype=jnp.float64))
+    it = newton(residual, linearise, lambda jac, r, _: -jnp.linalg.solve(jac, r),
+                lambda x, dx, lam: x + lam * dx, x0, config)
+    finite = jnp.all(jnp.isfinite(it.x))
+    pose = implicit.implicit_root(lambda y: limb_length_error(design, inputs, y),
+                                  jnp.where(finite, it.x, x0), implicit.dense_tangent_solve,
+                                  it.converged)
+    result = combine(it.result, stroke_flag(fixed[0], fixed[1]))
+    return ForwardKinematics(it.converged, result, it.iterations, it.residual, pose)
 
 
-def _condition_one(design: Design, pose, length_scale):
-    jac = _jacobian_one(design, pose)
+def jacobian_one(design: Design, pose):
+    """d(inputs)/d(pose) of one pose (6, 6): mm/mm and mm/rad columns."""
+    return jax.jacfwd(lambda q: ik_one(design, q)[0])(pose)
+
+
+def condition_one(design: Design, pose, length_scale):
+    """The dimensionless 2-norm condition number of one pose's Jacobian (see `condition_number`)."""
+    jac = jacobian_one(design, pose)
     jac = jac.at[:, 3:].divide(length_scale)
     sv = jnp.linalg.svd(jac, compute_uv=False)
     return jnp.where(sv[-1] > 0, sv[0] / jnp.where(sv[-1] > 0, sv[-1], 1.0), jnp.inf)
 
 
-_ik_batch = jax.jit(jax.vmap(_ik_one, in_axes=(None, 0)))
-_fk_batch = jax.jit(jax.vmap(_fk_one, in_axes=(None, 0, 0, None)), static_argnums=3)
-_jacobian_batch = jax.jit(jax.vmap(_jacobian_one, in_axes=(None, 0)))
-_condition_batch = jax.jit(jax.vmap(_condition_one, in_axes=(None, 0, None)))
-
-
-def _check_finite(name, x):
-    """Raises for non-finite concrete input; traced input passes (the traced path flags instead)."""
-    if isinstance(x, jax.core.Tracer):
-        return
-    if not np.all(np.isfinite(np.asarray(x, dtype=np.float64))):
-        raise ValueError(f"{name} contains non-finite values: {np.asarray(x)}")
-
-
-def _is_traced(x):
-    return isinstance(x, jax.core.Tracer)
-
-
-def _as_batch(name, x):
-    """(n, 6) flat batch and the leading shape; concrete input stays on the host (numpy)."""
-    x = jnp.asarray(x, dtype=jnp.float64) if _is_traced(x) else np.asarray(x, dtype=np.float64)
-    if x.ndim == 0 or x.shape[-1] != 6:
-        raise ValueError(f"{name} must have shape (..., 6), got {x.shape}")
-    _check_finite(name, x)
-    return x.reshape(-1, 6), x.shape[:-1]
-
-
-@functools.partial(jax.jit, static_argnums=1)
-def _unbatch(tree, lead):
-    """Leading axis of every leaf back to the shape `lead` (one compiled call, not one per leaf)."""
-    return jax.tree_util.tree_map(lambda a: a.reshape(lead + a.shape[1:]), tree)
+_ik_batch = batching.batched(lambda d, p: ik_one(d, p)[:2], CHUNK)
+_fk_batch = batching.batched(fk_one, CHUNK)
+_jacobian_batch = batching.batched(jacobian_one, CHUNK)
+_condition_batch = batching.batched(condition_one, CHUNK)
 
 
 def rigid_ik(design: Design, pose):
@@ -144,29 +127,28 @@ def rigid_ik(design: Design, pose):
     Raises:
         ValueError: for a pose of the wrong shape or with non-finite values.
     """
-    poses, lead = _as_batch("pose", pose)
-    return _unbatch(_ik_batch(design, poses), lead)
+    poses, lead = batching.as_batch("pose", pose)
+    return batching.unbatch(_ik_batch(design, (poses,)), lead)
 
 
-def rigid_fk(design: Design, inputs, initial_pose=None, config: NewtonConfig = NewtonConfig()):
+def rigid_fk(design: Design, inputs, initial_pose=None, config: SolverConfig = FK_CONFIG):
     """Rigid forward kinematics: slider inputs -> pose, by Newton on the six loop closures.
 
     Args:
         design: The mechanism.
         inputs: Slider inputs in mm, shape (6,) or (..., 6).
         initial_pose: Starting pose (default: home), shape broadcastable to the inputs'.
-        config: Newton tolerance (mm on limb length) and iteration caps.
+        config: Newton tolerance (mm on limb length) and iteration caps (default `FK_CONFIG`).
 
     Returns:
-        ForwardKinematics(pose, converged, iterations, residual).
+        ForwardKinematics(converged, result, iterations, residual, pose). Result codes
+        (`solution.Result`): MAX_ITERATIONS, NONFINITE, LINE_SEARCH_STALLED (no assembly near
+        the start), OUTSIDE_STROKE (an input beyond the strokes: the pose is still solved).
     """
-    flat, lead = _as_batch("inputs", inputs)
-    if initial_pose is None:
-        start = jnp.zeros_like(flat)
-    else:
-        start = jnp.broadcast_to(jnp.asarray(initial_pose, dtype=jnp.float64), lead + (6,))
-        start, _ = _as_batch("initial_pose", start)
-    return _unbatch(_fk_batch(design, flat, start, config), lead)
+    flat, lead = batching.as_batch("inputs", inputs)
+    start = jnp.zeros_like(flat) if initial_pose is None else \
+        batching.broadcast_batch("initial_pose", initial_pose, lead)
+    return batching.unbatch(_fk_batch(design, (flat, start), (config,)), lead)
 
 
 def jacobian(design: Design, pose):
@@ -174,8 +156,8 @@ def jacobian(design: Design, pose):
 
     Units: mm/mm in the first three columns, mm/rad in the last three. Shape (..., 6, 6).
     """
-    poses, lead = _as_batch("pose", pose)
-    return _unbatch(_jacobian_batch(design, poses), lead)
+    poses, lead = batching.as_batch("pose", pose)
+    return batching.unbatch(_jacobian_batch(design, (poses,)), lead)
 
 
 def condition_number(design: Design, pose, length_scale=None):
@@ -185,9 +167,10 @@ def condition_number(design: Design, pose, length_scale=None):
     a rotation counts as the displacement it causes at the platform rim. inf at a singularity.
     Shape (...).
     """
-    poses, lead = _as_batch("pose", pose)
+    poses, lead = batching.as_batch("pose", pose)
     scale = design.platform_radius if length_scale is None else jnp.asarray(length_scale)
-    return _unbatch(_condition_batch(design, poses, scale), lead)
+    scales = jnp.broadcast_to(scale, poses.shape[:1])
+    return batching.unbatch(_condition_batch(design, (poses, scales)), lead)
 
 
 def within_stroke(design: Design, inputs):

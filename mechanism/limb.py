@@ -17,7 +17,7 @@ import jax.numpy as jnp
 
 from . import beam, geometry
 from .design import N_LIMBS, Design
-from .kinematics import _ik_one
+from .kinematics import ik_one
 from .rotation import align, exp_so3, log_so3
 from .section import circular
 
@@ -33,6 +33,7 @@ class LimbMesh(NamedTuple):
         slider_directions: (6, 3) unit a_i.
         platform_points: (6, 3) M_i in the platform frame, mm.
         home_height: Platform centre height z0 at home, mm.
+        yield_strength: (n_e,) yield strength of each element's material, MPa.
     """
 
     props: beam.ElementProperties
@@ -42,6 +43,7 @@ class LimbMesh(NamedTuple):
     slider_directions: jax.Array
     platform_points: jax.Array
     home_height: jax.Array
+    yield_strength: jax.Array
 
 
 class LimbState(NamedTuple):
@@ -52,23 +54,25 @@ class LimbState(NamedTuple):
     rotations: jax.Array
 
 
-def _segment_props(radius, material, length, n, shear, bowing):
+def _segment_props(radius, material, length, n, model):
     section = circular(radius, material.poisson_ratio)
     props = beam.element_properties(section, length / n, material.youngs_modulus,
-                                    material.shear_modulus, shear, bowing)
+                                    material.shear_modulus, model)
     return jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)), props)
 
 
-def limb_mesh(design: Design, shear: bool = True, bowing: bool = True) -> LimbMesh:
+def limb_mesh(design: Design, model: beam.BeamModel = beam.BeamModel()) -> LimbMesh:
     """Meshes each limb with `design.elements_per_hinge` elements per hinge and
-    `design.elements_per_strut` in the strut; Timoshenko (shear=True) or Euler-Bernoulli elements,
-    with the bowing term (default) or the plain corotational strain of most FE codes."""
+    `design.elements_per_strut` in the strut, elements of the theory `model` (shear, bowing)."""
     nh, ns = design.elements_per_hinge, design.elements_per_strut
     hinge = _segment_props(design.hinge_radius, design.hinge_material, design.hinge_length, nh,
-                           shear, bowing)
+                           model)
     strut = _segment_props(design.strut_radius, design.strut_material, design.strut_length, ns,
-                           shear, bowing)
+                           model)
     props = jax.tree_util.tree_map(lambda h, s: jnp.concatenate([h, s, h]), hinge, strut)
+    yields = jnp.concatenate([jnp.full(nh, design.hinge_material.yield_strength),
+                              jnp.full(ns, design.strut_material.yield_strength),
+                              jnp.full(nh, design.hinge_material.yield_strength)])
     lengths = jnp.concatenate([jnp.zeros(1), jnp.cumsum(props.length)])
     fractions = lengths / lengths[-1]
 
@@ -76,18 +80,11 @@ def limb_mesh(design: Design, shear: bool = True, bowing: bool = True) -> LimbMe
     base = geometry.base_points(design)
     dirs = geometry.slider_directions(design)
     plat = geometry.platform_points(design)
-    s0, _ = _ik_one(design, jnp.zeros(6))
+    s0 = ik_one(design, jnp.zeros(6))[0]
     ends = plat + jnp.array([0.0, 0.0, 1.0])[None, :] * z0
     starts = base + s0[:, None] * dirs
-    axes = jax.vmap(_limb_axes)(starts, ends)
-    return LimbMesh(props, fractions, axes, base, dirs, plat, z0)
-
-
-def _limb_axes(start, end):
-    ex = (end - start) / jnp.linalg.norm(end - start)
-    ey = jnp.cross(jnp.array([0.0, 0.0, 1.0]), ex)
-    ey = ey / jnp.linalg.norm(ey)
-    return jnp.stack([ex, ey, jnp.cross(ex, ey)], axis=1)
+    axes = jax.vmap(beam.element_axes)(starts, ends)
+    return LimbMesh(props, fractions, axes, base, dirs, plat, z0, yields)
 
 
 def slider_end(mesh: LimbMesh, inputs):
@@ -135,44 +132,45 @@ def nodal_forces(element_forces):
 
 def element_kinematics(mesh: LimbMesh, state: LimbState, inputs, centre, rotation):
     """`beam.Kinematics` of every element, leading axes (6, n_e): what the element forces and
-    closed-form tangents at one state share (`kinematic_forces`, `kinematic_tangents`)."""
+    closed-form tangents at one state share (`closed_form_forces`, `closed_form_tangents`)."""
     return _per_element(beam.element_kinematics, mesh, state, inputs, centre, rotation)
 
 
-def kinematic_forces(mesh: LimbMesh, kinematics):
-    """Element forces (6, n_e, 12) and natural forces (6, n_e, 7) from `element_kinematics`."""
-    return jax.vmap(jax.vmap(beam.kinematic_forces), in_axes=(0, None))(kinematics, mesh.props)
+def closed_form_forces(mesh: LimbMesh, kinematics):
+    """Element forces (6, n_e, 12), N and N*mm, and their natural forces dU/dd (6, n_e, 7) for
+    stress recovery, from `element_kinematics` (`beam.closed_form_forces`)."""
+    return jax.vmap(jax.vmap(beam.closed_form_forces), in_axes=(0, None))(kinematics, mesh.props)
 
 
-def kinematic_tangents(mesh: LimbMesh, kinematics):
-    """Closed-form element tangents (6, n_e, 12, 12) (`beam.corotated_stiffness`) from
+def closed_form_tangents(mesh: LimbMesh, kinematics):
+    """Closed-form element tangents (6, n_e, 12, 12) (`beam.closed_form_tangent`) from
     `element_kinematics`."""
-    return jax.vmap(jax.vmap(beam.kinematic_stiffness), in_axes=(0, None))(kinematics,
-                                                                          mesh.props)
+    return jax.vmap(jax.vmap(beam.closed_form_tangent), in_axes=(0, None))(kinematics,
+                                                                           mesh.props)
 
 
 def element_forces(mesh: LimbMesh, state: LimbState, inputs, centre, rotation):
-    """Internal forces of every element (6, n_e, 12), N and N*mm, and their natural forces
-    dU/dd (6, n_e, 7) for stress recovery (closed form, `beam.internal_forces`)."""
-    return kinematic_forces(mesh, element_kinematics(mesh, state, inputs, centre, rotation))
+    """`closed_form_forces` at a state: element forces (6, n_e, 12) and natural forces
+    (6, n_e, 7)."""
+    return closed_form_forces(mesh, element_kinematics(mesh, state, inputs, centre, rotation))
 
 
-def element_tangents(mesh: LimbMesh, state: LimbState, inputs, centre, rotation,
-                     exact: bool = True, forces: bool = True):
-    """Element forces (6, n_e, 12) and tangents (6, n_e, 12, 12): exact (autodiff) or the
-    closed-form approximation (`beam.corotated_tangent`); with forces=False (closed form only)
-    just the tangents."""
-    if not exact and not forces:
-        return _per_element(beam.corotated_stiffness, mesh, state, inputs, centre, rotation)
-    fn = beam.energy_tangent if exact else beam.corotated_tangent
-    return _per_element(fn, mesh, state, inputs, centre, rotation)
+def exact_tangents(mesh: LimbMesh, state: LimbState, inputs, centre, rotation):
+    """Element forces (6, n_e, 12) and exact (autodiff) tangents (6, n_e, 12, 12) at a state
+    (`beam.exact_tangent`)."""
+    return _per_element(beam.exact_tangent, mesh, state, inputs, centre, rotation)
+
+
+def element_stresses(mesh: LimbMesh, natural_forces):
+    """Peak von Mises stress (MPa) of every element (6, n_e) from its natural forces
+    (6, n_e, 7) (`beam.natural_stress`)."""
+    return jax.vmap(jax.vmap(beam.natural_stress), in_axes=(0, None))(natural_forces, mesh.props)
 
 
 def hinge_stresses(mesh: LimbMesh, natural_forces, n_hinge: int):
     """Peak von Mises stress (MPa) in the base and platform hinge of each limb, shape (6, 2), from
     the elements' natural forces (6, n_e, 7) of `element_forces`."""
-    stress = jax.vmap(jax.vmap(beam.natural_stress), in_axes=(0, None))(natural_forces,
-                                                                        mesh.props)
+    stress = element_stresses(mesh, natural_forces)
     return jnp.stack([stress[:, :n_hinge].max(axis=1), stress[:, -n_hinge:].max(axis=1)], axis=1)
 
 

@@ -24,11 +24,11 @@ def spd_solve(a, b):
     """
     diag = jnp.abs(jnp.diagonal(a))
     d = 1.0 / jnp.sqrt(jnp.where(diag > 0, diag, 1.0))   # a stays finite if indefinite
-    x = _gauss_jordan(d[:, None] * a * d[None, :], d[:, None] * b)
+    x = gauss_jordan(d[:, None] * a * d[None, :], d[:, None] * b)
     return d[:, None] * x
 
 
-def _gauss_jordan(a, b):
+def gauss_jordan(a, b):
     n = a.shape[-1]
     m = jnp.concatenate([a, b], axis=-1)
     eye = jnp.eye(n)

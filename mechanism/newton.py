@@ -1,96 +1,159 @@
-"""Damped Newton-Raphson for small dense systems (the rigid forward kinematics).
+"""The one Newton-Raphson driver of the toolkit, and its numerics (`SolverConfig`).
 
-One `lax.while_loop`, no Python loop over iterations, so it jits once and vmaps over poses and
-designs. Each solve reports whether it converged, its iteration count and its residual. The root
-is differentiable with respect to `args` by implicit differentiation (`implicit.implicit_root`),
-never through the iterations.
+Every nonlinear solve (rigid forward kinematics, frames of beams, the mechanism's forward and
+inverse solves) is this loop with its own residual, tangent, linear solve and retraction:
+
+    residual(x) -> (r, aux)           the residual (any pytree) and what the tangent may reuse
+    linearise(x, aux) -> factors      the tangent, factorised as the solve wants it
+    solve(factors, r, aux) -> dx      the Newton step, K dx = -r (dense, or a condensation)
+    retract(x, dx, lam) -> x'         x moved by lam dx (additive, or rotations by exp)
+
+The loop owns the rest: the backtracking line search (step halvings while the max-abs residual
+does not fall), the tangent refresh policy, the caps and the result code (`solution.Result`). It
+is one `lax.while_loop`, jit-compiled once and vmapped over poses and designs. It computes values
+only: callers differentiate the converged root implicitly (`implicit.implicit_root`), never
+through the iterations. Newton and the chord (modified Newton) method are two refresh settings of
+the same iteration, as in optimistix's `_solver/newton_chord.py`.
 """
 
 import dataclasses
-from typing import NamedTuple
+import math
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-from .implicit import dense_tangent_solve, implicit_root
+from .solution import Result, flag
 
 
 @dataclasses.dataclass(frozen=True)
-class NewtonConfig:
-    """Numerics of a Newton solve (hashable: passed to jit as a static argument).
+class SolverConfig:
+    """Numerics of a Newton solve (hashable: static under jit).
 
     Attributes:
-        tol: Convergence when max |residual| <= tol, in the residual's units.
-        max_iterations: Cap on Newton iterations.
-        max_backtracks: Step halvings tried when a full step raises the residual norm.
+        tangent: "closed_form" (default: `beam.closed_form_tangent`, exact but for second-order
+            terms in the elements' local rotations; measured: as few iterations as "exact" at a
+            tenth of the cost) or "exact" (the autodiff Hessian of the strain energy). Both solve
+            the same exact equations; only Newton's path differs. Rigid FK always uses its exact
+            (autodiff) Jacobian.
+        refresh: "adaptive" (default: the tangent is rebuilt on the first `tangent_refresh`
+            iterations, then kept while each iteration cuts the residual at least tenfold and
+            rebuilt when one does not: the paper's modified Newton-Raphson) or "always" (full
+            Newton: rebuilt every iteration).
+        tangent_refresh: Iterations that always rebuild under "adaptive" (>= 1); 3 covers a
+            typical mechanism solve (3-4 iterations in the benchmark).
+        tol: Convergence when the max abs residual is at or below tol, in the residual's units
+            (N and N*mm for the beam solves, mm for rigid FK); finite and > 0.
+        max_iterations: Cap on Newton iterations (per load step for frames), >= 1.
+        max_backtracks: Step halvings of the line search when a step does not lower the
+            residual, >= 0.
+        load_steps: Load increments for `solve_frame` (continuation), >= 1.
     """
 
-    tol: float = 1e-11
-    max_iterations: int = 50
-    max_backtracks: int = 12
+    tangent: str = "closed_form"
+    refresh: str = "adaptive"
+    tangent_refresh: int = 3
+    tol: float = 1e-7
+    max_iterations: int = 40
+    max_backtracks: int = 8
+    load_steps: int = 1
+
+    def __post_init__(self):
+        if self.tangent not in ("closed_form", "exact"):
+            raise ValueError("SolverConfig.tangent must be 'closed_form' or 'exact', got "
+                             f"{self.tangent!r}")
+        if self.refresh not in ("adaptive", "always"):
+            raise ValueError("SolverConfig.refresh must be 'adaptive' or 'always', got "
+                             f"{self.refresh!r}")
+        if not (isinstance(self.tol, int | float) and math.isfinite(self.tol) and self.tol > 0):
+            raise ValueError(f"SolverConfig.tol must be a finite number > 0, got {self.tol!r}")
+        for name, low in (("tangent_refresh", 1), ("max_iterations", 1), ("max_backtracks", 0),
+                          ("load_steps", 1)):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and not isinstance(value, bool) and value >= low):
+                raise ValueError(f"SolverConfig.{name} must be an int >= {low}, got {value!r}")
 
 
-class NewtonResult(NamedTuple):
-    """Outcome of a Newton solve: root `x`, `converged` flag, `iterations`, `residual` (max abs)."""
+class Iterate(NamedTuple):
+    """What `newton` ends with: the state `x`, its residual `r` and `aux`, `residual` (max abs),
+    `iterations`, `converged` and the solver bits of the result code (`solution.Result`)."""
 
-    x: jax.Array
-    converged: jax.Array
-    iterations: jax.Array
+    x: Any
+    r: Any
+    aux: Any
     residual: jax.Array
+    iterations: jax.Array
+    converged: jax.Array
+    result: jax.Array
 
 
-def newton_solve(fn, x0, args, config: NewtonConfig = NewtonConfig()) -> NewtonResult:
-    """Finds x with fn(x, args) = 0 by Newton's method with a backtracking line search.
+def max_abs(tree):
+    """Max abs entry over every leaf of a pytree (the residual norm of every solve)."""
+    return jnp.max(jnp.stack([jnp.max(jnp.abs(a)) for a in jax.tree_util.tree_leaves(tree)]))
 
-    Args:
-        fn: Residual function (x, args) -> array of x's shape; traceable by JAX.
-        x0: Starting point, shape (n,).
-        args: Pytree of data passed to fn; x is differentiable with respect to it (implicit
-            function theorem; zero derivatives where the solve did not converge).
-        config: Tolerance and iteration caps.
+
+def all_finite(tree):
+    """True when every entry of every leaf is finite."""
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in jax.tree_util.tree_leaves(tree)]))
+
+
+def newton(residual, linearise, solve, retract, x0, config: SolverConfig) -> Iterate:
+    """Damped Newton-Raphson from x0 (see the module docstring for the four callables).
 
     Returns:
-        NewtonResult; x is the last iterate when the solve did not converge (x0 where that is
-        not finite).
+        Iterate; where it did not converge, `x` is the last iterate (possibly non-finite: the
+        caller decides what to return then) and `result` says why: MAX_ITERATIONS, NONFINITE or
+        LINE_SEARCH_STALLED.
     """
-    fixed = jax.lax.stop_gradient(args)
-    def norm(r):
-        return jnp.max(jnp.abs(r))
+    r0, aux0 = residual(x0)
+    res0 = max_abs(r0)
+    adaptive = config.refresh == "adaptive"
+    factors0 = None
+    if adaptive:
+        factors0 = jax.tree_util.tree_map(jnp.zeros_like, jax.eval_shape(linearise, x0, aux0))
 
-    def residual(x):
-        return fn(x, fixed)
+    def not_done(c):
+        return (c["res"] > config.tol) & (c["it"] < config.max_iterations) & jnp.isfinite(c["res"])
 
-    def not_done(state):
-        x, r, it = state
-        return (norm(r) > config.tol) & (it < config.max_iterations) & jnp.all(jnp.isfinite(r))
+    def step(c):
+        x, r, aux, res = c["x"], c["r"], c["aux"], c["res"]
+        if adaptive:
+            rebuild = (c["it"] < config.tangent_refresh) | (res > 0.1 * c["res_prev"])
+            factors = jax.lax.cond(rebuild, linearise, lambda *_: c["factors"], x, aux)
+        else:
+            factors = linearise(x, aux)
+        dx = solve(factors, r, aux)
 
-    def step(state):
-        x, r, it = state
-        jac = jax.jacfwd(residual)(x)
-        dx = -jnp.linalg.solve(jac, r)
-        r0 = norm(r)
+        # Line search as a do-while: the trial state and its residual are traced once.
+        def worse(t):
+            bad = ~(t["res"] < res) | ~jnp.isfinite(t["res"])
+            return (t["k"] < 0) | (bad & (t["k"] < config.max_backtracks))
 
-        def shrink(carry):
-            lam, _, _, k = carry
-            lam = 0.5 * lam
-            x_try = x + lam * dx
-            return lam, x_try, residual(x_try), k + 1
+        def halve(t):
+            lam = 0.5 * t["lam"]
+            trial = retract(x, dx, lam)
+            r_t, aux_t = residual(trial)
+            return {"lam": lam, "x": trial, "r": r_t, "aux": aux_t, "res": max_abs(r_t),
+                    "k": t["k"] + 1}
 
-        def worse(carry):
-            _, _, r_try, k = carry
-            bad = ~(norm(r_try) < r0) | ~jnp.all(jnp.isfinite(r_try))
-            return bad & (k < config.max_backtracks)
+        t = jax.lax.while_loop(worse, halve, {"lam": jnp.asarray(2.0, res.dtype), "x": x, "r": r,
+                                              "aux": aux, "res": res, "k": jnp.asarray(-1)})
+        stalled = ~(t["res"] < res) & jnp.isfinite(t["res"])
+        out = {"x": t["x"], "r": t["r"], "aux": t["aux"], "res": t["res"], "res_prev": res,
+               "it": c["it"] + 1, "stalled": stalled}
+        if adaptive:
+            out["factors"] = factors
+        return out
 
-        x_full = x + dx
-        _, x_new, r_new, _ = jax.lax.while_loop(worse, shrink, (1.0, x_full, residual(x_full), 0))
-        return x_new, r_new, it + 1
-
-    x0 = jax.lax.stop_gradient(jnp.asarray(x0, dtype=jnp.float64))
-    r0 = residual(x0)
-    x, r, it = jax.lax.while_loop(not_done, step, (x0, r0, jnp.asarray(0)))
-    res = norm(r)
-    finite = jnp.all(jnp.isfinite(x))
-    converged = (res <= config.tol) & finite
-    x = implicit_root(lambda y: fn(y, args), jnp.where(finite, x, x0), dense_tangent_solve,
-                      converged)
-    return NewtonResult(x, converged, it, res)
+    carry = {"x": x0, "r": r0, "aux": aux0, "res": res0, "res_prev": jnp.asarray(jnp.inf),
+             "it": jnp.asarray(0), "stalled": jnp.asarray(False)}
+    if adaptive:
+        carry["factors"] = factors0
+    c = jax.lax.while_loop(not_done, step, carry)
+    finite = jnp.isfinite(c["res"]) & all_finite(c["x"])
+    converged = (c["res"] <= config.tol) & finite
+    result = jnp.where(converged, 0,
+                       jnp.where(~finite, flag(True, Result.NONFINITE),
+                                 jnp.where(c["stalled"], flag(True, Result.LINE_SEARCH_STALLED),
+                                           flag(True, Result.MAX_ITERATIONS))))
+    return Iterate(c["x"], c["r"], c["aux"], c["res"], c["it"], converged, result)

@@ -21,7 +21,7 @@ import numpy as np
 
 from . import implicit
 from .design import Design
-from .kinematics import _ik_one, _ik_roots
+from .kinematics import ik_one
 
 
 class Workspace(NamedTuple):
@@ -48,7 +48,7 @@ class Workspace(NamedTuple):
 
 def is_feasible(design: Design, position, orientation):
     """True where `position` (mm from home, shape (3,)) is reachable at `orientation` (rad, (3,))."""
-    s, real = _ik_one(design, jnp.concatenate([position, orientation]))
+    s, real, _ = ik_one(design, jnp.concatenate([position, orientation]))
     return jnp.all(real & (s >= design.stroke_min) & (s <= design.stroke_max))
 
 
@@ -85,7 +85,7 @@ def _ray_exit(design, orientation, direction, t_max, n_march, n_bisect):
 def _margins(design, orientation, direction, t):
     """Constraint margins at distance t (mm) along a ray, (18,), all in mm, negative where
     violated: stroke_max - s_i, s_i - stroke_min and the reach margin disc_i / (2 L)."""
-    s, disc = _ik_roots(design, jnp.concatenate([t * direction, orientation]))
+    s, _, disc = ik_one(design, jnp.concatenate([t * direction, orientation]))
     return jnp.concatenate([design.stroke_max - s, s - design.stroke_min,
                             disc / (2.0 * design.limb_length)])
 

@@ -1,5 +1,15 @@
+import os
+import pathlib
+
 import jax
 
 
 jax.config.update("jax_enable_x64", True)  # every check runs in float64
 jax.config.update("jax_numpy_rank_promotion", "raise")
+
+# Local runs share compiled programs through JAX's persistent cache (a gitignored folder), unless
+# HEXAFLEX_CACHE_DIR names another; most of the suite's time is XLA compilation.
+import mechanism  # noqa: E402
+
+mechanism.enable_compilation_cache(os.environ.get("HEXAFLEX_CACHE_DIR")
+                                   or pathlib.Path(__file__).resolve().parents[1] / ".jax_cache")

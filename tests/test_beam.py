@@ -52,15 +52,15 @@ def test_tangent_at_straight_unloaded_state_is_the_linear_matrix():
     props = beam.element_properties(SEC, LENGTH, E, G)
     frame = rotation.exp_so3(jnp.array([0.3, -0.7, 1.1]))
     n1, n2 = _nodes(frame, jnp.array([1.0, 2.0, 3.0]))
-    g, h = beam.energy_tangent(n1, n2, props)
+    g, h = beam.exact_tangent(n1, n2, props)
     k = beam.to_global(beam.linear_stiffness(SEC, LENGTH, E, G), frame)
     assert float(jnp.max(jnp.abs(g))) < 1e-9
     np.testing.assert_allclose(h, k, rtol=0, atol=1e-13 * float(jnp.abs(k).max()))
     # The cheap corotated tangent agrees there too, with a node carried on a lever arm.
     lever = jnp.array([3.0, -1.0, 2.0])
     n1, n2 = _nodes(frame, jnp.array([1.0, 2.0, 3.0]), lever2=lever)
-    _, h_exact = beam.energy_tangent(n1, n2, props)
-    _, h_cheap = beam.corotated_tangent(n1, n2, props)
+    _, h_exact = beam.exact_tangent(n1, n2, props)
+    h_cheap = beam.closed_form_tangent(beam.element_kinematics(n1, n2, props), props)
     np.testing.assert_allclose(h_cheap, h_exact, rtol=0, atol=1e-12 * float(jnp.abs(h_exact).max()))
 
 
@@ -82,19 +82,19 @@ def test_natural_jacobian_gives_the_autodiff_forces():
     d = beam.natural_deformation(x1, t1, x2, t2, LENGTH)
     b, _ = beam.natural_jacobian(x1, t1, x2, t2, frame, d)
     f = b.T @ jax.grad(beam.natural_energy)(d, props)
-    g = beam.energy_gradient((x1, jnp.zeros(3), t1), (x2, jnp.zeros(3), t2), props)
+    g = beam.exact_forces((x1, jnp.zeros(3), t1), (x2, jnp.zeros(3), t2), props)
     np.testing.assert_allclose(f, g, rtol=0, atol=1e-12 * float(jnp.abs(g).max()))
 
 
 def test_closed_form_forces_equal_the_autodiff_gradient():
-    # beam.internal_forces (B^T dU/dd, carried onto a lever) against the autodiff gradient of
+    # beam.closed_form_forces (B^T dU/dd, carried onto a lever) against the autodiff gradient of
     # the strain energy, on large deformations and with a rigid-body lever at node 2.
     for bowing in (True, False):
-        props = beam.element_properties(SEC, LENGTH, E, G, bowing=bowing)
+        props = beam.element_properties(SEC, LENGTH, E, G, beam.BeamModel(bowing=bowing))
         for seed, scale in ((4, 0.05), (5, 0.3)):
             n1, n2 = _deformed(seed, scale, lever=np.array([3.0, -1.0, 2.0]))
-            f, natural = beam.internal_forces(n1, n2, props)
-            g = beam.energy_gradient(n1, n2, props)
+            f, natural = beam.closed_form_forces(beam.element_kinematics(n1, n2, props), props)
+            g = beam.exact_forces(n1, n2, props)
             np.testing.assert_allclose(f, g, rtol=0, atol=1e-12 * float(jnp.abs(g).max()))
             x1, x2 = n1[0] + n1[1], n2[0] + n2[1]
             d = beam.natural_deformation(x1, n1[2], x2, n2[2], LENGTH)
@@ -109,8 +109,8 @@ def test_corotated_stiffness_approaches_the_exact_tangent():
     errors = []
     for scale in (0.01, 0.02, 0.04):
         n1, n2 = _deformed(1, scale, lever=np.array([3.0, -1.0, 2.0]))
-        _, exact = beam.energy_tangent(n1, n2, props)
-        k = beam.corotated_stiffness(n1, n2, props)
+        _, exact = beam.exact_tangent(n1, n2, props)
+        k = beam.closed_form_tangent(beam.element_kinematics(n1, n2, props), props)
         np.testing.assert_allclose(k, k.T, rtol=0, atol=1e-12 * float(jnp.abs(k).max()))
         errors.append(float(jnp.abs(k - exact).max() / jnp.abs(exact).max()))
     assert errors[-1] < 1e-4, errors
@@ -141,12 +141,12 @@ def test_bowing_makes_an_inextensible_arc_stress_free_axially(bowing):
     # keeps its length, so the exact axial force is zero. The bowing term sees the arc length to
     # O((kappa L)^4); the plain chord strain charges the chord shortening L (kappa L)^2 / 24 as
     # compression (Pacoste & Eriksson 1997; chord 2 sin(kappa L / 2) / kappa of an arc).
-    props = beam.element_properties(SEC, LENGTH, E, G, bowing=bowing)
+    props = beam.element_properties(SEC, LENGTH, E, G, beam.BeamModel(bowing=bowing))
     kappa = 0.02
     chord = 2 * np.sin(kappa * LENGTH / 2) / kappa
     t1 = rotation.exp_so3(jnp.array([0.0, 0.0, -kappa * LENGTH / 2]))
     t2 = rotation.exp_so3(jnp.array([0.0, 0.0, kappa * LENGTH / 2]))
-    g = beam.energy_gradient((jnp.zeros(3), jnp.zeros(3), t1),
+    g = beam.exact_forces((jnp.zeros(3), jnp.zeros(3), t1),
                              (jnp.array([chord, 0.0, 0.0]), jnp.zeros(3), t2), props)
     axial, moment = float(g[6]), float(g[11])
     ea, ei = float(E * SEC.area), float(E * SEC.inertia_z)
@@ -174,8 +174,8 @@ def test_objectivity():
     e0 = beam.strain_energy(x1, t1, x2d, t2, props)
     e1 = beam.strain_energy(q @ x1 + shift, q @ t1, q @ x2d + shift, q @ t2, props)
     assert float(e0) > 1.0 and float(e1) == pytest.approx(float(e0), rel=1e-12)
-    g0 = beam.energy_gradient((x1, jnp.zeros(3), t1), (x2d, jnp.zeros(3), t2), props)
-    g1 = beam.energy_gradient((q @ x1 + shift, jnp.zeros(3), q @ t1),
+    g0 = beam.exact_forces((x1, jnp.zeros(3), t1), (x2d, jnp.zeros(3), t2), props)
+    g1 = beam.exact_forces((q @ x1 + shift, jnp.zeros(3), q @ t1),
                               (q @ x2d + shift, jnp.zeros(3), q @ t2), props)
     np.testing.assert_allclose(g1, jnp.kron(jnp.eye(4), q) @ g0, atol=1e-9 * float(jnp.abs(g0).max()))
     # Internal forces of a free element balance: sum of forces and of moments about the origin.
@@ -248,7 +248,7 @@ def test_spd_solve_is_accurate_on_badly_scaled_systems():
         d = 10.0 ** rng.uniform(-3, 3, 6)
         a = d[:, None] * (m @ m.T + 6 * np.eye(6)) * d[None, :]
         x = rng.normal(size=(6, 2)) / d[:, None]
-        for name, solve in (("scaled", linalg.spd_solve), ("unscaled", linalg._gauss_jordan)):
+        for name, solve in (("scaled", linalg.spd_solve), ("unscaled", linalg.gauss_jordan)):
             y = np.asarray(solve(jnp.asarray(a), jnp.asarray(a @ x)))
             error = np.max(np.abs((y - x) * d[:, None])) / np.max(np.abs(x * d[:, None]))
             worst[name] = max(worst[name], error)

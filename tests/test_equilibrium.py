@@ -31,7 +31,7 @@ def test_every_table2_pose_converges(solved):
     _, _, results = solved
     for r in results.values():
         assert bool(np.all(r.converged)), r.residual
-        assert float(np.max(r.residual)) <= eq.SolverConfig().tol
+        assert float(np.max(r.residual)) <= mech.SolverConfig().tol
         assert int(np.max(r.iterations)) <= 12
         assert np.all(np.isfinite(r.hinge_stress)) and np.all(r.hinge_stress > 0)
 
@@ -86,7 +86,7 @@ def _dense_linear_platform_stiffness(d):
 @pytest.mark.parametrize("layout", "ab")
 def test_tangent_at_home_equals_the_linear_model(layout):
     d = design(layout)
-    stiffness, ok = eq.platform_stiffness(d)
+    stiffness, ok = mech.platform_stiffness(d)
     assert bool(ok)
     expected = _dense_linear_platform_stiffness(d)
     # Round-off level: the forward solve at home stops within 1e-7 N of balance.
@@ -98,14 +98,14 @@ def test_small_load_deflection_matches_linear_model():
     d = design("b")
     inputs = np.zeros((6, 6))
     r = mech.solve_forward(d, inputs, load=LOAD)
-    lin = eq.linear_forward(d, inputs, load=LOAD)
+    lin = mech.linear_forward(d, inputs, load=LOAD)
     dz = float(r.pose[0, 2])
     assert dz < 0 and dz == pytest.approx(float(lin[0, 2]), rel=1e-3)
 
 
 def test_solver_methods_reach_the_same_equilibrium(solved):
     d, poses, results = solved
-    full = mech.solve_inverse(d, poses, load=LOAD, config=eq.SolverConfig(method="full"))
+    full = mech.solve_inverse(d, poses, load=LOAD, config=mech.SolverConfig(tangent="exact", refresh="always"))
     assert bool(np.all(full.converged))
     np.testing.assert_allclose(full.inputs, results[1.0].inputs, atol=1e-10)
     assert int(np.max(full.iterations)) <= int(np.max(results[1.0].iterations))
@@ -121,10 +121,10 @@ def test_bad_input_is_flagged_or_refused():
         mech.solve_inverse(d, np.full((6, 6), np.nan))
     with pytest.raises(ValueError, match="wrench"):
         mech.solve_inverse(d, table2_poses("a"), load=[0.0, 27.0])
-    with pytest.raises(ValueError, match="method"):
-        eq.SolverConfig(method="secant")
+    with pytest.raises(ValueError, match="tangent"):
+        mech.SolverConfig(tangent="secant")
     with pytest.raises(ValueError, match="tangent_refresh"):
-        eq.SolverConfig(tangent_refresh=0)
+        mech.SolverConfig(tangent_refresh=0)
 
 
 def test_vmap_over_designs():
@@ -140,7 +140,7 @@ def test_shear_switch_changes_little_and_in_the_right_direction():
     d = design("a")
     poses = table2_poses("a")
     timo = mech.solve_inverse(d, poses, load=LOAD)
-    euler = mech.solve_inverse(d, poses, load=LOAD, shear=False)
+    euler = mech.solve_inverse(d, poses, load=LOAD, model=mech.BeamModel(shear=False))
     diff = np.abs(np.asarray(timo.corrected) - np.asarray(euler.corrected))
     assert 0 < diff.max() < 0.1 * np.abs(np.asarray(timo.corrected)).max()
 

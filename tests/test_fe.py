@@ -31,7 +31,7 @@ def test_opensees_reaches_our_inverse_pose(structure):
     # or 2e-5 mm.
     _need(fe.opensees_available(), "openseespy (with libblas3/liblapack3)")
     design, pose = mech.paper_design(structure), POSES[structure]
-    ours = mech.solve_inverse(design, pose, load=LOAD, shear=False, bowing=False)
+    ours = mech.solve_inverse(design, pose, load=LOAD, model=mech.PLAIN_COROTATIONAL)
     achieved = fe.opensees_forward(design, np.asarray(ours.inputs), LOAD)
     assert achieved.converged and bool(ours.converged)
     assert _error_ratio(achieved.pose, pose) <= 1e-3
@@ -47,7 +47,7 @@ def test_opensees_home_deflection():
     _need(fe.opensees_available(), "openseespy (with libblas3/liblapack3)")
     design = mech.paper_design("a")
     achieved = fe.opensees_forward(design, np.zeros(6), LOAD)
-    ours = mech.solve_forward(design, np.zeros(6), load=LOAD, shear=False, bowing=False)
+    ours = mech.solve_forward(design, np.zeros(6), load=LOAD, model=mech.PLAIN_COROTATIONAL)
     assert float(achieved.pose[2]) == pytest.approx(float(ours.pose[2]), rel=1e-3)
 
 

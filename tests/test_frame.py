@@ -1,12 +1,16 @@
 """Published large-deflection benchmarks on the general frame solver."""
 
+import dataclasses
+
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from scipy import integrate, optimize
 
-from mechanism import equilibrium as eq, frame, rotation, section
+import mechanism as mech
+from mechanism import frame, rotation, section
+from mechanism.frame_solve import FRAME_CONFIG as FRAME
 
 
 L, R_SEC, E = 100.0, 0.5, 200_000.0
@@ -26,15 +30,15 @@ def _cantilever(n, shear=False, bowing=True, sec=SEC):
     conn = np.stack([np.arange(n), np.arange(1, n + 1)], 1)
     fixed = np.zeros((n + 1, 6), bool)
     fixed[0] = True
-    return frame.make_frame(nodes, conn, sec, E, G, shear=shear, bowing=bowing), fixed
+    return frame.make_frame(nodes, conn, sec, E, G, mech.BeamModel(shear=shear, bowing=bowing)), fixed
 
 
 def _tip_load(n, k, bowing=True, sec=SEC, tol=1e-9):
     fr, fixed = _cantilever(n, bowing=bowing, sec=sec)
     forces = np.zeros((n + 1, 3))
     forces[-1, 2] = -k * EI / L**2
-    sol = eq.solve_frame(fr, fixed, forces, np.zeros((n + 1, 3)),
-                         eq.SolverConfig(load_steps=10, tol=tol))
+    sol = mech.solve_frame(fr, fixed, forces, np.zeros((n + 1, 3)),
+                         dataclasses.replace(FRAME, load_steps=10, tol=tol))
     assert bool(sol.converged)
     tip = np.asarray(sol.state.positions[-1])
     return np.array([(L - tip[0]) / L, -tip[2] / L])
@@ -96,8 +100,8 @@ def _roll_up(n, bowing):
     fr, fixed = _cantilever(n, bowing=bowing)
     moments = np.zeros((n + 1, 3))
     moments[-1, 1] = -2 * np.pi * EI / L  # M = 2 pi EI / L rolls the beam into a full circle
-    sol = eq.solve_frame(fr, fixed, np.zeros((n + 1, 3)), moments,
-                         eq.SolverConfig(load_steps=20, tol=1e-8))
+    sol = mech.solve_frame(fr, fixed, np.zeros((n + 1, 3)), moments,
+                         dataclasses.replace(FRAME, load_steps=20, tol=1e-8))
     assert bool(sol.converged)
     return sol
 
@@ -143,8 +147,8 @@ def test_bending_torsion_helix():
         fr, fixed = _cantilever(n)
         moments = np.zeros((n + 1, 3))
         moments[-1] = moment
-        sol = eq.solve_frame(fr, fixed, np.zeros((n + 1, 3)), moments,
-                             eq.SolverConfig(load_steps=20, tol=1e-8))
+        sol = mech.solve_frame(fr, fixed, np.zeros((n + 1, 3)), moments,
+                             dataclasses.replace(FRAME, load_steps=20, tol=1e-8))
         assert bool(sol.converged)
         errors.append((np.linalg.norm(np.asarray(sol.state.positions[-1]) - tip_ref),
                        np.abs(np.asarray(sol.state.rotations[-1]) - rot_ref).max()))
@@ -159,7 +163,7 @@ def test_small_load_matches_linear_theory_with_shear():
     fr, fixed = _cantilever(4, shear=True)
     forces = np.zeros((5, 3))
     forces[-1, 2] = -1e-6 * EI / L**2
-    sol = eq.solve_frame(fr, fixed, forces, np.zeros((5, 3)), eq.SolverConfig(tol=1e-16))
+    sol = mech.solve_frame(fr, fixed, forces, np.zeros((5, 3)), dataclasses.replace(FRAME, tol=1e-16))
     f = 1e-6 * EI / L**2
     expected = f * L**3 / (3 * EI) + f * L / (float(SEC.shear_factor_z) * G * float(SEC.area))
     assert -float(sol.state.positions[-1, 2]) == pytest.approx(expected, rel=1e-6)

@@ -74,7 +74,7 @@ def test_compliant_gradients_match_finite_differences():
     # design fields, pose, inputs, load).
     for i, case in enumerate(study.cases(10)):
         report = study.check_mechanism(case)
-        assert len(report) == 4 * 19
+        assert len(report) == 4 * 21   # 18 design fields (yield strengths included), pose, inputs, load
         name, check = gradcheck.worst(report)
         assert check.error <= study.BAR, (i, name, check)
         # the derivatives compared are not all zero: the load moves every quantity

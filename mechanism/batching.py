@@ -1,0 +1,140 @@
+"""The one batching path of the solves: padded buckets, `jax.shard_map` over a device mesh, chunks.
+
+A solve of one pose, `one(design, x, load, *static)`, becomes a solve of a batch (`batched`):
+
+- the batch is padded (with copies of its first row) to a bucket size, so that a new batch size
+  reuses a compiled executable: one pose alone, or `CHUNK * devices * c` poses for c in
+  `BUCKETS`; a larger batch runs as several calls of the largest bucket;
+- one jitted program per bucket splits the poses over the devices of a mesh (`jax.make_mesh`
+  over every device, axis "batch"; the design replicated) with `jax.shard_map`;
+- on each device, `lax.map` runs chunks of `CHUNK` poses one after another, each chunk under
+  `vmap`. One vmap over a large batch keeps every pose iterating until the slowest converges and
+  builds tangents too large for the caches; chunks of 8 measured fastest per pose on 2 CPU cores
+  (4: +28 %, 16: +5 %, 32: +18 %).
+
+Traced and concrete calls run the same program. On a multi-core CPU, start Python with
+`XLA_FLAGS=--xla_force_host_platform_device_count=<cores>` to make one device per core (measured
+2.1x faster on 2 cores: one device keeps about 1.2 cores busy). On several GPUs nothing changes;
+on several hosts, call `jax.distributed.initialize()` first in every process: the mesh then
+spans every host's devices (see the README).
+
+Also here: the checks and reshapes that turn a user's (..., 6) array into a flat batch and back.
+"""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import PartitionSpec as P
+
+
+CHUNK = 8
+BUCKETS = (1, 4, 16, 64)   # chunks per device
+
+
+def is_traced(x) -> bool:
+    """True for a JAX tracer (inside jit, grad, vmap): such values cannot be inspected."""
+    return isinstance(x, jax.core.Tracer)
+
+
+def check_finite(name: str, x):
+    """Raises ValueError for a concrete non-finite input; traced input passes (the solve's
+    result code says NONFINITE instead)."""
+    if is_traced(x):
+        return
+    if not np.all(np.isfinite(np.asarray(x, dtype=np.float64))):
+        raise ValueError(f"{name} contains non-finite values: {np.asarray(x)}")
+
+
+def as_batch(name: str, x, width: int = 6):
+    """A (..., width) input as a flat (n, width) float64 batch and its leading shape; concrete
+    input stays on the host (numpy). Raises ValueError for a wrong shape or non-finite values."""
+    x = jnp.asarray(x, dtype=jnp.float64) if is_traced(x) else np.asarray(x, dtype=np.float64)
+    if x.ndim == 0 or x.shape[-1] != width:
+        raise ValueError(f"{name} must have shape (..., {width}), got {x.shape}")
+    check_finite(name, x)
+    return x.reshape(-1, width), x.shape[:-1]
+
+
+def broadcast_batch(name: str, x, lead, width: int = 6):
+    """`x` broadcast to the leading shape `lead` and flattened to (n, width), checked as in
+    `as_batch` (for loads and starting poses that may be shared by every pose)."""
+    xnp = jnp if is_traced(x) else np
+    x = xnp.asarray(x, dtype=xnp.float64)
+    if x.ndim == 0 or x.shape[-1] != width:
+        raise ValueError(f"{name} must have shape (..., {width}), got {x.shape}")
+    check_finite(name, x)
+    return xnp.broadcast_to(x, tuple(lead) + (width,)).reshape(-1, width)
+
+
+@functools.partial(jax.jit, static_argnums=1)
+def unbatch(tree, lead):
+    """The leading axis of every leaf back to the shape `lead` (one compiled call for the tree)."""
+    return jax.tree_util.tree_map(lambda a: a.reshape(lead + a.shape[1:]), tree)
+
+
+@functools.cache
+def device_mesh():
+    """The 1D mesh (axis "batch") over every device that batches are split over."""
+    return jax.make_mesh((jax.device_count(),), ("batch",),
+                         axis_types=(jax.sharding.AxisType.Auto,))
+
+
+def bucket_size(n: int, chunk: int = CHUNK) -> int:
+    """The padded size a batch of n runs at: 1 for one pose, else the smallest bucket
+    chunk * devices * c (c in BUCKETS) holding n, at most the largest."""
+    if n == 1:
+        return 1
+    per = chunk * jax.device_count()
+    for c in BUCKETS:
+        if n <= per * c:
+            return per * c
+    return per * BUCKETS[-1]
+
+
+def _pad(a, size):
+    n = a.shape[0]
+    if n == size:
+        return a
+    xnp = jnp if is_traced(a) else np
+    return xnp.concatenate([a, xnp.broadcast_to(a[:1], (size - n,) + a.shape[1:])])
+
+
+def batched(one, chunk: int = CHUNK):
+    """one(design, *xs, *static) for one pose -> run(design, xs, static=()) over a batch: `xs` a
+    tuple of arrays with a common leading axis n, `static` a tuple of hashable arguments (solver
+    config, beam model); the outputs get a leading axis n (see the module docstring). The design
+    is replicated on every device."""
+
+    @functools.partial(jax.jit, static_argnums=2)
+    def program(design, xs, static):
+        def vone(design, xs):
+            return jax.vmap(lambda *x: one(design, *x, *static))(*xs)
+
+        if xs[0].shape[0] == 1:
+            return vone(design, xs)
+
+        def on_device(design, xs):
+            split = lambda a: a.reshape((-1, chunk) + a.shape[1:])  # noqa: E731
+            out = jax.lax.map(lambda c: vone(design, c), tuple(split(a) for a in xs))
+            return jax.tree_util.tree_map(lambda a: a.reshape((-1,) + a.shape[2:]), out)
+
+        return jax.shard_map(on_device, mesh=device_mesh(), in_specs=(P(), P("batch")),
+                             out_specs=P("batch"), check_vma=False)(design, xs)
+
+    def run(design, xs, static=()):
+        xs = tuple(xs)
+        n = xs[0].shape[0]
+        size = bucket_size(n, chunk)
+        parts = []
+        for start in range(0, n, size):
+            part = tuple(a[start:start + size] for a in xs)
+            m = part[0].shape[0]
+            out = program(design, tuple(_pad(a, size) for a in part), tuple(static))
+            parts.append(out if m == size else jax.tree_util.tree_map(lambda a: a[:m], out))
+        if len(parts) == 1:
+            return parts[0]
+        return jax.tree_util.tree_map(lambda *a: jnp.concatenate(a), *parts)
+
+    return run
