@@ -103,14 +103,16 @@ def _solve_frame_jit(nodes, axes, props, fixed, forces, moments, state0, connect
     finite = jnp.all(jnp.isfinite(state.positions)) & jnp.all(jnp.isfinite(state.rotations))
     base = jax.tree_util.tree_map(lambda a, b: jnp.where(finite, a, b), state, state0)
     base = jax.lax.stop_gradient(base)
-    delta = implicit.implicit_root(lambda d: _balance_at(live, base, free, live_load, d),
+    free_mask = free.astype(jnp.float64)   # a float: closure conversion hoists it (bools stay)
+    delta = implicit.implicit_root(lambda d: _balance_at(live, base, free_mask, live_load, d),
                                    jnp.zeros(6 * n), implicit.dense_tangent_solve, converged)
     state = _retract(base, delta)
     return FrameSolution(converged, result, iterations, residuals[-1], state)
 
 
-def _balance_at(frame, base, free, load, delta):
-    """Out-of-balance forces (6n,) at `base` moved by `delta`; the fixed dofs' rows hold delta."""
+def _balance_at(frame, base, free_mask, load, delta):
+    """Out-of-balance forces (6n,) at `base` moved by `delta`; the fixed dofs' rows (free_mask 0)
+    hold delta."""
     state = _retract(base, delta)
     force = frame_mod.assemble_forces(frame, frame_mod.element_kinematics(frame, state))
-    return jnp.where(free, force - load, delta)
+    return jnp.where(free_mask > 0, force - load, delta)
