@@ -9,7 +9,9 @@ import json
 import os
 import pathlib
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 
 
@@ -108,6 +110,46 @@ def gradient_timing(design, poses, repeats=5, step=1e-6):
             "fd_max_rel_diff": float(diff.max())}
 
 
+_FIRST_CALL = {
+    "inverse": "mech.solve_inverse(design, pose, load=load).inputs",
+    "gradient": ("jax.grad(lambda d: jax.numpy.sum(mech.solve_inverse(d, pose, load=load)"
+                 ".corrected ** 2))(design).hinge_radius"),
+    "workspace": "mech.workspace_volume(design)",
+}
+
+
+def _first_call_seconds(what, env):
+    """Seconds of import (for "inverse", included) plus the first call of `what` in a fresh
+    Python, with the environment `env`."""
+    code = ("import time; t0 = time.perf_counter()\n"
+            "import jax, numpy as np, mechanism as mech\n"
+            "design = mech.paper_design('b'); pose = mech.pose_from_degrees([0, 2, 0, 0, 0, 1])\n"
+            "load = np.array([0.0, 0.0, -27.0, 0.0, 0.0, 0.0])\n"
+            "t1 = time.perf_counter()\n"
+            f"jax.block_until_ready({_FIRST_CALL[what]})\n"
+            "t2 = time.perf_counter()\n"
+            f"print({what == 'inverse'} and t2 - t0 or t2 - t1)\n")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                         check=True)
+    return float(run.stdout.strip().splitlines()[-1])
+
+
+def first_call_latency():
+    """What a new user waits for in a fresh Python (one CPU device, as on a default install):
+    import plus the first compliant inverse, the first design gradient (reverse mode of
+    sum(corrected^2) for one pose with respect to the whole Design), the first workspace
+    volume; each in its own process, without and with a warm persistent compilation cache
+    (HEXAFLEX_CACHE_DIR, warmed by one earlier process)."""
+    env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "HEXAFLEX_CACHE_DIR")}
+    out = {f"{w}_s": _first_call_seconds(w, env) for w in _FIRST_CALL}
+    with tempfile.TemporaryDirectory() as cache:
+        warm = {**env, "HEXAFLEX_CACHE_DIR": cache}
+        for w in ("inverse", "gradient"):
+            _first_call_seconds(w, warm)
+            out[f"cached_{w}_s"] = _first_call_seconds(w, warm)
+    return out
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="results/benchmark")
@@ -119,6 +161,8 @@ def main(argv=None):
                         help="poses in the gradient timing")
     parser.add_argument("--opensees-poses", type=int, default=5,
                         help="poses solved in OpenSees where openseespy is installed (0: none)")
+    parser.add_argument("--no-first-call", action="store_true",
+                        help="skip the fresh-process latency measurements (first_call)")
     args = parser.parse_args(argv)
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -126,7 +170,7 @@ def main(argv=None):
     design = mech.paper_design("a", args.hinge_elements, args.strut_elements)
     config = mech.SolverConfig()
     mesh = {"elements_per_hinge": args.hinge_elements, "elements_per_strut": args.strut_elements,
-            "shear": True, "method": config.method, "tol": config.tol}
+            "shear": True, "tangent": config.tangent, "refresh": config.refresh, "tol": config.tol}
     print(f"mesh {mesh}, structure (a), load 27 N along -z, {jax.local_device_count()} "
           f"{jax.devices()[0].platform} device(s) (batches spread over them)")
     poses = workspace_poses(design, max(args.batch, args.singles))
@@ -207,6 +251,10 @@ def main(argv=None):
         print(f"OpenSees inverse: {fe_ms:.0f} ms per pose (median of {args.opensees_poses}), "
               f"speed-up over our batched solve {result['speedup_vs_opensees']:.0f}x; "
               f"inputs differ from ours (same element theory) by {diff:.1e} mm")
+    if not args.no_first_call:
+        result["first_call"] = first_call_latency()
+        print("first call in a fresh Python (s): " + ", ".join(
+            f"{k} {v:.1f}" for k, v in result["first_call"].items()))
     (out / "benchmark.json").write_text(json.dumps(result, indent=1))
     print(f"wrote {out / 'benchmark.json'}")
     return result

@@ -104,6 +104,7 @@ def main(argv=None):
     parser.add_argument("--cases", type=int, default=10)
     parser.add_argument("--quick", action="store_true", help="one case")
     args = parser.parse_args(argv)
+    mech.enable_compilation_cache()   # on by default in experiments (HEXAFLEX_CACHE_DIR)
     n = 1 if args.quick else args.cases
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -181,6 +181,7 @@ def main(argv=None):
     parser.add_argument("--skip-mesh-study", action="store_true",
                         help="leave out the mesh-convergence study (the slowest part)")
     args = parser.parse_args(argv)
+    mech.enable_compilation_cache()   # on by default in experiments (HEXAFLEX_CACHE_DIR)
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     designs = {s: mech.paper_design(s) for s in STRUCTURES}

@@ -13,6 +13,7 @@ Exits with status 1 where a bar of the verification issue is missed (see `BARS`)
 """
 
 import argparse
+import dataclasses
 import json
 import pathlib
 import statistics
@@ -94,7 +95,7 @@ def table3(designs, cases, codes):
                     "max_error_ratio": error_ratio(sol.pose, pose, design.platform_radius)
                     if sol.converged else None,
                     "converged": bool(sol.converged), "fe_seconds": sol.seconds,
-                    "ours": OURS[code]})
+                    "ours": dataclasses.asdict(OURS[code]["model"])})
                 ratio = rows[-1]["max_error_ratio"]
                 print(f"  table3 ({structure}) {pose_deg} {load_n:4.0f} N {code:8s} {kind:8s} "
                       + ("FE solve FAILED" if ratio is None else f"max error ratio {ratio:.2e}"),
@@ -255,6 +256,7 @@ def main(argv=None):
     parser.add_argument("--codes", nargs="+", choices=sorted(FORWARD), default=sorted(FORWARD),
                         help="FE codes to run (those installed)")
     args = parser.parse_args(argv)
+    mech.enable_compilation_cache()   # on by default in experiments (HEXAFLEX_CACHE_DIR)
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     codes = _codes(args.codes)

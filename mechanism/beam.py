@@ -102,7 +102,6 @@ def linear_stiffness(section: Section, length, youngs_modulus, shear_modulus, sh
     a = E * Iz / ((1 + phi_z) * l**3)
     b = E * Iy / ((1 + phi_y) * l**3)
     ea, gj = E * A / l, G * J / l
-    k = jnp.zeros((12, 12))
     entries = [
         (0, 0, ea), (0, 6, -ea), (6, 6, ea),
         (3, 3, gj), (3, 9, -gj), (9, 9, gj),
@@ -113,10 +112,12 @@ def linear_stiffness(section: Section, length, youngs_modulus, shear_modulus, sh
         (4, 4, (4 + phi_y) * b * l**2), (4, 8, 6 * b * l), (4, 10, (2 - phi_y) * b * l**2),
         (8, 8, 12 * b), (8, 10, 6 * b * l), (10, 10, (4 + phi_y) * b * l**2),
     ]
-    for i, j, v in entries:
-        k = k.at[i, j].set(v)
-        k = k.at[j, i].set(v)
-    return k
+    # One scatter of every entry and its mirror image (one .at[].set per entry traced 1700
+    # equations into each solve).
+    rows = np.array([i for i, _, _ in entries] + [j for _, j, _ in entries])
+    cols = np.array([j for _, j, _ in entries] + [i for i, _, _ in entries])
+    values = jnp.stack([jnp.asarray(v, jnp.float64) for _, _, v in entries])
+    return jnp.zeros((12, 12)).at[rows, cols].set(jnp.concatenate([values, values]))
 
 
 def to_global(k_local, frame):

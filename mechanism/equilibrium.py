@@ -105,9 +105,10 @@ def _newton(forward, mesh, start, load, config):
     return newton(residual, linearise, solve, _retract, start, config)
 
 
-def _implicit_state(forward, design, target, load, model, base, converged):
+def _implicit_state(forward, mesh, target, load, base, converged):
     """The converged state `base` (finite) carrying implicit derivatives with respect to the
-    design, the target (inputs for forward, pose for inverse) and the load.
+    design (through its limb `mesh`), the target (inputs for forward, pose for inverse) and the
+    load.
 
     Unknowns are increments from `base`: of the interior nodes and of the platform (forward) or
     the slider inputs (inverse); the residual is the exact out-of-balance force. The tangent
@@ -118,7 +119,6 @@ def _implicit_state(forward, design, target, load, model, base, converged):
 
     def state_of(delta):
         dq, dx = delta
-        mesh = limb_mod.limb_mesh(design, model)
         limbs = _retract(base, (dq, jnp.zeros(6), jnp.zeros(6)))[0]
         if forward:
             return mesh, (limbs, target, centre_b + dx[:3], exp_so3(dx[3:]) @ rotation_b)
@@ -129,7 +129,7 @@ def _implicit_state(forward, design, target, load, model, base, converged):
         mesh, state = state_of(delta)
         return _balance(limb_mod.element_forces(mesh, *state)[0], load)
 
-    fixed_mesh = limb_mod.limb_mesh(jax.lax.stop_gradient(design), model)
+    fixed_mesh = jax.lax.stop_gradient(mesh)
     cond = _condense_at(fixed_mesh, base, limb_mod.element_kinematics(fixed_mesh, *base), False)
     load_stiffness = condensation.moment_stiffness(jax.lax.stop_gradient(load))
 
@@ -153,7 +153,8 @@ def _solve_one(forward, design, target, load, config, model):
     """One forward or inverse solve: Newton on values (never differentiated), then the converged
     state with implicit derivatives, then the outputs (derivatives zero where not converged)."""
     fixed_design, fixed_target, fixed_load = jax.lax.stop_gradient((design, target, load))
-    mesh = limb_mod.limb_mesh(fixed_design, model)
+    design_mesh = limb_mod.limb_mesh(design, model)   # built (traced, compiled) once per solve
+    mesh = jax.lax.stop_gradient(design_mesh)
     if forward:
         inputs = fixed_target
         pose = fk_one(fixed_design, inputs, jnp.zeros(6)).pose
@@ -168,7 +169,7 @@ def _solve_one(forward, design, target, load, config, model):
     finite = jnp.isfinite(it.residual) & jnp.all(jnp.stack(
         [jnp.all(jnp.isfinite(a)) for a in jax.tree_util.tree_leaves(it.x)]))
     base = jax.tree_util.tree_map(lambda a, b: jnp.where(finite, a, b), it.x, start)
-    mesh, state = _implicit_state(forward, design, target, load, model, base, it.converged)
+    mesh, state = _implicit_state(forward, design_mesh, target, load, base, it.converged)
     force, natural = implicit.reuse_value(
         lambda st, m: limb_mod.element_forces(m, *st)[:2], it.aux[:2], state, mesh)
     eq = _finish(design, mesh, state, force, natural, it, model)

@@ -32,15 +32,16 @@ def test_benchmark_small_variant(tmp_path):
     # 64 poses: the gradient timing shares its compile with tests/test_gradients.py
     result = benchmark.main(["--out", str(tmp_path), "--batch", "64", "--singles", "3",
                              "--hinge-elements", "2", "--strut-elements", "1",
-                             "--opensees-poses", "1"])
+                             "--opensees-poses", "1", "--no-first-call"])
     saved = json.loads((tmp_path / "benchmark.json").read_text())
     for key in ("mesh", "forward_ms_single", "forward_ms_batched", "inverse_ms_single",
                 "inverse_ms_batched", "compile_s"):
         assert key in saved
     assert saved["inverse_ms_single"] > 0 and saved["compile_s"] > 0
     assert result["mesh"]["elements_per_hinge"] == 2
-    # The gradient timing ran (on its 64 poses): 31 float parameters in a Design.
-    assert saved["n_params"] == 31 and saved["grad_over_forward"] > 0 and saved["fd_speedup"] > 0
+    # The gradient timing ran (on its 64 poses): 33 float parameters in a Design (31 and the two
+    # materials' yield strengths).
+    assert saved["n_params"] == 33 and saved["grad_over_forward"] > 0 and saved["fd_speedup"] > 0
     assert saved["gradient"]["fd_max_rel_diff"] < 1e-5
     if saved["opensees_inverse_ms"] is not None:  # openseespy installed
         assert saved["opensees_all_converged"] and saved["speedup_vs_opensees"] > 0
