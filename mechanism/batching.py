@@ -93,6 +93,20 @@ def bucket_size(n: int, chunk: int = CHUNK) -> int:
     return per * BUCKETS[-1]
 
 
+@functools.partial(jax.jit, static_argnums=1)
+def _assemble(parts, lead):
+    """The padded outputs of the bucket calls joined, cut to the batch and shaped to `lead`, in
+    one compiled call (slicing sharded outputs leaf by leaf, eagerly, cost 60 ms per 1000 poses
+    on 2 devices, measured)."""
+    n = int(np.prod(lead, dtype=int))
+
+    def join(*leaves):
+        a = leaves[0] if len(leaves) == 1 else jnp.concatenate(leaves)
+        return a[:n].reshape(lead + a.shape[1:])
+
+    return jax.tree_util.tree_map(join, *parts)
+
+
 def _pad(a, size):
     n = a.shape[0]
     if n == size:
@@ -102,10 +116,10 @@ def _pad(a, size):
 
 
 def batched(one, chunk: int = CHUNK):
-    """one(design, *xs, *static) for one pose -> run(design, xs, static=()) over a batch: `xs` a
-    tuple of arrays with a common leading axis n, `static` a tuple of hashable arguments (solver
-    config, beam model); the outputs get a leading axis n (see the module docstring). The design
-    is replicated on every device."""
+    """one(design, *xs, *static) for one pose -> run(design, xs, static=(), lead=None) over a
+    batch: `xs` a tuple of arrays with a common leading axis n, `static` a tuple of hashable
+    arguments (solver config, beam model); the outputs get the leading shape `lead` (default
+    (n,)) (see the module docstring). The design is replicated on every device."""
 
     @functools.partial(jax.jit, static_argnums=2)
     def program(design, xs, static):
@@ -123,18 +137,12 @@ def batched(one, chunk: int = CHUNK):
         return jax.shard_map(on_device, mesh=device_mesh(), in_specs=(P(), P("batch")),
                              out_specs=P("batch"), check_vma=False)(design, xs)
 
-    def run(design, xs, static=()):
+    def run(design, xs, static=(), lead=None):
         xs = tuple(xs)
         n = xs[0].shape[0]
         size = bucket_size(n, chunk)
-        parts = []
-        for start in range(0, n, size):
-            part = tuple(a[start:start + size] for a in xs)
-            m = part[0].shape[0]
-            out = program(design, tuple(_pad(a, size) for a in part), tuple(static))
-            parts.append(out if m == size else jax.tree_util.tree_map(lambda a: a[:m], out))
-        if len(parts) == 1:
-            return parts[0]
-        return jax.tree_util.tree_map(lambda *a: jnp.concatenate(a), *parts)
+        parts = tuple(program(design, tuple(_pad(a[start:start + size], size) for a in xs),
+                              tuple(static)) for start in range(0, n, size))
+        return _assemble(parts, (n,) if lead is None else tuple(lead))
 
     return run

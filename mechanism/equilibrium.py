@@ -241,7 +241,7 @@ def solve_forward(design: Design, inputs, load=None, config: SolverConfig = Solv
         returned is the starting one.
     """
     flat, load, lead = batch_with_load("inputs", inputs, load)
-    return batching.unbatch(_forward_batch(design, (flat, load), (config, model)), lead)
+    return _forward_batch(design, (flat, load), (config, model), lead)
 
 
 def solve_inverse(design: Design, pose, load=None, config: SolverConfig = SolverConfig(),
@@ -260,7 +260,7 @@ def solve_inverse(design: Design, pose, load=None, config: SolverConfig = Solver
         differentiable as in `solve_forward`.
     """
     flat, load, lead = batch_with_load("pose", pose, load)
-    return batching.unbatch(_inverse_batch(design, (flat, load), (config, model)), lead)
+    return _inverse_batch(design, (flat, load), (config, model), lead)
 
 
 def _stiffness_of(design, eq):

@@ -128,7 +128,7 @@ def rigid_ik(design: Design, pose):
         ValueError: for a pose of the wrong shape or with non-finite values.
     """
     poses, lead = batching.as_batch("pose", pose)
-    return batching.unbatch(_ik_batch(design, (poses,)), lead)
+    return _ik_batch(design, (poses,), lead=lead)
 
 
 def rigid_fk(design: Design, inputs, initial_pose=None, config: SolverConfig = FK_CONFIG):
@@ -148,7 +148,7 @@ def rigid_fk(design: Design, inputs, initial_pose=None, config: SolverConfig = F
     flat, lead = batching.as_batch("inputs", inputs)
     start = jnp.zeros_like(flat) if initial_pose is None else \
         batching.broadcast_batch("initial_pose", initial_pose, lead)
-    return batching.unbatch(_fk_batch(design, (flat, start), (config,)), lead)
+    return _fk_batch(design, (flat, start), (config,), lead)
 
 
 def jacobian(design: Design, pose):
@@ -157,7 +157,7 @@ def jacobian(design: Design, pose):
     Units: mm/mm in the first three columns, mm/rad in the last three. Shape (..., 6, 6).
     """
     poses, lead = batching.as_batch("pose", pose)
-    return batching.unbatch(_jacobian_batch(design, (poses,)), lead)
+    return _jacobian_batch(design, (poses,), lead=lead)
 
 
 def condition_number(design: Design, pose, length_scale=None):
@@ -170,7 +170,7 @@ def condition_number(design: Design, pose, length_scale=None):
     poses, lead = batching.as_batch("pose", pose)
     scale = design.platform_radius if length_scale is None else jnp.asarray(length_scale)
     scales = jnp.broadcast_to(scale, poses.shape[:1])
-    return batching.unbatch(_condition_batch(design, (poses, scales)), lead)
+    return _condition_batch(design, (poses, scales), lead=lead)
 
 
 def within_stroke(design: Design, inputs):

@@ -124,20 +124,18 @@ def newton(residual, linearise, solve, retract, x0, config: SolverConfig) -> Ite
             factors = linearise(x, aux)
         dx = solve(factors, r, aux)
 
-        # Line search as a do-while: the trial state and its residual are traced once.
+        # Backtracking: the full step first, then halvings while the residual does not fall.
+        def trial(lam, k):
+            x_t = retract(x, dx, lam)
+            r_t, aux_t = residual(x_t)
+            return {"lam": lam, "x": x_t, "r": r_t, "aux": aux_t, "res": max_abs(r_t), "k": k}
+
         def worse(t):
             bad = ~(t["res"] < res) | ~jnp.isfinite(t["res"])
-            return (t["k"] < 0) | (bad & (t["k"] < config.max_backtracks))
+            return bad & (t["k"] < config.max_backtracks)
 
-        def halve(t):
-            lam = 0.5 * t["lam"]
-            trial = retract(x, dx, lam)
-            r_t, aux_t = residual(trial)
-            return {"lam": lam, "x": trial, "r": r_t, "aux": aux_t, "res": max_abs(r_t),
-                    "k": t["k"] + 1}
-
-        t = jax.lax.while_loop(worse, halve, {"lam": jnp.asarray(2.0, res.dtype), "x": x, "r": r,
-                                              "aux": aux, "res": res, "k": jnp.asarray(-1)})
+        t = jax.lax.while_loop(worse, lambda t: trial(0.5 * t["lam"], t["k"] + 1),
+                               trial(jnp.asarray(1.0, res.dtype), jnp.asarray(0)))
         stalled = ~(t["res"] < res) & jnp.isfinite(t["res"])
         out = {"x": t["x"], "r": t["r"], "aux": t["aux"], "res": t["res"], "res_prev": res,
                "it": c["it"] + 1, "stalled": stalled}
