@@ -38,12 +38,30 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-from . import (  # noqa: E402
-    batching, beam, cache, condensation, design, equilibrium, frame, frame_solve, geometry,
-    implicit, kinematics, limb, linalg, linear_model, newton, reference, rotation, section,
-    solution, units, workspace,
+from . import (  # noqa: E402, F401
+    batching,
+    beam,
+    cache,
+    condensation,
+    design,
+    equilibrium,
+    frame,
+    frame_solve,
+    geometry,
+    implicit,
+    kinematics,
+    limb,
+    linalg,
+    linear_model,
+    newton,
+    reference,
+    rotation,
+    section,
+    solution,
+    units,
+    workspace,
 )
-from .beam import BeamModel as BeamModel, PLAIN_COROTATIONAL as PLAIN_COROTATIONAL  # noqa: E402
+from .beam import PLAIN_COROTATIONAL as PLAIN_COROTATIONAL, BeamModel as BeamModel  # noqa: E402
 from .cache import enable_compilation_cache as enable_compilation_cache  # noqa: E402
 from .design import (  # noqa: E402
     Design as Design,
@@ -77,6 +95,7 @@ from .workspace import (  # noqa: E402
     workspace_volume as workspace_volume,
     workspace_volume_monte_carlo as workspace_volume_monte_carlo,
 )
+
 
 if os.environ.get(cache.ENV):
     enable_compilation_cache()

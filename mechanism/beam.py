@@ -33,7 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .rotation import exp_so3, left_jacobian_inverse, log_so3, skew, vee
+from .rotation import exp_so3, left_jacobian_inverse, log_so3, vee
 from .section import Section
 
 
@@ -413,7 +413,7 @@ def closed_form_tangent(kin: Kinematics, props: ElementProperties):
     left = [_carry(v, m1, m2) for v in left]
     right = [_carry(v, m1, m2) for v in right]
     k_sym = sum(weights[i] * jnp.outer(modes[i], modes[i]) for i in range(6))
-    asym = sum(jnp.outer(a, c) for a, c in zip(left, right))
+    asym = sum(jnp.outer(a, c) for a, c in zip(left, right, strict=True))
     k_sym = k_sym + 0.5 * (asym + asym.T)   # the exact tangent, a Hessian, is symmetric
     for n, m in ((0, m1), (1, m2)):
         fx = blocks[2 * n]

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import mechanism as mech
-from mechanism import beam, equilibrium as eq, limb, reference
+from mechanism import beam, limb, reference
 
 
 LOAD = np.array([0.0, 0.0, -27.0, 0.0, 0.0, 0.0])  # the paper's 27 N along -z (Section IV)
@@ -171,6 +171,7 @@ def test_rigid_limit_of_short_slender_hinges():
     assert abs(float(stiff.corrected[0, 0])) > abs(c[0, 0])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("layout", "ab")
 def test_poses_across_the_workspace_converge_from_the_rigid_start(layout):
     # 32 positions at 95 % of the way to the workspace boundary (zero orientation) and 32 random
@@ -191,9 +192,10 @@ def test_poses_across_the_workspace_converge_from_the_rigid_start(layout):
     np.testing.assert_allclose(fwd.pose, poses, atol=1e-9, rtol=0)
 
 
+@pytest.mark.slow
 def test_batch_spread_over_devices_matches_one_device():
     # With several CPU devices (XLA_FLAGS, set before JAX starts: hence a fresh process) a batch
-    # is split over them (pmap); the poses solved must not change.
+    # is split over them (shard_map over a 2-device mesh); the poses solved must not change.
     import json
     import os
     import subprocess
@@ -208,13 +210,14 @@ def test_batch_spread_over_devices_matches_one_device():
             "poses = np.array(json.loads(sys.stdin.read()))\n"
             f"eq = mech.solve_inverse(mech.paper_design('b'), poses, load={load})\n"
             "print(json.dumps([np.asarray(eq.inputs).tolist(), bool(np.all(eq.converged))]))\n")
-    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+    env = {**os.environ, "XLA_FLAGS": os.environ.get("XLA_FLAGS", "")
+           + " --xla_force_host_platform_device_count=2"}
     run = subprocess.run([sys.executable, "-c", code], input=json.dumps(poses.tolist()),
                          capture_output=True, text=True, env=env, check=True)
     spread, converged = json.loads(run.stdout.splitlines()[-1])
     ours = mech.solve_inverse(design, poses, load=load)
     assert converged and bool(np.all(ours.converged))
-    np.testing.assert_allclose(np.array(spread), np.asarray(ours.inputs), atol=1e-10)
+    np.testing.assert_allclose(np.array(spread), np.asarray(ours.inputs), atol=1e-12, rtol=0)
 
 
 def test_concrete_batch_inside_an_outer_jit():

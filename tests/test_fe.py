@@ -51,6 +51,7 @@ def test_opensees_home_deflection():
     assert float(achieved.pose[2]) == pytest.approx(float(ours.pose[2]), rel=1e-3)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("structure", ["a", "b"])
 def test_calculix_within_its_solid_expansion_gap(structure):
     # CalculiX expands beams into bricks: on one hinge of this mesh its stiffnesses differ from

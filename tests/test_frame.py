@@ -5,7 +5,6 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
 from scipy import integrate, optimize
 
 import mechanism as mech
@@ -82,6 +81,7 @@ def test_mattiasson_cantilever(cantilever_errors):
             assert np.all(np.abs(err) < bound), (n, k, err)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("bowing, low, high", [(True, 3.4, 4.7), (False, 1.8, 2.3)])
 def test_mattiasson_convergence_rate(bowing, low, high):
     # A chord of an arc with turn theta is shorter than the arc by L theta^2 / 24 + O(theta^4):

@@ -11,6 +11,7 @@ sweeps steps 1e-2 .. 1e-6 (relative to each parameter's magnitude, at least 1 in
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 import mechanism as mech
 from experiments import benchmark, check_gradients as study
@@ -45,6 +46,7 @@ def test_stencils_are_exact_to_their_order():
             assert (check.error < 1e-12) == (order in exact_orders), (degree, order, check)
 
 
+@pytest.mark.slow
 def test_workspace_volume_gradient_matches_finite_differences():
     # 10 random designs, every design group; the strokes move the boundary.
     for i, (design, _, _) in enumerate(study.cases(10, seed=1)):
@@ -67,6 +69,7 @@ def test_rigid_fk_gradient_matches_finite_differences():
         assert check.error <= study.BAR, (i, name, check)
 
 
+@pytest.mark.slow
 def test_compliant_gradients_match_finite_differences():
     # experiments.check_gradients on its 10 random cases (both structures, every float parameter
     # perturbed, six-component loads): forward-solve pose, corrected inputs, peak hinge stress and
@@ -82,6 +85,7 @@ def test_compliant_gradients_match_finite_differences():
             assert abs(report[f"{quantity}:3"].ad) > 0, (i, quantity)
 
 
+@pytest.mark.slow
 def test_gradient_through_vmap_equals_per_pose_gradients():
     # The design gradient of sum_k |corrected_k|^2 over a batch of 64 poses (reverse mode through
     # vmap, chunks and jit: the benchmark's gradient) equals the sum of the 64 single-pose

@@ -1,8 +1,11 @@
 import json
 
+import pytest
+
 from experiments import benchmark, reproduce_paper
 
 
+@pytest.mark.slow
 def test_reproduce_paper_writes_its_files(tmp_path):
     results = reproduce_paper.main(["--out", str(tmp_path), "--mc-samples", "250000",
                                     "--skip-mesh-study"])
@@ -28,6 +31,7 @@ def test_reproduce_paper_writes_its_files(tmp_path):
     assert stiffness["b"]["converged"] and stiffness["b"]["matrix"][2][2] > 0
 
 
+@pytest.mark.slow
 def test_benchmark_small_variant(tmp_path):
     # 64 poses: the gradient timing shares its compile with tests/test_gradients.py
     result = benchmark.main(["--out", str(tmp_path), "--batch", "64", "--singles", "3",

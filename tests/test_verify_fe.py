@@ -3,12 +3,14 @@ CalculiX path is tested in test_fe). Reference: the issue's bars, not our own ou
 
 import json
 
+import pytest
 from helpers import need_fe_code
 
 from experiments import verify_fe
 from mechanism import fe
 
 
+@pytest.mark.slow
 def test_quick_run_writes_table3_and_meets_the_bars(tmp_path):
     need_fe_code(fe.opensees_available(), "openseespy (with libblas3/liblapack3)")
     summary = verify_fe.main(["--quick", "--codes", "opensees", "--out", str(tmp_path)])
