@@ -32,6 +32,21 @@ from jax.sharding import PartitionSpec as P
 CHUNK = 8
 BUCKETS = (1, 4, 16, 64)   # chunks per device
 
+COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
+"""XLA options of the toolkit's own compiled programs (`jit`). Without the CPU fusion emitters,
+measured on 2 CPU cores in one process against the same code with them: the first single-pose
+inverse compiled in 6.4-7.2 s instead of 8.8-9.4 s, and the batched inverse ran 0.097-0.104 ms
+per pose instead of 0.126 (single poses 1.0-1.05 ms against 1.06-1.39). Other backends ignore
+it."""
+
+
+def jit(fun=None, **kwargs):
+    """`jax.jit` with the toolkit's `COMPILER_OPTIONS` (a decorator, also under
+    functools.partial)."""
+    if fun is None:
+        return functools.partial(jit, **kwargs)
+    return jax.jit(fun, compiler_options=COMPILER_OPTIONS, **kwargs)
+
 
 def is_traced(x) -> bool:
     """True for a JAX tracer (inside jit, grad, vmap): such values cannot be inspected."""
@@ -68,7 +83,7 @@ def broadcast_batch(name: str, x, lead, width: int = 6):
     return xnp.broadcast_to(x, tuple(lead) + (width,)).reshape(-1, width)
 
 
-@functools.partial(jax.jit, static_argnums=1)
+@functools.partial(jit, static_argnums=1)
 def unbatch(tree, lead):
     """The leading axis of every leaf back to the shape `lead` (one compiled call for the tree)."""
     return jax.tree_util.tree_map(lambda a: a.reshape(lead + a.shape[1:]), tree)
@@ -93,7 +108,7 @@ def bucket_size(n: int, chunk: int = CHUNK) -> int:
     return per * BUCKETS[-1]
 
 
-@functools.partial(jax.jit, static_argnums=1)
+@functools.partial(jit, static_argnums=1)
 def _assemble(parts, lead):
     """The padded outputs of the bucket calls joined, cut to the batch and shaped to `lead`, in
     one compiled call (slicing sharded outputs leaf by leaf, eagerly, cost 60 ms per 1000 poses
@@ -121,7 +136,7 @@ def batched(one, chunk: int = CHUNK):
     arguments (solver config, beam model); the outputs get the leading shape `lead` (default
     (n,)) (see the module docstring). The design is replicated on every device."""
 
-    @functools.partial(jax.jit, static_argnums=2)
+    @functools.partial(jit, static_argnums=2)
     def program(design, xs, static):
         def vone(design, xs):
             return jax.vmap(lambda *x: one(design, *x, *static))(*xs)

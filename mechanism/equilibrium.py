@@ -284,7 +284,7 @@ def stiffness_at(design: Design, eq: Equilibrium):
     return _stiffness_flat(design, flat).reshape(lead + (6, 6))
 
 
-@jax.jit
+@batching.jit
 def _stiffness_flat(design, eq):
     return jax.vmap(_stiffness_of, in_axes=(None, 0))(design, eq)
 

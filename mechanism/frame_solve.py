@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import frame as frame_mod, implicit, pytree
+from . import batching, frame as frame_mod, implicit, pytree
 from .newton import SolverConfig, newton
 from .rotation import exp_so3, skew
 from .solution import Solution
@@ -65,7 +65,7 @@ def solve_frame(frame: frame_mod.Frame, fixed, forces, moments,
                             initial, connectivity, config)
 
 
-@functools.partial(jax.jit, static_argnames=("connectivity", "config"))
+@functools.partial(batching.jit, static_argnames=("connectivity", "config"))
 def _solve_frame_jit(nodes, axes, props, fixed, forces, moments, state0, connectivity, config):
     live = frame_mod.Frame(nodes, np.array(connectivity), axes, props)
     live_load = jnp.concatenate([forces, moments], axis=1).reshape(-1)

@@ -41,7 +41,7 @@ def _small_displacement(pose):
     return jnp.concatenate([pose[:3], log_so3(euler_to_matrix(pose[3:]))])
 
 
-@functools.partial(jax.jit, static_argnames=("model",))
+@functools.partial(batching.jit, static_argnames=("model",))
 def _linear_inverse(design, poses, loads, model):
     k_pp, k_ps = linear_system(design, model)
     dp = jax.vmap(_small_displacement)(poses)
@@ -50,7 +50,7 @@ def _linear_inverse(design, poses, loads, model):
     return inputs, inputs - rigid
 
 
-@functools.partial(jax.jit, static_argnames=("model",))
+@functools.partial(batching.jit, static_argnames=("model",))
 def _linear_forward(design, inputs, loads, model):
     k_pp, k_ps = linear_system(design, model)
     return jnp.linalg.solve(k_pp, (loads - inputs @ k_ps.T).T).T

@@ -136,7 +136,8 @@ def newton(residual, linearise, solve, retract, x0, config: SolverConfig) -> Ite
 
         t = jax.lax.while_loop(worse, lambda t: trial(0.5 * t["lam"], t["k"] + 1),
                                trial(jnp.asarray(1.0, res.dtype), jnp.asarray(0)))
-        stalled = ~(t["res"] < res) & jnp.isfinite(t["res"])
+        # Stalled: the halvings ran out with the residual no lower (never without a line search).
+        stalled = ~(t["res"] < res) & jnp.isfinite(t["res"]) & (config.max_backtracks > 0)
         out = {"x": t["x"], "r": t["r"], "aux": t["aux"], "res": t["res"], "res_prev": res,
                "it": c["it"] + 1, "stalled": stalled}
         if adaptive:

@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import implicit
+from . import batching, implicit
 from .design import Design
 from .kinematics import ik_one
 
@@ -108,7 +108,7 @@ def _ray_radii(design, orientation, directions, t_max, n_march, n_bisect):
     )
 
 
-@functools.partial(jax.jit, static_argnames=("n_theta", "n_phi", "n_march", "n_bisect"))
+@functools.partial(batching.jit, static_argnames=("n_theta", "n_phi", "n_march", "n_bisect"))
 def _workspace(design, orientation, t_max, n_theta, n_phi, n_march, n_bisect):
     dirs, weights = sphere_quadrature(n_theta, n_phi)
     axes = np.concatenate([np.eye(3), -np.eye(3)])
@@ -162,14 +162,14 @@ def workspace_volume(design: Design, orientation=(0.0, 0.0, 0.0), **options):
     return ws.volume
 
 
-@functools.partial(jax.jit, static_argnames=("shape",))
+@functools.partial(batching.jit, static_argnames=("shape",))
 def _count_feasible(design, orientation, lower, upper, key, shape):
     unit = jax.random.uniform(key, shape + (3,), dtype=jnp.float64)
     points = lower[None, :] + (upper - lower)[None, :] * unit
     return jnp.sum(jax.vmap(lambda p: is_feasible(design, p, orientation))(points))
 
 
-@functools.partial(jax.jit, static_argnames=("n",))
+@functools.partial(batching.jit, static_argnames=("n",))
 def _grid_feasible(design, orientation, half_width, n):
     axis = jnp.linspace(-half_width, half_width, n)
     grid = jnp.stack(jnp.meshgrid(axis, axis, axis, indexing="ij"), axis=-1).reshape(-1, 3)
@@ -240,7 +240,7 @@ def workspace_boundary(design: Design, orientation=(0.0, 0.0, 0.0), *, n_theta: 
     return points[..., 0], points[..., 1], points[..., 2]
 
 
-@functools.partial(jax.jit, static_argnames=("n_march", "n_bisect"))
+@functools.partial(batching.jit, static_argnames=("n_march", "n_bisect"))
 def _radii_jit(design, orientation, dirs, t_max, n_march, n_bisect):
     return _ray_radii(design, orientation, dirs, t_max, n_march, n_bisect)[0]
 
