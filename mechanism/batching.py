@@ -41,11 +41,26 @@ it."""
 
 
 def jit(fun=None, **kwargs):
-    """`jax.jit` with the toolkit's `COMPILER_OPTIONS` (a decorator, also under
-    functools.partial)."""
+    """`jax.jit` with the toolkit's `COMPILER_OPTIONS` where it compiles a program of its own (a
+    decorator, also under functools.partial); inside someone else's trace (jit, grad, vmap), where
+    JAX accepts no compiler options, the plain jit, whose program the outer one compiles."""
     if fun is None:
         return functools.partial(jit, **kwargs)
-    return jax.jit(fun, compiler_options=COMPILER_OPTIONS, **kwargs)
+    tuned = jax.jit(fun, compiler_options=COMPILER_OPTIONS, **kwargs)
+    plain = jax.jit(fun, **kwargs)
+
+    @functools.wraps(fun)
+    def call(*args, **kw):
+        if any(is_traced(x) for x in jax.tree_util.tree_leaves((args, kw))):
+            return plain(*args, **kw)
+        try:
+            return tuned(*args, **kw)
+        except ValueError as error:  # concrete arguments inside an outer trace
+            if "compiler_options" not in str(error):
+                raise
+            return plain(*args, **kw)
+
+    return call
 
 
 def is_traced(x) -> bool:
