@@ -9,6 +9,7 @@ set: the same rules that validation applies, in one place.
 """
 
 import functools
+import types
 
 import jax
 import jax.numpy as jnp
@@ -143,7 +144,13 @@ class Design:
                 raise ValueError(f"Design.{name} must be a positive int, got {n!r}")
         if any(v is None for v in (*scalars.values(), *vectors.values())):
             return  # traced values: nothing concrete to check (design_margins does that)
-        margins = design_margins(self, np)
+        # numpy copies: eager jnp on the stored arrays would compile a kernel per operation
+        # (0.7 s for the first design of a process, measured)
+        host = types.SimpleNamespace(**scalars, **vectors, **{
+            name: types.SimpleNamespace(**{k: np.asarray(v) for k, v in vars(m).items()})
+            for name, m in (("hinge_material", self.hinge_material),
+                            ("strut_material", self.strut_material))})
+        margins = design_margins(host, np)
         for rule, message in _RULES.items():
             if not np.all(margins[rule] > 0):
                 raise ValueError(message(scalars, vectors, margins[rule]))
