@@ -118,7 +118,7 @@ _FIRST_CALL = {
 }
 
 
-def _first_call_seconds(what, env):
+def first_call_seconds(what, env):
     """Seconds of import (for "inverse", included) plus the first call of `what` in a fresh
     Python, with the environment `env`."""
     code = ("import time; t0 = time.perf_counter()\n"
@@ -141,12 +141,12 @@ def first_call_latency():
     volume; each in its own process, without and with a warm persistent compilation cache
     (HEXAFLEX_CACHE_DIR, warmed by one earlier process)."""
     env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "HEXAFLEX_CACHE_DIR")}
-    out = {f"{w}_s": _first_call_seconds(w, env) for w in _FIRST_CALL}
+    out = {f"{w}_s": first_call_seconds(w, env) for w in _FIRST_CALL}
     with tempfile.TemporaryDirectory() as cache:
         warm = {**env, "HEXAFLEX_CACHE_DIR": cache}
         for w in ("inverse", "gradient"):
-            _first_call_seconds(w, warm)
-            out[f"cached_{w}_s"] = _first_call_seconds(w, warm)
+            first_call_seconds(w, warm)
+            out[f"cached_{w}_s"] = first_call_seconds(w, warm)
     return out
 
 

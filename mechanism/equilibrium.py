@@ -18,7 +18,7 @@ from . import batching, condensation, implicit, limb as limb_mod, pytree
 from .beam import BeamModel
 from .design import N_LIMBS, Design
 from .kinematics import fk_one, ik_one, stroke_flag
-from .newton import SolverConfig, newton
+from .newton import SolverConfig, all_finite, newton
 from .rotation import euler_to_matrix, exp_so3, matrix_to_euler
 from .solution import Result, Solution, combine, flag
 
@@ -166,8 +166,7 @@ def _solve_one(forward, design, target, load, config, model):
     limbs = limb_mod.bent_state(mesh, inputs, centre, rotation, design.elements_per_hinge)
     start = (limbs, inputs, centre, rotation)
     it = _newton(forward, mesh, start, fixed_load, config)
-    finite = jnp.isfinite(it.residual) & jnp.all(jnp.stack(
-        [jnp.all(jnp.isfinite(a)) for a in jax.tree_util.tree_leaves(it.x)]))
+    finite = jnp.isfinite(it.residual) & all_finite(it.x)
     base = jax.tree_util.tree_map(lambda a, b: jnp.where(finite, a, b), it.x, start)
     mesh, state = _implicit_state(forward, design_mesh, target, load, base, it.converged)
     force, natural = implicit.reuse_value(

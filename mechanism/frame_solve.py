@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import batching, frame as frame_mod, implicit, pytree
-from .newton import SolverConfig, newton
+from .newton import SolverConfig, all_finite, newton
 from .rotation import exp_so3, skew
 from .solution import Solution
 
@@ -100,7 +100,7 @@ def _solve_frame_jit(nodes, axes, props, fixed, forces, moments, state0, connect
         load_step, (state0, jnp.asarray(0), jnp.asarray(0, jnp.int32)), lams)
     converged = jnp.all(steps_ok)
 
-    finite = jnp.all(jnp.isfinite(state.positions)) & jnp.all(jnp.isfinite(state.rotations))
+    finite = all_finite(state)
     base = jax.tree_util.tree_map(lambda a, b: jnp.where(finite, a, b), state, state0)
     base = jax.lax.stop_gradient(base)
     free_mask = free.astype(jnp.float64)   # a float: closure conversion hoists it (bools stay)

@@ -243,3 +243,33 @@ def test_no_private_name_crosses_a_module():
     crossing = {str(p.relative_to(ROOT)): _imported_private_names(p) for p in files}
     crossing = {k: v for k, v in crossing.items() if v}
     assert not crossing, crossing
+
+
+def test_compilation_cache_is_off_on_import_and_on_when_asked(tmp_path):
+    # A fresh Python: importing the library writes nothing; HEXAFLEX_CACHE_DIR turns the cache on
+    # at import and the first solve writes its programs there.
+    import os
+    import subprocess
+    import sys
+    code = ("import jax, mechanism as mech\n"
+            "print(jax.config.jax_compilation_cache_dir)\n"
+            "mech.rigid_ik(mech.paper_design('b'), [0.0, 0.0, 1.0, 0.0, 0.0, 0.0])\n")
+    env = {k: v for k, v in os.environ.items() if k != "HEXAFLEX_CACHE_DIR"}
+    off = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                         check=True)
+    assert off.stdout.splitlines()[-1] == "None"
+    folder = tmp_path / "cache"
+    on = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                        env={**env, "HEXAFLEX_CACHE_DIR": str(folder)}, check=True)
+    assert on.stdout.splitlines()[-1] == str(folder)
+    assert any(folder.iterdir())
+
+
+def test_first_call_latency_runs_in_a_fresh_python():
+    # The benchmark's first_call measurement, on its cheapest call (the workspace volume).
+    import os
+
+    from experiments import benchmark
+    env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "HEXAFLEX_CACHE_DIR")}
+    seconds = benchmark.first_call_seconds("workspace", env)
+    assert 0 < seconds < 120
