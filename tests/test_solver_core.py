@@ -113,6 +113,7 @@ def batch_1000():
     return d, poses, sorted(bad)
 
 
+@pytest.mark.slow
 def test_batch_of_1000_with_5_outside(batch_1000):
     d, poses, bad = batch_1000
     r = mech.solve_inverse(d, poses, load=LOAD)
@@ -265,6 +266,7 @@ def test_compilation_cache_is_off_on_import_and_on_when_asked(tmp_path):
     assert any(folder.iterdir())
 
 
+@pytest.mark.slow
 def test_first_call_latency_runs_in_a_fresh_python():
     # The benchmark's first_call measurement, on its cheapest call (the workspace volume).
     import os
