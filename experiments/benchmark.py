@@ -176,6 +176,7 @@ def main(argv=None):
     poses = workspace_poses(design, max(args.batch, args.singles))
     inverse = lambda p: mech.solve_inverse(design, p, load=LOAD).inputs  # noqa: E731
 
+    jax.clear_caches()  # a compile even where this process has solved before (the tests)
     t0 = time.perf_counter()
     first = mech.solve_inverse(design, poses[0], load=LOAD)
     jax.block_until_ready(first.inputs)

@@ -12,7 +12,10 @@ A solve of one pose, `one(design, x, load, *static)`, becomes a solve of a batch
   builds tangents too large for the caches; chunks of 8 measured fastest per pose on 2 CPU cores
   (4: +28 %, 16: +5 %, 32: +18 %).
 
-Traced and concrete calls run the same program. On a multi-core CPU, start Python with
+Traced and concrete calls run the same program. With the caches on (`cache`), a call on concrete
+arrays runs the program stored by `jax.export` (traced once, in an earlier process if one
+stored it): a warm process skips tracing, which is most of what is left once the compiled
+executable comes from disk. On a multi-core CPU, start Python with
 `XLA_FLAGS=--xla_force_host_platform_device_count=<cores>` to make one device per core (measured
 2.1x faster on 2 cores: one device keeps about 1.2 cores busy). On several GPUs nothing changes;
 on several hosts, call `jax.distributed.initialize()` first in every process: the mesh then
@@ -22,11 +25,17 @@ Also here: the checks and reshapes that turn a user's (..., 6) array into a flat
 """
 
 import functools
+import hashlib
+import importlib.metadata
+import os
+import pathlib
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.sharding import PartitionSpec as P
+
+from . import cache
 
 
 CHUNK = 8
@@ -145,13 +154,16 @@ def _pad(a, size):
     return xnp.concatenate([a, xnp.broadcast_to(a[:1], (size - n,) + a.shape[1:])])
 
 
-def batched(one, chunk: int = CHUNK):
+def batched(one, chunk: int = CHUNK, name: str | None = None):
     """one(design, *xs, *static) for one pose -> run(design, xs, static=(), lead=None) over a
     batch: `xs` a tuple of arrays with a common leading axis n, `static` a tuple of hashable
     arguments (solver config, beam model); the outputs get the leading shape `lead` (default
-    (n,)) (see the module docstring). The design is replicated on every device."""
+    (n,)) (see the module docstring). The design is replicated on every device. `name` (default
+    `one`'s module and name; required for a lambda) keys the stored programs."""
+    name = name or f"{one.__module__}.{one.__qualname__}"
+    if "<lambda>" in name:
+        raise ValueError(f"a batched lambda needs a name, got {name!r}")
 
-    @functools.partial(jit, static_argnums=2)
     def program(design, xs, static):
         def vone(design, xs):
             return jax.vmap(lambda *x: one(design, *x, *static))(*xs)
@@ -167,12 +179,57 @@ def batched(one, chunk: int = CHUNK):
         return jax.shard_map(on_device, mesh=device_mesh(), in_specs=(P(), P("batch")),
                              out_specs=P("batch"), check_vma=False)(design, xs)
 
+    traced = jit(program, static_argnums=2)
+    exportable = jax.jit(program, static_argnums=2)
+
+    def call(design, xs, static):
+        if cache.program_folder() is None or any(
+                is_traced(x) for x in jax.tree_util.tree_leaves((design, xs))):
+            return traced(design, xs, static)
+        return _stored(name, exportable, design, xs, static)
+
     def run(design, xs, static=(), lead=None):
         xs = tuple(xs)
         n = xs[0].shape[0]
         size = bucket_size(n, chunk)
-        parts = tuple(program(design, tuple(_pad(a[start:start + size], size) for a in xs),
-                              tuple(static)) for start in range(0, n, size))
+        parts = tuple(call(design, tuple(_pad(a[start:start + size], size) for a in xs),
+                           tuple(static)) for start in range(0, n, size))
         return _assemble(parts, (n,) if lead is None else tuple(lead))
 
     return run
+
+
+_STORED = {}
+
+
+@functools.cache
+def _source_digest():
+    package = pathlib.Path(__file__).parent
+    digest = hashlib.sha256()
+    for path in sorted(package.glob("*.py")):
+        digest.update(path.name.encode() + path.read_bytes())
+    return digest.hexdigest()
+
+
+def _stored(name, exportable, design, xs, static):
+    """exportable(design, xs, static) through its `jax.export` artifact in the program folder,
+    read (or traced and written) once per process and key."""
+    args = jax.tree_util.tree_map(np.asarray, (design, xs))
+    leaves, tree = jax.tree_util.tree_flatten(args)
+    key = hashlib.sha256(repr((
+        name, static, str(tree), [(a.shape, a.dtype.str) for a in leaves], jax.__version__,
+        importlib.metadata.version("jaxlib"), np.__version__, jax.default_backend(),
+        jax.device_count(), jax.process_count(), sorted(COMPILER_OPTIONS.items()),
+        _source_digest())).encode()).hexdigest()[:40]
+    run = _STORED.get(key)
+    if run is None:
+        path = cache.program_folder() / f"{key}.jaxexport"
+        try:
+            exported = jax.export.deserialize(bytearray(path.read_bytes()))
+        except Exception:  # noqa: BLE001 - missing or unreadable: trace it again
+            exported = jax.export.export(exportable)(*args, static)
+            part = path.with_suffix(f".{os.getpid()}.part")
+            part.write_bytes(exported.serialize())
+            os.replace(part, path)
+        run = _STORED[key] = jit(exported.call)
+    return run(*args)

@@ -33,6 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import pytree
 from .rotation import exp_so3, left_jacobian_inverse, log_so3, vee
 from .section import Section
 
@@ -42,6 +43,7 @@ from .section import Section
 _NATURAL = np.array([6, 3, 4, 5, 9, 10, 11])
 
 
+@pytree.serializable
 @dataclasses.dataclass(frozen=True)
 class BeamModel:
     """The element theory (hashable: static under jit; results that re-evaluate a state carry it).

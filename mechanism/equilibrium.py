@@ -10,6 +10,8 @@ N*mm. Batches run through `batching`.
 """
 
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -113,25 +115,42 @@ def _implicit_state(forward, mesh, target, load, base, converged):
     Unknowns are increments from `base`: of the interior nodes and of the platform (forward) or
     the slider inputs (inverse); the residual is the exact out-of-balance force. The tangent
     system is solved through the per-limb condensation of the closed-form tangent at `base`,
-    refined against the exact linearisation (`implicit.refined_solve`).
+    refined against the exact linearisation (`implicit.refined_solve`); it is traced only where
+    the solve is differentiated.
     """
-    limbs_b, inputs_b, centre_b, rotation_b = base = jax.lax.stop_gradient(base)
+    base = jax.lax.stop_gradient(base)
+    # Zero increments built from the base state, so that under vmap they are batched like it
+    # (an unbatched root with batched derivatives trips JAX's linearisation of jit).
+    zero = (0.0 * jnp.concatenate([base[0].positions, base[0].positions], axis=-1),
+            0.0 * base[1])
+    args = (mesh, target, load, base)
+    delta = implicit.implicit_root(functools.partial(_increment_residual, forward), zero,
+                                   functools.partial(_increment_solve, forward), args, converged)
+    return _state_at(forward, args, delta)
 
-    def state_of(delta):
-        dq, dx = delta
-        limbs = _retract(base, (dq, jnp.zeros(6), jnp.zeros(6)))[0]
-        if forward:
-            return mesh, (limbs, target, centre_b + dx[:3], exp_so3(dx[3:]) @ rotation_b)
-        centre = target[:3] + jnp.array([0.0, 0.0, 1.0]) * mesh.home_height
-        return mesh, (limbs, inputs_b + dx, centre, euler_to_matrix(target[3:]))
 
-    def residual(delta):
-        mesh, state = state_of(delta)
-        return _balance(limb_mod.element_forces(mesh, *state)[0], load)
+def _state_at(forward, args, delta):
+    """The mesh and state at increments `delta` = (interior dq, platform or slider dx) from the
+    base state in `args` = (mesh, target, load, base)."""
+    mesh, target, _, base = args
+    limbs_b, inputs_b, centre_b, rotation_b = base
+    dq, dx = delta
+    limbs = _retract(base, (dq, jnp.zeros(6), jnp.zeros(6)))[0]
+    if forward:
+        return mesh, (limbs, target, centre_b + dx[:3], exp_so3(dx[3:]) @ rotation_b)
+    centre = target[:3] + jnp.array([0.0, 0.0, 1.0]) * mesh.home_height
+    return mesh, (limbs, inputs_b + dx, centre, euler_to_matrix(target[3:]))
 
-    fixed_mesh = jax.lax.stop_gradient(mesh)
-    cond = _condense_at(fixed_mesh, base, limb_mod.element_kinematics(fixed_mesh, *base), False)
-    load_stiffness = condensation.moment_stiffness(jax.lax.stop_gradient(load))
+
+def _increment_residual(forward, delta, args):
+    mesh, state = _state_at(forward, args, delta)
+    return _balance(limb_mod.element_forces(mesh, *state)[0], args[2])
+
+
+def _increment_solve(forward, g, y, args):
+    mesh, _, load, base = args
+    cond = _condense_at(mesh, base, limb_mod.element_kinematics(mesh, *base), False)
+    load_stiffness = condensation.moment_stiffness(load)
 
     def approximate_solve(y):
         y_interior, y_platform = y
@@ -139,14 +158,7 @@ def _implicit_state(forward, mesh, target, load, base, converged):
         dq, ds, dp = condensation.increment(forward, cond, nodal, y_platform, load_stiffness)
         return -dq, -(dp if forward else ds)
 
-    # Zero increments built from the base state, so that under vmap they are batched like it
-    # (an unbatched root with batched derivatives trips JAX's linearisation of jit).
-    zero = (0.0 * jnp.concatenate([limbs_b.positions, limbs_b.positions], axis=-1),
-            0.0 * inputs_b)
-    delta = implicit.implicit_root(
-        residual, zero, lambda g, y: implicit.refined_solve(g, y, approximate_solve, steps=3),
-        converged)
-    return state_of(delta)
+    return implicit.refined_solve(g, y, approximate_solve, steps=3)
 
 
 def _solve_one(forward, design, target, load, config, model):

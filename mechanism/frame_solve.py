@@ -103,9 +103,11 @@ def _solve_frame_jit(nodes, axes, props, fixed, forces, moments, state0, connect
     finite = all_finite(state)
     base = jax.tree_util.tree_map(lambda a, b: jnp.where(finite, a, b), state, state0)
     base = jax.lax.stop_gradient(base)
-    free_mask = free.astype(jnp.float64)   # a float: closure conversion hoists it (bools stay)
-    delta = implicit.implicit_root(lambda d: _balance_at(live, base, free_mask, live_load, d),
-                                   jnp.zeros(6 * n), implicit.dense_tangent_solve, converged)
+    delta = implicit.implicit_root(
+        lambda d, a: _balance_at(frame_mod.Frame(a[0], live.connectivity, a[1], a[2]), a[3],
+                                 a[4], a[5], d),
+        jnp.zeros(6 * n), implicit.dense_tangent_solve,
+        (nodes, axes, props, base, free.astype(jnp.float64), live_load), converged)
     state = _retract(base, delta)
     return FrameSolution(converged, result, iterations, residuals[-1], state)
 

@@ -12,56 +12,58 @@ import functools
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 
-def implicit_root(residual, solution, tangent_solve, converged=True):
+def implicit_root(residual, solution, tangent_solve, args, converged=True):
     """x* with implicit derivatives: the root of `residual` found elsewhere.
 
     Args:
-        residual: x -> F(x) (same pytree structure as x), closing over every differentiable
-            parameter theta; its derivatives with respect to the closed-over values define those
-            of x*.
+        residual: (x, args) -> F(x; args), same pytree structure as x. Its derivatives with
+            respect to `args` define those of x*. It must close over nothing traced: every
+            array it needs comes through `args`.
         solution: The converged root (its own derivatives are ignored), finite.
-        tangent_solve: (g, y) -> x with g(x) = y for g the linearisation of F at x* (a linear
-            function); must be linear in y and transposable (no while loops on y). It may close
-            over arrays (factorisations), which are not differentiated.
+        tangent_solve: (g, y, args) -> x with g(x) = y for g the linearisation of F at x* (a
+            linear function); linear in y and transposable (no while loops on y). `args` come
+            without derivatives (it may factorise from them); it closes over nothing traced.
+        args: Pytree of the parameters theta (arrays).
         converged: Bool scalar; where False the derivatives are zero.
 
     Returns:
-        x* (equal to `solution`) carrying implicit derivatives.
+        x* (equal to `solution`) carrying implicit derivatives. The tangent solve is traced
+        only where x* is differentiated.
     """
-    solution = jax.lax.stop_gradient(solution)
-    converged = jax.lax.stop_gradient(jnp.asarray(converged))
-    # Closed-over tracers become explicit arguments, so that the rule below sees their tangents
-    # (jax.lax.custom_root does the same, but its batching under jit mislays a batch axis here).
-    f, consts = jax.closure_convert(residual, solution)
-    solve, solve_consts = jax.closure_convert(
-        lambda y: tangent_solve(lambda v: _linear(f, solution, consts, v), y), solution)
-    solve_consts = jax.lax.stop_gradient(solve_consts)
-    return _implicit(f, solve, solution, converged, tuple(consts), tuple(solve_consts))
-
-
-def _linear(f, x, consts, v):
-    return jax.jvp(lambda y: f(y, *consts), (x,), (v,))[1]
+    return _implicit(residual, tangent_solve, jax.lax.stop_gradient(solution),
+                     jax.lax.stop_gradient(jnp.asarray(converged)), args)
 
 
 @functools.partial(jax.custom_jvp, nondiff_argnums=(0, 1))
-def _implicit(f, solve, solution, converged, consts, solve_consts):
+def _implicit(residual, tangent_solve, solution, converged, args):
     return solution
 
 
 @_implicit.defjvp
-def _implicit_jvp(f, solve, primals, tangents):
-    solution, converged, consts, solve_consts = primals
-    _, _, dconsts, _ = tangents
-    _, rhs = jax.jvp(lambda *c: f(solution, *c), consts, dconsts)
-    x = solve(rhs, *solve_consts)
+def _implicit_jvp(residual, tangent_solve, primals, tangents):
+    solution, converged, args = primals
+    _, _, dargs = tangents
+    fixed = jax.lax.stop_gradient(args)
+    # One linearisation at the root serves the right-hand side and every product of the solve.
+    _, linear = jax.linearize(residual, solution, fixed)
+    rhs = linear(jax.tree_util.tree_map(jnp.zeros_like, solution), dargs)
+    no_dargs = jax.tree_util.tree_map(_zero_tangent, fixed)
+    x = tangent_solve(lambda v: linear(v, no_dargs), rhs, fixed)
     return solution, jax.tree_util.tree_map(lambda a: -jnp.where(converged, a, 0.0), x)
 
 
-def dense_tangent_solve(g, y):
+def _zero_tangent(a):
+    if jnp.issubdtype(jnp.result_type(a), jnp.inexact):
+        return jnp.zeros_like(a)
+    return np.zeros(jnp.shape(a), dtype=jax.dtypes.float0)
+
+
+def dense_tangent_solve(g, y, args=None):
     """`tangent_solve` for a small flat unknown: forms dF/dx by pushing the unit vectors through g
-    and solves densely (LU)."""
+    and solves densely (LU); `args` unused."""
     n = y.shape[-1]
     jac = jax.vmap(g, out_axes=-1)(jnp.eye(n, dtype=y.dtype))
     return jnp.linalg.solve(jac, y)

@@ -84,9 +84,9 @@ def fk_one(design: Design, inputs, initial_pose, config: SolverConfig = FK_CONFI
     it = newton(residual, linearise, lambda jac, r, _: -jnp.linalg.solve(jac, r),
                 lambda x, dx, lam: x + lam * dx, x0, config)
     finite = jnp.all(jnp.isfinite(it.x))
-    pose = implicit.implicit_root(lambda y: limb_length_error(design, inputs, y),
+    pose = implicit.implicit_root(lambda y, a: limb_length_error(*a, y),
                                   jnp.where(finite, it.x, x0), implicit.dense_tangent_solve,
-                                  it.converged)
+                                  (design, inputs), it.converged)
     result = combine(it.result, stroke_flag(fixed[0], fixed[1]))
     return ForwardKinematics(it.converged, result, it.iterations, it.residual, pose)
 
@@ -104,7 +104,7 @@ def condition_one(design: Design, pose, length_scale):
     return jnp.where(sv[-1] > 0, sv[0] / jnp.where(sv[-1] > 0, sv[-1], 1.0), jnp.inf)
 
 
-_ik_batch = batching.batched(lambda d, p: ik_one(d, p)[:2], CHUNK)
+_ik_batch = batching.batched(lambda d, p: ik_one(d, p)[:2], CHUNK, "kinematics.rigid_ik")
 _fk_batch = batching.batched(fk_one, CHUNK)
 _jacobian_batch = batching.batched(jacobian_one, CHUNK)
 _condition_batch = batching.batched(condition_one, CHUNK)

@@ -15,7 +15,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from . import beam, geometry
+from . import beam, geometry, pytree
 from .design import N_LIMBS, Design
 from .kinematics import ik_one
 from .rotation import align, exp_so3, log_so3
@@ -46,6 +46,7 @@ class LimbMesh(NamedTuple):
     yield_strength: jax.Array
 
 
+@pytree.serializable
 class LimbState(NamedTuple):
     """Free nodes of the six limbs: positions (6, n_e - 1, 3) in mm and rotations
     (6, n_e - 1, 3, 3) relative to the reference (triad = rotation @ axes)."""

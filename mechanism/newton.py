@@ -105,6 +105,9 @@ def newton(residual, linearise, solve, retract, x0, config: SolverConfig) -> Ite
         caller decides what to return then) and `result` says why: MAX_ITERATIONS, NONFINITE or
         LINE_SEARCH_STALLED.
     """
+    # Jitted, so that each is traced once (the starting residual and the line search's share one
+    # trace, and so do the tangent's shape and its rebuild).
+    residual, linearise = jax.jit(residual), jax.jit(linearise)
     r0, aux0 = residual(x0)
     res0 = max_abs(r0)
     adaptive = config.refresh == "adaptive"

@@ -4,11 +4,19 @@
 `static_field` (hashable metadata that sets shapes or selects code: mesh sizes, the beam model).
 Unflattening skips `__init__`: JAX rebuilds the same structure around tracers, batched arrays and
 cotangents (inside `jit`, `vmap`, `grad`), where validation must not run.
+
+Both kinds, and the NamedTuples a program returns, are registered for `jax.export`
+serialization (`serializable`), so that a traced program can be stored with its input and output
+structure (`batching`'s program cache); static metadata is written as JSON, never pickled.
 """
 
 import dataclasses
+import json
 
 import jax
+
+
+_STATIC_TYPES = {}
 
 
 def static_field(default=dataclasses.MISSING):
@@ -39,4 +47,48 @@ def dataclass(cls):
         return obj
 
     jax.tree_util.register_pytree_with_keys(cls, flatten_with_keys, unflatten, flatten)
+    jax.export.register_pytree_node_serialization(
+        cls, serialized_name=_name(cls), serialize_auxdata=_dump_static,
+        deserialize_auxdata=_load_static)
     return cls
+
+
+def serializable(cls):
+    """Registers a NamedTuple pytree, or a frozen dataclass used as static metadata (a beam
+    model), for `jax.export` serialization; returns `cls`."""
+    if issubclass(cls, tuple):
+        jax.export.register_namedtuple_serialization(cls, serialized_name=_name(cls))
+    else:
+        _STATIC_TYPES[_name(cls)] = cls
+    return cls
+
+
+def _name(cls):
+    return f"{cls.__module__}.{cls.__qualname__}"
+
+
+def _encode(value):
+    if dataclasses.is_dataclass(value) and _name(type(value)) in _STATIC_TYPES:
+        return {"type": _name(type(value)), "fields": {f.name: _encode(getattr(value, f.name))
+                                                       for f in dataclasses.fields(value)}}
+    if isinstance(value, tuple):
+        return {"tuple": [_encode(v) for v in value]}
+    if value is None or isinstance(value, bool | int | float | str):
+        return value
+    raise TypeError(f"static pytree metadata of type {type(value).__name__} is not serializable")
+
+
+def _decode(value):
+    if isinstance(value, dict) and "tuple" in value:
+        return tuple(_decode(v) for v in value["tuple"])
+    if isinstance(value, dict):
+        return _STATIC_TYPES[value["type"]](**{k: _decode(v) for k, v in value["fields"].items()})
+    return value
+
+
+def _dump_static(aux) -> bytes:
+    return json.dumps(_encode(aux)).encode()
+
+
+def _load_static(data: bytes):
+    return _decode(json.loads(data.decode()))

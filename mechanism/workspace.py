@@ -75,10 +75,10 @@ def _ray_exit(design, orientation, direction, t_max, n_march, n_bisect):
     fixed = jax.lax.stop_gradient((design, orientation, direction))
     lo, hi = jax.lax.fori_loop(0, n_bisect, bisect, jax.lax.stop_gradient((lo, hi)))
     # The constraint that fails just outside is the active one; its margin is zero at the exit.
-    active = jax.nn.one_hot(jnp.argmin(_margins(*fixed, hi)), 18)   # a float weight, so that
-    exit_t = implicit.implicit_root(                                   # the closure converts
-        lambda t: jnp.sum(active * _margins(design, orientation, direction, t)), 0.5 * (lo + hi),
-        lambda g, y: y / g(1.0), found)
+    active = jax.lax.stop_gradient(jax.nn.one_hot(jnp.argmin(_margins(*fixed, hi)), 18))
+    exit_t = implicit.implicit_root(
+        lambda t, a: jnp.sum(a[3] * _margins(*a[:3], t)), 0.5 * (lo + hi),
+        lambda g, y, _: y / g(1.0), (design, orientation, direction, active), found)
     return jnp.where(found, exit_t, t_max), found
 
 

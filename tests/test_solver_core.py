@@ -267,6 +267,39 @@ def test_compilation_cache_is_off_on_import_and_on_when_asked(tmp_path):
 
 
 @pytest.mark.slow
+def test_stored_programs_match_the_traced_ones_and_survive_a_bad_file(tmp_path):
+    # With the caches on, concrete calls run the program stored by jax.export; a second process
+    # reads it back, and an unreadable file is traced and written again. Each process compares
+    # the stored program's numbers with the traced program's (the same solve under jax.jit).
+    import os
+    import subprocess
+    import sys
+    code = ("import jax, numpy as np, mechanism as mech\n"
+            "d = mech.paper_design('b'); load = np.array([0, 0, -27.0, 0, 0, 0])\n"
+            "poses = np.array([[0, 0, 0, 0, 0, 0], [1.0, -0.5, 0.3, 0.01, 0.0, -0.02]])\n"
+            "stored = mech.solve_inverse(d, poses, load=load)\n"
+            "traced = jax.jit(lambda d, p: mech.solve_inverse(d, p, load=load))(d, poses)\n"
+            "print(float(np.max(np.abs(stored.inputs - traced.inputs))),"
+            " int(np.max(stored.result)), bool(np.all(stored.converged)))\n")
+    folder = tmp_path / "cache"
+    env = {**os.environ, "HEXAFLEX_CACHE_DIR": str(folder)}
+
+    def run():
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                             env=env, check=True).stdout.split()
+        assert float(out[0]) <= 1e-12 and out[1:] == ["0", "True"], out
+
+    run()
+    stored = sorted((folder / "programs").glob("*.jaxexport"))
+    assert stored
+    run()   # read back
+    for path in stored:
+        path.write_bytes(b"not a program")
+    run()   # traced again
+    assert all(path.stat().st_size > 1000 for path in stored)
+
+
+@pytest.mark.slow
 def test_first_call_latency_runs_in_a_fresh_python():
     # The benchmark's first_call measurement, on its cheapest call (the workspace volume).
     import os
