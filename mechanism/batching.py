@@ -146,6 +146,10 @@ def _assemble(parts, lead):
     return jax.tree_util.tree_map(join, *parts)
 
 
+def _size(xs):
+    return jax.tree_util.tree_leaves(xs)[0].shape[0]
+
+
 def _pad(a, size):
     n = a.shape[0]
     if n == size:
@@ -156,10 +160,32 @@ def _pad(a, size):
 
 def batched(one, chunk: int = CHUNK, name: str | None = None):
     """one(design, *xs, *static) for one pose -> run(design, xs, static=(), lead=None) over a
-    batch: `xs` a tuple of arrays with a common leading axis n, `static` a tuple of hashable
-    arguments (solver config, beam model); the outputs get the leading shape `lead` (default
-    (n,)) (see the module docstring). The design is replicated on every device. `name` (default
-    `one`'s module and name; required for a lambda) keys the stored programs."""
+    batch: `xs` a tuple of arrays (or pytrees of them) with a common leading axis n, `static` a
+    tuple of hashable arguments (solver config, beam model); the outputs get the leading shape
+    `lead` (default (n,)) (see the module docstring). The design is replicated on every device.
+    `name` (default `one`'s module and name; required for a lambda) keys the stored programs."""
+    return _runner(bucket_program(one, chunk, name), chunk)
+
+
+def batched_pair(first, second, chunk: int = CHUNK):
+    """Two programs per bucket: first(design, *xs, *static) on values only (design and xs
+    without derivatives), then second(design, *xs, first's output, *static); run as `batched`'s.
+    Under `jax.grad` the first runs on concrete values, as its own program: a solve's Newton
+    iterations are compiled once for values and gradients alike, and the reverse pass is built
+    for the second alone."""
+    settle, finish = bucket_program(first, chunk), bucket_program(second, chunk)
+
+    def call(design, xs, static):
+        fixed = jax.tree_util.tree_map(
+            lambda a: jax.lax.stop_gradient(a) if is_traced(a) else a, (design, xs))
+        return finish(design, xs + (settle(*fixed, static),), static)
+
+    return _runner(call, chunk)
+
+
+def bucket_program(one, chunk: int = CHUNK, name: str | None = None):
+    """The program of `batched` for one bucket: call(design, xs, static) on xs padded to a
+    bucket size, outputs padded alike (see the module docstring)."""
     name = name or f"{one.__module__}.{one.__qualname__}"
     if "<lambda>" in name:
         raise ValueError(f"a batched lambda needs a name, got {name!r}")
@@ -168,12 +194,12 @@ def batched(one, chunk: int = CHUNK, name: str | None = None):
         def vone(design, xs):
             return jax.vmap(lambda *x: one(design, *x, *static))(*xs)
 
-        if xs[0].shape[0] == 1:
+        if _size(xs) == 1:
             return vone(design, xs)
 
         def on_device(design, xs):
             split = lambda a: a.reshape((-1, chunk) + a.shape[1:])  # noqa: E731
-            out = jax.lax.map(lambda c: vone(design, c), tuple(split(a) for a in xs))
+            out = jax.lax.map(lambda c: vone(design, c), jax.tree_util.tree_map(split, xs))
             return jax.tree_util.tree_map(lambda a: a.reshape((-1,) + a.shape[2:]), out)
 
         return jax.shard_map(on_device, mesh=device_mesh(), in_specs=(P(), P("batch")),
@@ -188,12 +214,17 @@ def batched(one, chunk: int = CHUNK, name: str | None = None):
             return traced(design, xs, static)
         return _stored(name, exportable, design, xs, static)
 
+    return call
+
+
+def _runner(call, chunk):
     def run(design, xs, static=(), lead=None):
         xs = tuple(xs)
-        n = xs[0].shape[0]
+        n = _size(xs)
         size = bucket_size(n, chunk)
-        parts = tuple(call(design, tuple(_pad(a[start:start + size], size) for a in xs),
-                           tuple(static)) for start in range(0, n, size))
+        parts = tuple(call(design, jax.tree_util.tree_map(
+            lambda a, start=start: _pad(a[start:start + size], size), xs), tuple(static))
+            for start in range(0, n, size))
         return _assemble(parts, (n,) if lead is None else tuple(lead))
 
     return run

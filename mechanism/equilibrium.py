@@ -11,6 +11,7 @@ N*mm. Batches run through `batching`.
 
 
 import functools
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -161,29 +162,53 @@ def _increment_solve(forward, g, y, args):
     return implicit.refined_solve(g, y, approximate_solve, steps=3)
 
 
-def _solve_one(forward, design, target, load, config, model):
-    """One forward or inverse solve: Newton on values (never differentiated), then the converged
-    state with implicit derivatives, then the outputs (derivatives zero where not converged)."""
-    fixed_design, fixed_target, fixed_load = jax.lax.stop_gradient((design, target, load))
-    design_mesh = limb_mod.limb_mesh(design, model)   # built (traced, compiled) once per solve
-    mesh = jax.lax.stop_gradient(design_mesh)
+@pytree.serializable
+class Settled(NamedTuple):
+    """What the values-only Newton program hands to the differentiable one: the state it
+    settled in (`base`, finite: the start where the last iterate was not), the element and
+    natural forces of its last iterate, and the driver's statistics (`newton.Iterate`)."""
+
+    base: tuple
+    forces: jax.Array
+    natural: jax.Array
+    converged: jax.Array
+    result: jax.Array
+    iterations: jax.Array
+    residual: jax.Array
+
+
+def _settle_one(forward, design, target, load, config, model) -> Settled:
+    """Newton from the bent start, on values only: never differentiated, so that its program is
+    compiled once and shared by plain solves and gradients (under `jax.grad` it runs on the
+    concrete, stop-gradient inputs)."""
+    mesh = limb_mod.limb_mesh(design, model)
     if forward:
-        inputs = fixed_target
-        pose = fk_one(fixed_design, inputs, jnp.zeros(6)).pose
+        inputs = target
+        pose = fk_one(design, inputs, jnp.zeros(6)).pose
     else:
-        pose = fixed_target
-        inputs = ik_one(fixed_design, pose)[0]
+        pose = target
+        inputs = ik_one(design, pose)[0]
     centre = pose[:3] + jnp.array([0.0, 0.0, 1.0]) * mesh.home_height
     rotation = euler_to_matrix(pose[3:])
     limbs = limb_mod.bent_state(mesh, inputs, centre, rotation, design.elements_per_hinge)
     start = (limbs, inputs, centre, rotation)
-    it = _newton(forward, mesh, start, fixed_load, config)
+    it = _newton(forward, mesh, start, load, config)
     finite = jnp.isfinite(it.residual) & all_finite(it.x)
     base = jax.tree_util.tree_map(lambda a, b: jnp.where(finite, a, b), it.x, start)
-    mesh, state = _implicit_state(forward, design_mesh, target, load, base, it.converged)
+    return Settled(base, it.aux[0], it.aux[1], it.converged, it.result, it.iterations,
+                   it.residual)
+
+
+def _equilibrium_one(forward, design, target, load, settled, config, model):
+    """The settled state with implicit derivatives with respect to design, target and load,
+    then the outputs (derivatives zero where not converged)."""
+    design_mesh = limb_mod.limb_mesh(design, model)
+    mesh, state = _implicit_state(forward, design_mesh, target, load, settled.base,
+                                  settled.converged)
     force, natural = implicit.reuse_value(
-        lambda st, m: limb_mod.element_forces(m, *st)[:2], it.aux[:2], state, mesh)
-    eq = _finish(design, mesh, state, force, natural, it, model)
+        lambda st, m: limb_mod.element_forces(m, *st)[:2], (settled.forces, settled.natural),
+        state, mesh)
+    eq = _finish(design, mesh, state, force, natural, settled, model)
     return implicit.zero_derivatives_unless(eq.converged, eq)
 
 
@@ -207,16 +232,24 @@ def _finish(design, mesh, state, force, natural, it, model):
                        inputs - rigid, hinge, strut, actuator, limbs, centre, rotation, model)
 
 
-def _forward_one(design, inputs, load, config, model):
-    return _solve_one(True, design, inputs, load, config, model)
+def _settle_forward(design, inputs, load, config, model):
+    return _settle_one(True, design, inputs, load, config, model)
 
 
-def _inverse_one(design, pose, load, config, model):
-    return _solve_one(False, design, pose, load, config, model)
+def _settle_inverse(design, pose, load, config, model):
+    return _settle_one(False, design, pose, load, config, model)
 
 
-_forward_batch = batching.batched(_forward_one)
-_inverse_batch = batching.batched(_inverse_one)
+def _forward_equilibrium(design, inputs, load, settled, config, model):
+    return _equilibrium_one(True, design, inputs, load, settled, config, model)
+
+
+def _inverse_equilibrium(design, pose, load, settled, config, model):
+    return _equilibrium_one(False, design, pose, load, settled, config, model)
+
+
+_SOLVES = {True: batching.batched_pair(_settle_forward, _forward_equilibrium),
+           False: batching.batched_pair(_settle_inverse, _inverse_equilibrium)}
 
 
 def batch_with_load(name: str, x, load):
@@ -252,7 +285,7 @@ def solve_forward(design: Design, inputs, load=None, config: SolverConfig = Solv
         returned is the starting one.
     """
     flat, load, lead = batch_with_load("inputs", inputs, load)
-    return _forward_batch(design, (flat, load), (config, model), lead)
+    return _SOLVES[True](design, (flat, load), (config, model), lead)
 
 
 def solve_inverse(design: Design, pose, load=None, config: SolverConfig = SolverConfig(),
@@ -271,7 +304,7 @@ def solve_inverse(design: Design, pose, load=None, config: SolverConfig = Solver
         differentiable as in `solve_forward`.
     """
     flat, load, lead = batch_with_load("pose", pose, load)
-    return _inverse_batch(design, (flat, load), (config, model), lead)
+    return _SOLVES[False](design, (flat, load), (config, model), lead)
 
 
 def _stiffness_of(design, eq):
