@@ -108,16 +108,19 @@ def _newton(forward, mesh, start, load, config):
     return newton(residual, linearise, solve, _retract, start, config)
 
 
-def _implicit_state(forward, mesh, target, load, base, converged):
+def _implicit_state(forward, mesh, target, load, base, converged, forces):
     """The converged state `base` (finite) carrying implicit derivatives with respect to the
     design (through its limb `mesh`), the target (inputs for forward, pose for inverse) and the
-    load.
+    load, and its element and natural forces `forces` (known) with theirs.
 
     Unknowns are increments from `base`: of the interior nodes and of the platform (forward) or
     the slider inputs (inverse); the residual is the exact out-of-balance force. The tangent
     system is solved through the per-limb condensation of the closed-form tangent at `base`,
     refined against the exact linearisation (`implicit.refined_solve`); it is traced only where
     the solve is differentiated.
+
+    Returns:
+        (mesh, state, (element forces, natural forces)).
     """
     base = jax.lax.stop_gradient(base)
     # Zero increments built from the base state, so that under vmap they are batched like it
@@ -125,9 +128,10 @@ def _implicit_state(forward, mesh, target, load, base, converged):
     zero = (0.0 * jnp.concatenate([base[0].positions, base[0].positions], axis=-1),
             0.0 * base[1])
     args = (mesh, target, load, base)
-    delta = implicit.implicit_root(functools.partial(_increment_residual, forward), zero,
-                                   functools.partial(_increment_solve, forward), args, converged)
-    return _state_at(forward, args, delta)
+    delta, forces = implicit.implicit_root(
+        functools.partial(_increment_residual, forward), zero,
+        functools.partial(_increment_solve, forward), args, converged, aux=forces)
+    return (*_state_at(forward, args, delta), forces)
 
 
 def _state_at(forward, args, delta):
@@ -145,7 +149,8 @@ def _state_at(forward, args, delta):
 
 def _increment_residual(forward, delta, args):
     mesh, state = _state_at(forward, args, delta)
-    return _balance(limb_mod.element_forces(mesh, *state)[0], args[2])
+    forces = limb_mod.element_forces(mesh, *state)
+    return _balance(forces[0], args[2]), forces
 
 
 def _increment_solve(forward, g, y, args):
@@ -203,11 +208,9 @@ def _equilibrium_one(forward, design, target, load, settled, config, model):
     """The settled state with implicit derivatives with respect to design, target and load,
     then the outputs (derivatives zero where not converged)."""
     design_mesh = limb_mod.limb_mesh(design, model)
-    mesh, state = _implicit_state(forward, design_mesh, target, load, settled.base,
-                                  settled.converged)
-    force, natural = implicit.reuse_value(
-        lambda st, m: limb_mod.element_forces(m, *st)[:2], (settled.forces, settled.natural),
-        state, mesh)
+    mesh, state, (force, natural) = _implicit_state(
+        forward, design_mesh, target, load, settled.base, settled.converged,
+        (settled.forces, settled.natural))
     eq = _finish(design, mesh, state, force, natural, settled, model)
     return implicit.zero_derivatives_unless(eq.converged, eq)
 

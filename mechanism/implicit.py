@@ -15,44 +15,54 @@ import jax.numpy as jnp
 import numpy as np
 
 
-def implicit_root(residual, solution, tangent_solve, args, converged=True):
+def implicit_root(residual, solution, tangent_solve, args, converged=True, aux=None):
     """x* with implicit derivatives: the root of `residual` found elsewhere.
 
     Args:
-        residual: (x, args) -> F(x; args), same pytree structure as x. Its derivatives with
-            respect to `args` define those of x*. It must close over nothing traced: every
-            array it needs comes through `args`.
+        residual: (x, args) -> F(x; args), same pytree structure as x; or (F, outputs) where
+            `aux` is given. Its derivatives with respect to `args` define those of x*. It must
+            close over nothing traced: every array it needs comes through `args`.
         solution: The converged root (its own derivatives are ignored), finite.
         tangent_solve: (g, y, args) -> x with g(x) = y for g the linearisation of F at x* (a
             linear function); linear in y and transposable (no while loops on y). `args` come
             without derivatives (it may factorise from them); it closes over nothing traced.
         args: Pytree of the parameters theta (arrays).
-        converged: Bool scalar; where False the derivatives are zero.
+        converged: Bool scalar; where False the derivatives of x* are zero.
+        aux: The value at the root of the outputs that `residual` computes beside F (forces
+            beside their balance), known already: they are returned with their derivatives
+            from the same linearisation, and not evaluated again.
 
     Returns:
-        x* (equal to `solution`) carrying implicit derivatives. The tangent solve is traced
-        only where x* is differentiated.
+        x* (equal to `solution`) carrying implicit derivatives, or (x*, outputs) where `aux` is
+        given. The tangent solve is traced only where x* is differentiated.
     """
-    return _implicit(residual, tangent_solve, jax.lax.stop_gradient(solution),
-                     jax.lax.stop_gradient(jnp.asarray(converged)), args)
+    has_aux = aux is not None
+    out = _implicit(residual, tangent_solve, has_aux, jax.lax.stop_gradient(solution),
+                    jax.lax.stop_gradient(aux), jax.lax.stop_gradient(jnp.asarray(converged)),
+                    args)
+    return out if has_aux else out[0]
 
 
-@functools.partial(jax.custom_jvp, nondiff_argnums=(0, 1))
-def _implicit(residual, tangent_solve, solution, converged, args):
-    return solution
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0, 1, 2))
+def _implicit(residual, tangent_solve, has_aux, solution, aux, converged, args):
+    return solution, aux
 
 
 @_implicit.defjvp
-def _implicit_jvp(residual, tangent_solve, primals, tangents):
-    solution, converged, args = primals
-    _, _, dargs = tangents
+def _implicit_jvp(residual, tangent_solve, has_aux, primals, tangents):
+    solution, aux, converged, args = primals
+    dargs = tangents[-1]
     fixed = jax.lax.stop_gradient(args)
-    # One linearisation at the root serves the right-hand side and every product of the solve.
+    # One linearisation at the root serves the right-hand side, every product of the solve and
+    # the outputs' derivatives.
     _, linear = jax.linearize(residual, solution, fixed)
-    rhs = linear(jax.tree_util.tree_map(jnp.zeros_like, solution), dargs)
+    balance = (lambda dx, da: linear(dx, da)[0]) if has_aux else linear
+    rhs = balance(jax.tree_util.tree_map(jnp.zeros_like, solution), dargs)
     no_dargs = jax.tree_util.tree_map(_zero_tangent, fixed)
-    x = tangent_solve(lambda v: linear(v, no_dargs), rhs, fixed)
-    return solution, jax.tree_util.tree_map(lambda a: -jnp.where(converged, a, 0.0), x)
+    x = tangent_solve(lambda v: balance(v, no_dargs), rhs, fixed)
+    dx = jax.tree_util.tree_map(lambda a: -jnp.where(converged, a, 0.0), x)
+    daux = linear(dx, dargs)[1] if has_aux else aux
+    return (solution, aux), (dx, daux)
 
 
 def _zero_tangent(a):
@@ -81,24 +91,6 @@ def refined_solve(g, y, approximate_solve, steps: int = 2):
         return jax.tree_util.tree_map(jnp.add, x, approximate_solve(r)), None
 
     return jax.lax.scan(refine, approximate_solve(y), None, length=steps)[0]
-
-
-def reuse_value(fn, value, *args):
-    """fn(*args) where its value is known already (`value`, computed without derivatives):
-    derivatives are those of fn, and fn is evaluated only when differentiating."""
-
-    @jax.custom_jvp
-    def known(value, *args):
-        return value
-
-    @known.defjvp
-    def known_jvp(primals, tangents):
-        value, *args = primals
-        _, *dargs = tangents
-        _, out_dot = jax.jvp(fn, tuple(args), tuple(dargs))
-        return value, out_dot
-
-    return known(jax.lax.stop_gradient(value), *args)
 
 
 def zero_derivatives_unless(converged, tree):
