@@ -191,35 +191,40 @@ def bent_state(mesh: LimbMesh, inputs, centre, rotation, n_hinge: int,
     n_strut = mesh.fractions.shape[0] - 1 - 2 * n_hinge
     mids = 0.5 * (mesh.fractions[1:] + mesh.fractions[:-1])
 
+    def turn(frac, to_strut, to_platform):
+        f_base = jnp.clip(frac / h, 0.0, 1.0)
+        f_plat = jnp.clip((frac - (1.0 - h)) / h, 0.0, 1.0)
+        return jax.vmap(lambda a, b: exp_so3(f_base * a) @ exp_so3(f_plat * b))(
+            to_strut, to_platform)
+
     def shape(direction):
         strut = jax.vmap(align)(mesh.axes[:, :, 0], direction)        # (6, 3, 3)
         to_platform = jax.vmap(lambda q: log_so3(q.T @ rotation))(strut)
         to_strut = jax.vmap(log_so3)(strut)
-
-        def turn(frac):
-            f_base = jnp.clip(frac / h, 0.0, 1.0)
-            f_plat = jnp.clip((frac - (1.0 - h)) / h, 0.0, 1.0)
-            return jax.vmap(lambda a, b: exp_so3(f_base * a) @ exp_so3(f_plat * b))(
-                to_strut, to_platform)
-
-        steps = jnp.einsum("e,elij,lj->lei", mesh.props.length, jax.vmap(turn)(mids),
+        turns = jax.vmap(turn, in_axes=(0, None, None))(mids, to_strut, to_platform)
+        steps = jnp.einsum("e,elij,lj->lei", mesh.props.length, turns,
                            mesh.axes[:, :, 0])                        # element chords (6, n_e, 3)
-        return steps, turn
+        return steps, to_strut, to_platform
 
     def unit(v):
         return v / jnp.linalg.norm(v, axis=1, keepdims=True)
 
-    def correct(_, direction):
-        steps, _ = shape(direction)
+    def correct(_, carry):
+        steps, to_strut, to_platform = shape(carry[0])
         hinges = jnp.sum(steps[:, :n_hinge], 1) + jnp.sum(steps[:, n_hinge + n_strut:], 1)
-        return unit(end - start - hinges)
+        return unit(end - start - hinges), steps, to_strut, to_platform
 
-    direction = jax.lax.fori_loop(0, passes, correct, unit(end - start))  # a loop: traced once
-    steps, turn = shape(direction)
+    # `passes` corrections of the direction, and the shape of the last in one more iteration:
+    # a loop, so that the shape is traced and compiled once.
+    zero = jnp.zeros((N_LIMBS, 3))
+    first = (unit(end - start), jnp.zeros((N_LIMBS, mids.shape[0], 3)), zero, zero)
+    _, steps, to_strut, to_platform = jax.lax.fori_loop(0, passes + 1, correct, first)
     path = start[:, None, :] + jnp.cumsum(steps, axis=1)               # nodes 1 .. n_e
     gap = end - path[:, -1]
     compliance = jnp.cumsum(1.0 / mesh.props.natural_stiffness[:, 0, 0])
     share = compliance[:-1] / compliance[-1]
     positions = path[:, :-1] + share[None, :, None] * gap[:, None, :]
-    rotations = jnp.moveaxis(jax.vmap(turn)(mesh.fractions[1:-1]), 0, 1)
+    rotations = jnp.moveaxis(
+        jax.vmap(turn, in_axes=(0, None, None))(mesh.fractions[1:-1], to_strut, to_platform),
+        0, 1)
     return LimbState(positions, rotations)

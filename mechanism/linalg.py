@@ -89,7 +89,9 @@ def chain_factor(diag, upper):
         c, s_inv = y[:, :k], y[:, k:]
         return d_next - u.T @ c, (s_inv, c)
 
-    s, (s_inv, c) = jax.lax.scan(step, diag[0], (upper, diag[1:]), unroll=_unroll(upper))
+    # A loop (not unrolled like the sweeps below): its body, a 6x6 elimination with 12 right-hand
+    # sides, is most of the condensation's compile time; measured as fast at run time.
+    s, (s_inv, c) = jax.lax.scan(step, diag[0], (upper, diag[1:]))
     return s, s_inv, c
 
 
