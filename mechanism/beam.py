@@ -404,18 +404,19 @@ def closed_form_tangent(kin: Kinematics, props: ElementProperties):
     length = kin.chord
     shear = blocks[0] - (blocks[0] @ e1) * e1
     z = jnp.zeros(3)
-    # Stress stiffness -sum_k F_k omega_k^T - shear (x) d(l)/l, F_k = (f_b x e_k) over blocks b.
+    # Stress stiffness -sum_k F_k omega_k^T - shear (x) d(l)/l, F_k = (f_b x e_k) over blocks b:
+    # rows k of `left` and `right`, whose outer products sum to it.
     eye = jnp.eye(3)
-    left = [-jnp.concatenate([jnp.cross(blocks[i], eye[k]) for i in range(4)]) for k in range(3)]
-    left.append(-jnp.concatenate([shear, z, -shear, z]) / length)
-    right = [omega[0], omega[1], omega[2], jnp.concatenate([-e1, z, e1, z])]
+    crosses = jnp.cross(blocks[:, None, :], eye[None, :, :])         # [b, k] = f_b x e_k
+    left = jnp.concatenate([-jnp.swapaxes(crosses, 0, 1).reshape(3, 12),
+                            -jnp.concatenate([shear, z, -shear, z])[None, :] / length])
+    right = jnp.concatenate([omega, jnp.concatenate([-e1, z, e1, z])[None, :]])
     # A node carried by a rigid body at lever m moves by dx + dphi x m (+ dphi x (dphi x m) / 2):
     # every vector's rotation part gains m x its translation part.
-    modes = jax.vmap(_carry, in_axes=(0, None, None))(modes, m1, m2)
-    left = [_carry(v, m1, m2) for v in left]
-    right = [_carry(v, m1, m2) for v in right]
+    carry = jax.vmap(_carry, in_axes=(0, None, None))
+    modes, left, right = carry(modes, m1, m2), carry(left, m1, m2), carry(right, m1, m2)
     k_sym = sum(weights[i] * jnp.outer(modes[i], modes[i]) for i in range(6))
-    asym = sum(jnp.outer(a, c) for a, c in zip(left, right, strict=True))
+    asym = sum(jnp.outer(left[i], right[i]) for i in range(4))
     k_sym = k_sym + 0.5 * (asym + asym.T)   # the exact tangent, a Hessian, is symmetric
     for n, m in ((0, m1), (1, m2)):
         fx = blocks[2 * n]

@@ -1,24 +1,42 @@
-"""Rotation matrices of the pose convention: Rot = Rz(rz) . Ry(ry) . Rx(rx), angles in rad."""
+"""Rotation matrices of the pose convention: Rot = Rz(rz) . Ry(ry) . Rx(rx), angles in rad.
+
+Matrices are built as sums of constant matrices times scalars, not element by element: the
+same values, in a few traced operations instead of tens (these functions are called in every
+element of every solve, and tracing is most of a warm first call).
+"""
 
 import jax.numpy as jnp
+import numpy as np
+
+
+# _SKEW[i, j, k]: [v]x = sum_k _SKEW[:, :, k] v_k (minus the Levi-Civita symbol).
+_SKEW = np.zeros((3, 3, 3))
+for _i, _j, _k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
+    _SKEW[_i, _j, _k], _SKEW[_j, _i, _k] = -1.0, 1.0
+
+
+def _axis_rotation(axis, angle):
+    """Rotation by `angle` (rad) about coordinate axis `axis`: cos on the other two diagonal
+    entries, +-sin off them, 1 on the axis (exactly these values)."""
+    k = _SKEW[:, :, axis]
+    one = np.zeros((3, 3))
+    one[axis, axis] = 1.0
+    return one + jnp.cos(angle) * (np.eye(3) - one) + jnp.sin(angle) * k
 
 
 def rot_x(angle):
     """Rotation by `angle` (rad) about the x axis, shape (3, 3)."""
-    c, s = jnp.cos(angle), jnp.sin(angle)
-    return jnp.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+    return _axis_rotation(0, angle)
 
 
 def rot_y(angle):
     """Rotation by `angle` (rad) about the y axis, shape (3, 3)."""
-    c, s = jnp.cos(angle), jnp.sin(angle)
-    return jnp.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+    return _axis_rotation(1, angle)
 
 
 def rot_z(angle):
     """Rotation by `angle` (rad) about the z axis, shape (3, 3)."""
-    c, s = jnp.cos(angle), jnp.sin(angle)
-    return jnp.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return _axis_rotation(2, angle)
 
 
 def euler_to_matrix(angles):
@@ -36,7 +54,7 @@ def matrix_to_euler(rotation):
 
 def skew(v):
     """Skew matrix [v]x with [v]x w = v x w, shape (3, 3)."""
-    return jnp.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    return v[0] * _SKEW[:, :, 0] + v[1] * _SKEW[:, :, 1] + v[2] * _SKEW[:, :, 2]
 
 
 def vee(m):
