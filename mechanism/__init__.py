@@ -16,17 +16,20 @@ Module map (module: the concept it holds):
     frame_solve    static equilibrium of a frame (Newton, load steps), differentiable
     limb           the six limbs as beam meshes; element forces, tangents, stresses per limb
     condensation   the limbs' tangents condensed onto sliders and platform; the Newton increment
-    equilibrium    the mechanism's forward and inverse solves, platform stiffness
+    equilibrium    the mechanism's forward and inverse solves (Newton on values, then the
+                   differentiable outputs), platform stiffness
     linear_model   the paper's small-displacement stiffness model (Eq. 1-7)
     kinematics     rigid inverse and forward kinematics, Jacobian, conditioning
     workspace      constant-orientation workspace: ray casting, volume, sections
     newton         the one Newton-Raphson driver and `SolverConfig`
     solution       result codes (`Result`, `describe`) and the statistics every result carries
     implicit       implicit differentiation of converged solves (the one rule)
-    batching       the one batching path: buckets, shard_map over a device mesh, chunks
+    batching       the one batching path: buckets, shard_map over a device mesh, chunks;
+                   the traced programs stored by jax.export
     linalg         small unrolled linear solves (Gauss-Jordan, block chains)
     gradcheck      automatic derivatives against finite differences
-    cache          JAX's persistent compilation cache (`enable_compilation_cache`)
+    cache          the persistent caches: compiled and traced programs
+                   (`enable_compilation_cache`)
     fe             the mechanism in OpenSees and CalculiX (independent checks)
     plot           figures shared by experiments and notebooks
 """

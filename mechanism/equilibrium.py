@@ -6,7 +6,8 @@ values" against rigid IK (the paper's inverse problem). Both run the Newton driv
 (`newton.newton`) on the limbs' interior nodes and the platform (forward) or the slider inputs
 (inverse), the tangent condensed limb by limb (`condensation`), rotations updated
 multiplicatively (R <- exp(dphi) R). Residuals are out-of-balance forces in N and moments in
-N*mm. Batches run through `batching`.
+N*mm. Batches run through `batching` as two programs: Newton on values (`_settle_one`), then the
+differentiable outputs at the settled state (`_equilibrium_one`, implicit derivatives).
 """
 
 
