@@ -8,6 +8,7 @@ Module map (module: the concept it holds):
     reference      the seed paper's published tables (reference values, never model outputs)
     pytree         frozen dataclasses as JAX pytrees (designs, results)
     design         `Material`, `Design`, the paper's designs, `design_margins` (validity rules)
+    design_file    designs as JSON files with units (`save_design`, `load_design`)
     geometry       design -> attachment points, slider directions, home height
     rotation       rotation matrices, exp/log maps of SO(3)
     section        beam cross-sections
@@ -47,6 +48,7 @@ from . import (  # noqa: E402, F401
     cache,
     condensation,
     design,
+    design_file,
     equilibrium,
     frame,
     frame_solve,
@@ -73,6 +75,7 @@ from .design import (  # noqa: E402
     paper_design as paper_design,
     stack_designs as stack_designs,
 )
+from .design_file import load_design as load_design, save_design as save_design  # noqa: E402
 from .equilibrium import (  # noqa: E402
     Equilibrium as Equilibrium,
     platform_stiffness as platform_stiffness,

@@ -262,5 +262,8 @@ def _stored(name, exportable, design, xs, static):
             part = path.with_suffix(f".{os.getpid()}.part")
             part.write_bytes(exported.serialize())
             os.replace(part, path)
-        run = _STORED[key] = jit(exported.call)
+        shardings = {}
+        if exported.nr_devices > 1:   # a mesh program runs on the devices of the mesh
+            shardings = {"in_shardings": jax.sharding.NamedSharding(device_mesh(), P())}
+        run = _STORED[key] = jit(exported.call, **shardings)
     return run(*args)

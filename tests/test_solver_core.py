@@ -284,9 +284,10 @@ def test_stored_programs_match_the_traced_ones_and_survive_a_bad_file(tmp_path):
     folder = tmp_path / "cache"
     env = {**os.environ, "HEXAFLEX_CACHE_DIR": str(folder)}
 
-    def run():
+    def run(devices=1):
+        flags = env.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={devices}"
         out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                             env=env, check=True).stdout.split()
+                             env={**env, "XLA_FLAGS": flags}, check=True).stdout.split()
         assert float(out[0]) <= 1e-12 and out[1:] == ["0", "True"], out
 
     run()
@@ -297,6 +298,9 @@ def test_stored_programs_match_the_traced_ones_and_survive_a_bad_file(tmp_path):
         path.write_bytes(b"not a program")
     run()   # traced again
     assert all(path.stat().st_size > 1000 for path in stored)
+    run(devices=2)   # programs split over a mesh of two devices: stored, then read back
+    assert len(list((folder / "programs").glob("*.jaxexport"))) > len(stored)
+    run(devices=2)
 
 
 @pytest.mark.slow
