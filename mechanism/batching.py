@@ -244,26 +244,35 @@ def _source_digest():
 
 def _stored(name, exportable, design, xs, static):
     """exportable(design, xs, static) through its `jax.export` artifact in the program folder,
-    read (or traced and written) once per process and key."""
-    args = jax.tree_util.tree_map(np.asarray, (design, xs))
-    leaves, tree = jax.tree_util.tree_flatten(args)
-    key = hashlib.sha256(repr((
-        name, static, str(tree), [(a.shape, a.dtype.str) for a in leaves], jax.__version__,
-        importlib.metadata.version("jaxlib"), np.__version__, jax.default_backend(),
-        jax.device_count(), jax.process_count(), sorted(COMPILER_OPTIONS.items()),
-        _source_digest())).encode()).hexdigest()[:40]
-    run = _STORED.get(key)
+    read (or traced and written) once per process and signature; later calls cost a dictionary
+    lookup and the compiled call."""
+    leaves, tree = jax.tree_util.tree_flatten((design, xs))
+    signature = (name, static, tree, tuple(
+        (a.shape, a.dtype) if hasattr(a, "dtype") else (np.shape(a), np.result_type(type(a)))
+        for a in leaves))
+    run = _STORED.get(signature)
     if run is None:
-        path = cache.program_folder() / f"{key}.jaxexport"
-        try:
-            exported = jax.export.deserialize(bytearray(path.read_bytes()))
-        except Exception:  # noqa: BLE001 - missing or unreadable: trace it again
-            exported = jax.export.export(exportable)(*args, static)
-            part = path.with_suffix(f".{os.getpid()}.part")
-            part.write_bytes(exported.serialize())
-            os.replace(part, path)
-        shardings = {}
-        if exported.nr_devices > 1:   # a mesh program runs on the devices of the mesh
-            shardings = {"in_shardings": jax.sharding.NamedSharding(device_mesh(), P())}
-        run = _STORED[key] = jit(exported.call, **shardings)
-    return run(*args)
+        run = _STORED[signature] = _load_or_export(signature, exportable, design, xs, static)
+    return run(design, xs)
+
+
+def _load_or_export(signature, exportable, design, xs, static):
+    name, static, tree, avals = signature
+    key = hashlib.sha256(repr((
+        name, static, str(tree), [(shape, np.dtype(dtype).str) for shape, dtype in avals],
+        jax.__version__, importlib.metadata.version("jaxlib"), np.__version__,
+        jax.default_backend(), jax.device_count(), jax.process_count(),
+        sorted(COMPILER_OPTIONS.items()), _source_digest())).encode()).hexdigest()[:40]
+    path = cache.program_folder() / f"{key}.jaxexport"
+    try:
+        exported = jax.export.deserialize(bytearray(path.read_bytes()))
+    except Exception:  # noqa: BLE001 - missing or unreadable: trace it again
+        exported = jax.export.export(exportable)(design, xs, static)
+        part = path.with_suffix(f".{os.getpid()}.part")
+        part.write_bytes(exported.serialize())
+        os.replace(part, path)
+    shardings = {}
+    if exported.nr_devices > 1:   # a mesh program runs on the mesh: design replicated, xs split
+        shardings = {"in_shardings": (jax.sharding.NamedSharding(device_mesh(), P()),
+                                      jax.sharding.NamedSharding(device_mesh(), P("batch")))}
+    return jit(exported.call, **shardings)
