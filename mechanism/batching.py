@@ -29,13 +29,16 @@ import hashlib
 import importlib.metadata
 import os
 import pathlib
+import tempfile
+import threading
+import warnings
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.sharding import PartitionSpec as P
 
-from . import cache
+from . import cache, pytree
 
 
 CHUNK = 8
@@ -209,10 +212,11 @@ def bucket_program(one, chunk: int = CHUNK, name: str | None = None):
     exportable = jax.jit(program, static_argnums=2)
 
     def call(design, xs, static):
-        if cache.program_folder() is None or any(
-                is_traced(x) for x in jax.tree_util.tree_leaves((design, xs))):
+        if (cache.program_folder() is None or not pytree.export_registry_current()
+                or jax.config.jax_default_device is not None
+                or any(is_traced(x) for x in jax.tree_util.tree_leaves((design, xs)))):
             return traced(design, xs, static)
-        return _stored(name, exportable, design, xs, static)
+        return _stored(f"{name}/{chunk}", exportable, design, xs, static)
 
     return call
 
@@ -231,15 +235,20 @@ def _runner(call, chunk):
 
 
 _STORED = {}
+_STORING = threading.Lock()
 
 
-@functools.cache
-def _source_digest():
+def _digest_of_sources():
     package = pathlib.Path(__file__).parent
     digest = hashlib.sha256()
     for path in sorted(package.glob("*.py")):
         digest.update(path.name.encode() + path.read_bytes())
     return digest.hexdigest()
+
+
+_SOURCE_DIGEST = _digest_of_sources()
+"""The package's source as imported (read once, at import: a file edited later does not change
+the keys of the programs this process traces from the code it holds)."""
 
 
 def _stored(name, exportable, design, xs, static):
@@ -252,7 +261,11 @@ def _stored(name, exportable, design, xs, static):
         for a in leaves))
     run = _STORED.get(signature)
     if run is None:
-        run = _STORED[signature] = _load_or_export(signature, exportable, design, xs, static)
+        with _STORING:   # threads of one process trace and write a program once
+            run = _STORED.get(signature)
+            if run is None:
+                run = _STORED[signature] = _load_or_export(signature, exportable, design, xs,
+                                                           static)
     return run(design, xs)
 
 
@@ -262,15 +275,24 @@ def _load_or_export(signature, exportable, design, xs, static):
         name, static, str(tree), [(shape, np.dtype(dtype).str) for shape, dtype in avals],
         jax.__version__, importlib.metadata.version("jaxlib"), np.__version__,
         jax.default_backend(), jax.device_count(), jax.process_count(),
-        sorted(COMPILER_OPTIONS.items()), _source_digest())).encode()).hexdigest()[:40]
+        sorted(COMPILER_OPTIONS.items()), _SOURCE_DIGEST)).encode()).hexdigest()[:40]
     path = cache.program_folder() / f"{key}.jaxexport"
     try:
         exported = jax.export.deserialize(bytearray(path.read_bytes()))
     except Exception:  # noqa: BLE001 - missing or unreadable: trace it again
         exported = jax.export.export(exportable)(design, xs, static)
-        part = path.with_suffix(f".{os.getpid()}.part")
-        part.write_bytes(exported.serialize())
-        os.replace(part, path)
+        part = None
+        try:   # a unique temporary file renamed into place: other processes read whole files
+            handle, part = tempfile.mkstemp(suffix=".part", dir=path.parent)
+            with os.fdopen(handle, "wb") as file:
+                file.write(exported.serialize())
+            os.chmod(part, 0o644)
+            os.replace(part, path)
+        except OSError as error:   # a full or read-only folder: solve on, unstored
+            if part is not None and os.path.exists(part):
+                os.unlink(part)
+            warnings.warn(f"hexaflex could not store a traced program in {path.parent}: {error}",
+                          RuntimeWarning, stacklevel=4)
     shardings = {}
     if exported.nr_devices > 1:   # a mesh program runs on the mesh: design replicated, xs split
         shardings = {"in_shardings": (jax.sharding.NamedSharding(device_mesh(), P()),

@@ -27,7 +27,8 @@ def implicit_root(residual, solution, tangent_solve, args, converged=True, aux=N
             linear function); linear in y and transposable (no while loops on y). `args` come
             without derivatives (it may factorise from them); it closes over nothing traced.
         args: Pytree of the parameters theta (arrays).
-        converged: Bool scalar; where False the derivatives of x* are zero.
+        converged: Bool scalar; where False the derivatives of x* (and of the outputs) are
+            zero.
         aux: The value at the root of the outputs that `residual` computes beside F (forces
             beside their balance), known already: they are returned with their derivatives
             from the same linearisation, and not evaluated again.
@@ -61,7 +62,10 @@ def _implicit_jvp(residual, tangent_solve, has_aux, primals, tangents):
     no_dargs = jax.tree_util.tree_map(_zero_tangent, fixed)
     x = tangent_solve(lambda v: balance(v, no_dargs), rhs, fixed)
     dx = jax.tree_util.tree_map(lambda a: -jnp.where(converged, a, 0.0), x)
-    daux = linear(dx, dargs)[1] if has_aux else aux
+    daux = aux
+    if has_aux:
+        daux = jax.tree_util.tree_map(lambda a: jnp.where(converged, a, 0.0),
+                                      linear(dx, dargs)[1])
     return (solution, aux), (dx, daux)
 
 

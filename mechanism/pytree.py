@@ -47,17 +47,36 @@ def dataclass(cls):
         return obj
 
     jax.tree_util.register_pytree_with_keys(cls, flatten_with_keys, unflatten, flatten)
-    jax.export.register_pytree_node_serialization(
-        cls, serialized_name=_name(cls), serialize_auxdata=_dump_static,
-        deserialize_auxdata=_load_static)
+    _register(jax.export.register_pytree_node_serialization, cls, serialized_name=_name(cls),
+              serialize_auxdata=_dump_static, deserialize_auxdata=_load_static)
     return cls
+
+
+_stale = []
+
+
+def _register(register, cls, **kwargs):
+    """A serialization registration; a module reloaded (IPython's autoreload) finds its old
+    classes registered under the same names: then the stored programs are off for the process
+    (`export_registry_current`), as they would rebuild the old classes."""
+    try:
+        register(cls, **kwargs)
+    except ValueError as error:
+        if "Duplicate serialization registration" not in str(error):
+            raise
+        _stale.append(cls)
+
+
+def export_registry_current() -> bool:
+    """False once a module of the package has been reloaded in this process (see `_register`)."""
+    return not _stale
 
 
 def serializable(cls):
     """Registers a NamedTuple pytree, or a frozen dataclass used as static metadata (a beam
     model), for `jax.export` serialization; returns `cls`."""
     if issubclass(cls, tuple):
-        jax.export.register_namedtuple_serialization(cls, serialized_name=_name(cls))
+        _register(jax.export.register_namedtuple_serialization, cls, serialized_name=_name(cls))
     else:
         _STATIC_TYPES[_name(cls)] = cls
     return cls

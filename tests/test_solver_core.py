@@ -303,6 +303,56 @@ def test_stored_programs_match_the_traced_ones_and_survive_a_bad_file(tmp_path):
     run(devices=2)
 
 
+_ROBUST = """
+import importlib, threading, tempfile, warnings, numpy as np, jax
+import mechanism as mech
+from mechanism import batching, pytree
+d = mech.paper_design("b")
+poses = np.tile([[0.0, 0.0, 1.0, 0.0, 0.0, 0.0]], (5, 1))
+# threads on an empty folder: every one answers
+results, errors = [], []
+barrier = threading.Barrier(4)
+def work():
+    barrier.wait()
+    try:
+        results.append(np.asarray(mech.rigid_ik(d, poses)[0]))
+    except Exception as e:
+        errors.append(repr(e))
+threads = [threading.Thread(target=work) for _ in range(4)]
+[t.start() for t in threads]; [t.join() for t in threads]
+print("threads", len(results), errors, len(list(mech.cache.program_folder().glob("*.part"))))
+# a write that fails: a warning, and the answer
+real = tempfile.mkstemp
+tempfile.mkstemp = lambda *a, **k: (_ for _ in ()).throw(OSError(28, "No space left on device"))
+with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    out = mech.rigid_ik(d, np.zeros((100, 6)))[0]
+tempfile.mkstemp = real
+print("write failure", np.asarray(out).shape, [str(w.message)[:60] for w in caught])
+# a reloaded module: no crash, stored programs off, answers equal
+before = np.asarray(mech.solve_inverse(d, poses[0]).inputs)
+importlib.reload(mech.kinematics); importlib.reload(mech.equilibrium)
+after = np.asarray(mech.equilibrium.solve_inverse(d, poses[0]).inputs)
+print("reload", pytree.export_registry_current(), float(np.max(np.abs(after - before))))
+"""
+
+
+@pytest.mark.slow
+def test_stored_programs_survive_threads_a_failed_write_and_a_reload(tmp_path):
+    # Four threads on an empty program folder all answer (each writes through its own temporary
+    # file); a write that fails warns and the solve answers; reloading modules (autoreload)
+    # neither crashes nor serves the old classes' programs (stored programs off, same answer).
+    import os
+    import subprocess
+    import sys
+    out = subprocess.run([sys.executable, "-c", _ROBUST], capture_output=True, text=True,
+                         env={**os.environ, "HEXAFLEX_CACHE_DIR": str(tmp_path / "cache")},
+                         check=True).stdout.splitlines()
+    assert out[-3] == "threads 4 [] 0", out
+    assert out[-2].startswith("write failure (100, 6) ['hexaflex could not store"), out
+    assert out[-1] == "reload False 0.0", out
+
+
 @pytest.mark.slow
 def test_first_call_latency_runs_in_a_fresh_python():
     # The benchmark's first_call measurement, on its cheapest call (the workspace volume).
