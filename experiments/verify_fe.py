@@ -45,16 +45,6 @@ BARS = {"opensees_error_ratio": 1e-3, "opensees_deflection": 1e-3}  # and fe_inv
 # 1 % or 2e-5 mm of our corrected values; from the verification issue
 
 
-def error_ratio(achieved, target, platform_radius):
-    """Max error ratio as defined in the module docstring (dimensionless); rotations scaled by
-    `platform_radius` (mm per rad)."""
-    scale = np.array([1.0, 1.0, 1.0] + [float(platform_radius)] * 3)
-    size = np.max(np.abs(target * scale))
-    if size == 0.0:
-        raise ValueError("error ratio of the home pose is undefined (target is zero)")
-    return float(np.max(np.abs((achieved - target) * scale)) / size)
-
-
 def _codes(wanted):
     """The installed FE codes among `wanted` (a note for each missing one)."""
     found = {"opensees": fe.opensees_available(), "calculix": fe.calculix_available()}
@@ -92,7 +82,7 @@ def table3(designs, cases, codes):
                     "structure": structure, "pose": pose_deg, "load_N": load_n, "code": code,
                     "inputs_kind": kind, "inputs": inputs.tolist(),
                     "achieved": sol.pose.tolist(), "error": error.tolist(),
-                    "max_error_ratio": error_ratio(sol.pose, pose, design.platform_radius)
+                    "max_error_ratio": fe.error_ratio(sol.pose, pose, design.platform_radius)
                     if sol.converged else None,
                     "converged": bool(sol.converged), "fe_seconds": sol.seconds,
                     "ours": dataclasses.asdict(OURS[code]["model"])})

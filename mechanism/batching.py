@@ -116,11 +116,30 @@ def unbatch(tree, lead):
     return jax.tree_util.tree_map(lambda a: a.reshape(lead + a.shape[1:]), tree)
 
 
+RESERVED_ENV = "HEXAFLEX_RESERVED_DEVICES"
+"""Environment variable: how many devices (the last ones) the solves leave to a driver program
+(default 0). The optimiser's jitted L-BFGS update calls the compiled objective back from inside
+its own program; on a CPU that program holds its device until the call returns, so a solve
+split over that device too would wait for it forever. `experiments.optimize_layout` starts
+Python with one device more than the cores and reserves it."""
+
+
 @functools.cache
 def device_mesh():
-    """The 1D mesh (axis "batch") over every device that batches are split over."""
-    return jax.make_mesh((jax.device_count(),), ("batch",),
+    """The 1D mesh (axis "batch") that batches are split over: every device but the reserved ones
+    (`RESERVED_ENV`)."""
+    devices = jax.devices()
+    reserved = int(os.environ.get(RESERVED_ENV, "0") or 0)
+    if not 0 <= reserved < len(devices):
+        raise ValueError(f"{RESERVED_ENV}={reserved} leaves no device of {len(devices)} to solve on")
+    devices = devices[:len(devices) - reserved]
+    return jax.make_mesh((len(devices),), ("batch",), devices=devices,
                          axis_types=(jax.sharding.AxisType.Auto,))
+
+
+def driver_device():
+    """The first reserved device (`RESERVED_ENV`), or None where none is reserved."""
+    return jax.devices()[device_mesh().size] if device_mesh().size < jax.device_count() else None
 
 
 def bucket_size(n: int, chunk: int = CHUNK) -> int:
@@ -128,7 +147,7 @@ def bucket_size(n: int, chunk: int = CHUNK) -> int:
     chunk * devices * c (c in BUCKETS) holding n, at most the largest."""
     if n == 1:
         return 1
-    per = chunk * jax.device_count()
+    per = chunk * device_mesh().size
     for c in BUCKETS:
         if n <= per * c:
             return per * c
@@ -274,7 +293,7 @@ def _load_or_export(signature, exportable, design, xs, static):
     key = hashlib.sha256(repr((
         name, static, str(tree), [(shape, np.dtype(dtype).str) for shape, dtype in avals],
         jax.__version__, importlib.metadata.version("jaxlib"), np.__version__,
-        jax.default_backend(), jax.device_count(), jax.process_count(),
+        jax.default_backend(), device_mesh().size, jax.process_count(),
         sorted(COMPILER_OPTIONS.items()), _SOURCE_DIGEST)).encode()).hexdigest()[:40]
     path = cache.program_folder() / f"{key}.jaxexport"
     try:

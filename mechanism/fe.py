@@ -413,6 +413,17 @@ def calculix_hinge_gap(design: Design) -> dict:
     return ratios
 
 
+def error_ratio(achieved, target, platform_radius):
+    """Max error ratio of an achieved pose against its target (dimensionless): max over
+    components of |achieved - target| / max over components of |target|, rotations (rad)
+    multiplied by `platform_radius` (mm) so that all six are lengths."""
+    scale = np.array([1.0, 1.0, 1.0] + [float(platform_radius)] * 3)
+    size = np.max(np.abs(np.asarray(target) * scale))
+    if size == 0.0:
+        raise ValueError("error ratio of the home pose is undefined (target is zero)")
+    return float(np.max(np.abs((np.asarray(achieved) - target) * scale)) / size)
+
+
 # ---------------------------------------------------------------------------------------------
 # FE-driven inverse
 # ---------------------------------------------------------------------------------------------

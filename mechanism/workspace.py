@@ -249,3 +249,172 @@ def _boundary_radii(design, orientation, dirs, n_march, n_bisect, t_max):
     orientation = jnp.asarray(orientation, dtype=jnp.float64)
     t_max = default_search_radius(design) if t_max is None else jnp.asarray(t_max, jnp.float64)
     return np.asarray(_radii_jit(design, orientation, jnp.asarray(dirs), t_max, n_march, n_bisect))
+
+
+class StressLimitedWorkspace(NamedTuple):
+    """The constant-orientation workspace under a platform load, limited by the hinge stress.
+
+    Along each ray from home the boundary is the first of: a stroke limit or the loss of a real
+    rigid-IK solution (the kinematic exit, as `workspace`), or the point where the peak hinge von
+    Mises stress of the loaded, compliant inverse solve reaches `allowable`.
+
+    Attributes:
+        volume: Volume in mm^3 (the quadrature of `workspace` on the stress-limited radii).
+        kinematic_volume: Volume of the kinematic workspace on the same rays, mm^3.
+        radii: (n,) stress-limited distance from home to the boundary along each ray, mm.
+        kinematic_radii: (n,) kinematic exit along each ray, mm.
+        stress_limited: (n,) True where the stress, not the kinematics, ends the ray.
+        home_stress: Peak hinge von Mises stress at home under the load, MPa (the workspace is
+            empty, volume 0, when it is above `allowable`).
+        boundary_stress: (n,) peak hinge stress at the returned boundary point (interpolated
+            between the bracketing solves), MPa.
+        converged: True when every compliant solve it used converged.
+        result: Combined result code (`solution.Result`) of those solves' solver bits, and
+            NONFINITE where a kinematic ray was unbounded.
+        directions: (n, 3) unit ray directions.
+        weights: (n,) solid-angle quadrature weights, sr (sum 4 pi).
+    """
+
+    volume: jax.Array
+    kinematic_volume: jax.Array
+    radii: jax.Array
+    kinematic_radii: jax.Array
+    stress_limited: jax.Array
+    home_stress: jax.Array
+    boundary_stress: jax.Array
+    converged: jax.Array
+    result: jax.Array
+    directions: jax.Array
+    weights: jax.Array
+
+
+_SOLVER_BITS = 1 | 2 | 4   # Result.MAX_ITERATIONS | NONFINITE | LINE_SEARCH_STALLED
+
+
+def _any_bits(codes):
+    """The bitwise or of an integer array's entries."""
+    bits = jnp.left_shift(jnp.ones((), codes.dtype), jnp.arange(8, dtype=codes.dtype))
+    present = jnp.any((jnp.reshape(codes, (-1, 1)) & bits) != 0, axis=0)
+    return jnp.sum(jnp.where(present, bits, 0)).astype(codes.dtype)
+
+
+def _peak_hinge_stress(design, poses, load, config, model):
+    """Peak hinge stress (MPa) of the loaded inverse solve at each pose (inf where it failed),
+    whether it converged, and its solver result bits."""
+    from .equilibrium import solve_inverse   # equilibrium is the heavier module; import late
+
+    eq = solve_inverse(design, poses, load, config, model)
+    peak = jnp.max(eq.hinge_stress, axis=(-2, -1))
+    return jnp.where(eq.converged, peak, jnp.inf), eq.converged, eq.result & _SOLVER_BITS
+
+
+def stress_limited_workspace(design: Design, load, allowable, orientation=(0.0, 0.0, 0.0), *,
+                             n_theta: int = 12, n_phi: int = 24, n_samples: int = 12,
+                             n_refine: int = 3, n_march: int = 64, n_bisect: int = 40,
+                             t_max=None, config=None, model=None) -> StressLimitedWorkspace:
+    """The workspace under `load` in which every hinge stays at or below `allowable`.
+
+    Each ray's kinematic exit t_k is found as in `workspace`. The loaded inverse problem
+    (`equilibrium.solve_inverse`) is solved at home and at `n_samples` evenly spaced points of
+    [0, t_k] (values only); the first sample above `allowable` brackets the stress limit, which
+    `n_refine` steps of regula falsi (values only) narrow. The boundary is the linear
+    interpolation of the stress between the bracket's ends, where the solves are repeated with
+    derivatives: the volume is differentiable in the design (through the stresses and t_k), a
+    smooth function between the points where a bracket moves. Use few rays and samples in an
+    optimisation loop and many for reporting (the experiments state how well they agree).
+
+    Args:
+        design: The mechanism.
+        load: Platform wrench [Fx, Fy, Fz in N, Mx, My, Mz in N*mm] (6,).
+        allowable: Allowable peak hinge von Mises stress, MPa.
+        orientation: Fixed platform angles [rx, ry, rz], rad.
+        n_theta, n_phi: Ray quadrature (as `workspace`).
+        n_samples: Stress samples per ray (solves per ray before refinement).
+        n_refine: Regula-falsi steps on each bracket (one solve per ray each).
+        n_march, n_bisect, t_max: The kinematic exit's search (as `workspace`).
+        config, model: `newton.SolverConfig` and `beam.BeamModel` of the solves (defaults).
+
+    Returns:
+        StressLimitedWorkspace (volumes mm^3, radii mm, stresses MPa, solver status).
+    """
+    from .beam import BeamModel
+    from .newton import SolverConfig
+
+    orientation = jnp.asarray(orientation, dtype=jnp.float64)
+    if orientation.shape != (3,):
+        raise ValueError(f"orientation must be [rx, ry, rz] in rad, got shape {orientation.shape}")
+    load = jnp.asarray(load, dtype=jnp.float64)
+    if load.shape != (6,):
+        raise ValueError(f"load must be a wrench [Fx, Fy, Fz N, Mx, My, Mz N*mm], got shape "
+                         f"{load.shape}")
+    if not batching.is_traced(allowable) and not float(allowable) > 0:
+        raise ValueError(f"allowable must be a positive stress in MPa, got {allowable}")
+    for name, n in (("n_samples", n_samples), ("n_refine", n_refine)):
+        if not isinstance(n, int) or n < (1 if name == "n_samples" else 0):
+            raise ValueError(f"{name} must be an int >= {1 if name == 'n_samples' else 0}, "
+                             f"got {n!r}")
+    t_max = default_search_radius(design) if t_max is None else jnp.asarray(t_max, jnp.float64)
+    return _stress_limited(design, load, jnp.asarray(allowable, jnp.float64), orientation, t_max,
+                           n_theta, n_phi, n_samples, n_refine, n_march, n_bisect,
+                           config or SolverConfig(), model or BeamModel())
+
+
+@functools.partial(batching.jit, static_argnames=("n_theta", "n_phi", "n_samples", "n_refine",
+                                                  "n_march", "n_bisect", "config", "model"))
+def _stress_limited(design, load, allowable, orientation, t_max, n_theta, n_phi, n_samples,
+                    n_refine, n_march, n_bisect, config, model):
+    dirs_np, weights_np = sphere_quadrature(n_theta, n_phi)
+    dirs, weights = jnp.asarray(dirs_np), jnp.asarray(weights_np)
+    n = len(weights_np)
+    t_kin, found = _ray_radii(design, orientation, dirs, t_max, n_march, n_bisect)
+    home_ok = is_feasible(design, jnp.zeros(3), orientation)
+    t_kin = jnp.where(home_ok, t_kin, 0.0)
+
+    def poses(fractions, t):                       # fractions (n, m) of t (n,) -> (n * m, 6)
+        points = (fractions * t[:, None])[..., None] * dirs[:, None, :]
+        rot = jnp.broadcast_to(orientation, points.shape)
+        return jnp.concatenate([points, rot], axis=-1).reshape(-1, 6)
+
+    fixed = jax.lax.stop_gradient((design, t_kin))
+    stress = functools.partial(_peak_hinge_stress, load=load, config=config, model=model)
+    grid = jnp.broadcast_to(jnp.arange(n_samples + 1) / n_samples, (n, n_samples + 1))
+    sampled, ok, bits = stress(fixed[0], poses(grid, fixed[1]))
+    sampled = sampled.reshape(n, n_samples + 1)
+    over = sampled > allowable
+    limited = jnp.any(over[:, 1:], axis=1)
+    first = jnp.argmax(over[:, 1:], axis=1) + 1    # first sample above; meaningful if limited
+    f_lo = jnp.where(limited, (first - 1) / n_samples, 1.0)
+    f_hi = jnp.where(limited, first / n_samples, 1.0)
+    s_lo = jnp.take_along_axis(sampled, (first - 1)[:, None], axis=1)[:, 0]
+    s_hi = jnp.take_along_axis(sampled, first[:, None], axis=1)[:, 0]
+
+    def refine(_, carry):
+        f_lo, f_hi, s_lo, s_hi, ok, bits = carry
+        w = jnp.where(jnp.isfinite(s_hi), (allowable - s_lo) / (s_hi - s_lo), 0.5)
+        f_mid = f_lo + jnp.clip(w, 0.1, 0.9) * (f_hi - f_lo)   # safeguarded regula falsi
+        s_mid, ok_mid, bits_mid = stress(fixed[0], poses(f_mid[:, None], fixed[1]))
+        up = s_mid > allowable
+        return (jnp.where(up, f_lo, f_mid), jnp.where(up, f_mid, f_hi),
+                jnp.where(up, s_lo, s_mid), jnp.where(up, s_mid, s_hi),
+                ok & jnp.all(ok_mid | ~limited), bits | _any_bits(jnp.where(limited, bits_mid, 0)))
+
+    carry = (f_lo, f_hi, s_lo, s_hi, jnp.all(ok), _any_bits(bits))
+    f_lo, f_hi, _, _, ok_all, bits_all = jax.lax.fori_loop(0, n_refine, refine, carry)
+    f_lo, f_hi = jax.lax.stop_gradient((f_lo, f_hi))
+    # The bracket's ends again, with derivatives (design, and t_k through the poses).
+    ends, ok_ends, bits_ends = stress(design, poses(jnp.stack([f_lo, f_hi], 1), t_kin))
+    ends = ends.reshape(n, 2)
+    finite = jnp.all(jnp.isfinite(ends), axis=1)
+    usable = finite & limited & (ends[:, 1] > ends[:, 0])
+    safe = jnp.where(usable[:, None], ends, jnp.array([0.0, 1.0]))   # no 0/0 in derivatives
+    w = jnp.clip((allowable - safe[:, 0]) / (safe[:, 1] - safe[:, 0]), 0.0, 1.0)
+    fraction = jnp.where(limited, f_lo + w * (f_hi - f_lo), 1.0)
+    home_stress = sampled[0, 0]
+    radii = jnp.where(home_stress > allowable, 0.0, fraction * t_kin)
+    boundary = jnp.where(limited, allowable, ends[:, 1])
+    converged = ok_all & jnp.all(ok_ends) & jnp.all(finite | ~limited)
+    result = bits_all | _any_bits(bits_ends) | jnp.where(jnp.all(found), 0, 2)
+    volume = jnp.sum(weights * radii**3) / 3.0
+    kinematic = jnp.sum(weights * t_kin**3) / 3.0
+    return StressLimitedWorkspace(volume, kinematic, radii, t_kin, limited, home_stress,
+                                  boundary, converged, result, dirs, weights)

@@ -1,0 +1,308 @@
+"""The Pareto front of workspace versus correction magnitude, against NSGA-II and CMA-ES.
+
+Run `python -m experiments.optimize_layout [--quick] [--out results/optimize_layout]`.
+
+1. The gradient front: an epsilon-constraint sweep (`optimize.pareto.epsilon_sweep`) from
+   structure (b), eps from 1.6 to 0.3 times (b)'s smooth max correction (12 points; 4 quick).
+2. The baselines at equal wall time: pymoo's NSGA-II for as long as the sweep took, and CMA-ES on
+   the scalar problem for one eps (that of (b)'s correction) for up to 10 times the gradient
+   run's time on it (capped at 60 s quick), both on the same compiled evaluator.
+3. Every final design re-evaluated by the fine estimator (`optimize.objectives.FINE`); only the
+   feasible, non-dominated ones count. Hypervolume against (0 mm^3, 2 x (b)'s fine max correction).
+4. Two chosen designs, (i) the largest workspace with max correction <= (b)'s and (ii) the least
+   max correction with workspace >= (b)'s, checked in OpenSees at three poses (where installed).
+
+Writes pareto.json, summary.json, pareto.png, designs.png (the chosen design beside (b)), the
+designs as JSON files (designs/), the sweep's checkpoints (checkpoints/) and history.json; see
+experiments/README.md. Exits with status 1 where the quick run does not beat (b) on both
+objectives.
+"""
+
+import os
+import sys
+
+
+if __name__ == "__main__" and "device_count" not in os.environ.get("XLA_FLAGS", ""):
+    # One device per core for the solves, and one more for the optimiser's update
+    # (mechanism.batching.RESERVED_ENV); before JAX starts.
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
+                               + f" --xla_force_host_platform_device_count={os.cpu_count() + 1}")
+    os.environ.setdefault("HEXAFLEX_RESERVED_DEVICES", "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import math  # noqa: E402
+import pathlib  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+import mechanism as mech  # noqa: E402
+from mechanism import fe  # noqa: E402
+from optimize import baselines, objectives, pareto  # noqa: E402
+from optimize.optimizer import Problem, Settings, optimize  # noqa: E402
+from optimize.parametrization import Parametrization  # noqa: E402
+
+
+FULL = {"points": 12, "settings": Settings(outer=5, inner_steps=10), "cma_cap_s": None}
+QUICK = {"points": 4, "settings": Settings(outer=3, inner_steps=6), "cma_cap_s": 60.0}
+FIDELITY_POSES = ((0.5, 0.2), (0.9, 0.6), (0.9, 1.3))   # (fraction of a boundary ray, its polar angle)
+
+
+def fine_report(design, limits):
+    """The fine estimator's measures of a design as the pareto.json keys, and its feasibility
+    (every constraint but eps, at the fine estimator)."""
+    m = objectives.evaluate(design, objectives.FINE)
+    g = np.asarray(objectives.constraints(m, limits))
+    feasible = bool(m.converged) and bool(np.all(g <= 0))
+    return {"workspace_mm3": float(m.workspace), "max_correction_mm": float(m.max_correction),
+            "rms_correction_mm": float(m.rms_correction),
+            "max_hinge_stress_MPa": float(m.max_hinge_stress),
+            "min_stiffness": float(m.min_stiffness), "home_deflection_mm": float(m.home_deflection),
+            "max_condition": float(m.max_condition),
+            "kinematic_workspace_mm3": float(m.kinematic_workspace),
+            "worst_constraint": float(np.max(g)), "feasible": feasible}
+
+
+def _save(design, folder, name):
+    path = folder / f"{name}.json"
+    mech.save_design(design, path)
+    return str(path.relative_to(folder.parent))
+
+
+def fidelity(design, label):
+    """Our inverse inputs applied in OpenSees at three poses of the design's workspace: the max
+    error ratio of the achieved pose (`fe.error_ratio`)."""
+    if not fe.opensees_available():
+        return {"skipped": "openseespy not installed"}
+    ws = mech.workspace.stress_limited_workspace(design, objectives.load_wrench(),
+                                                 objectives.allowable_stress(design),
+                                                 n_theta=6, n_phi=12, n_samples=6)
+    dirs, radii = np.asarray(ws.directions), np.asarray(ws.radii)
+    rows = []
+    for fraction, polar in FIDELITY_POSES:
+        k = int(np.argmin(np.abs(np.arccos(dirs[:, 2]) - polar) - 1e-3 * radii))
+        pose = np.concatenate([fraction * radii[k] * dirs[k], np.zeros(3)])
+        ours = mech.solve_inverse(design, pose, objectives.load_wrench(),
+                                  model=mech.PLAIN_COROTATIONAL)
+        sol = fe.opensees_forward(design, np.asarray(ours.inputs), np.asarray(
+            objectives.load_wrench()))
+        ratio = fe.error_ratio(sol.pose, pose, float(design.platform_radius)) \
+            if sol.converged else None
+        rows.append({"pose": pose.tolist(), "ours_converged": bool(ours.converged),
+                     "opensees_converged": bool(sol.converged), "max_error_ratio": ratio})
+        print(f"  OpenSees at {label} pose {np.round(pose[:3], 3)} mm: max error ratio "
+              f"{ratio if ratio is None else f'{ratio:.2e}'}")
+    ratios = [r["max_error_ratio"] for r in rows]
+    worst = None if None in ratios else max(ratios)
+    return {"rows": rows, "max_error_ratio": worst,
+            "within_1e-3": worst is not None and worst <= 1e-3}
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="4 front points, short baselines")
+    parser.add_argument("--out", default="results/optimize_layout")
+    parser.add_argument("--no-progress", action="store_true", help="no tqdm bars")
+    args = parser.parse_args(argv)
+    mech.enable_compilation_cache()   # on by default in experiments (HEXAFLEX_CACHE_DIR)
+    out = pathlib.Path(args.out)
+    (out / "designs").mkdir(parents=True, exist_ok=True)
+    plan = QUICK if args.quick else FULL
+    progress = not args.no_progress
+    t_start = time.perf_counter()
+
+    b, a = mech.paper_design("b"), mech.paper_design("a")
+    par = Parametrization(b)
+    limits = objectives.reference_limits()
+    loop_b = objectives.evaluate(b)
+    problem = Problem(par, limits, float(loop_b.workspace))
+    c_ref = float(loop_b.smooth_max_correction)
+    u_b = par.from_design(b)
+    print(f"(b), loop estimator ({objectives.LOOP.rays} rays): workspace "
+          f"{float(loop_b.workspace):.1f} mm^3, smooth max correction {1e3 * c_ref:.2f} um; "
+          f"limits {limits}")
+
+    # 1. the gradient front
+    eps = pareto.default_eps(c_ref, plan["points"])
+    sweep = pareto.epsilon_sweep(problem, u_b, eps, plan["settings"], progress=progress,
+                                 checkpoint_folder=out / "checkpoints")
+    print(f"gradient sweep: {len(eps)} points, {sweep.evaluations} evaluations, "
+          f"{sweep.wall_s:.1f} s")
+
+    # 2. baselines at equal wall time
+    t0 = time.perf_counter()
+    single = optimize(problem, u_b, c_ref, plan["settings"], progress=progress,
+                      label="gradient at eps = (b)")
+    single_wall = time.perf_counter() - t0
+    cma_budget = 10 * single_wall if plan["cma_cap_s"] is None else min(
+        10 * single_wall, plan["cma_cap_s"])
+    nsga = baselines.nsga2(problem, budget_s=sweep.wall_s, u0=u_b)
+    cma = baselines.cmaes(problem, c_ref, u_b, budget_s=cma_budget, target=single.objective)
+    print(f"NSGA-II: {len(nsga.u)} evaluations in {sweep.wall_s:.0f} s; CMA-ES: {len(cma.u)} "
+          f"evaluations in at most {cma_budget:.0f} s")
+
+    # 3. fine re-evaluation, feasible non-dominated points, hypervolume
+    fine_b, fine_a = fine_report(b, limits), fine_report(a, limits)
+    reference_correction = 2.0 * fine_b["max_correction_mm"]
+    points = {"gradient": [], "nsga2": [], "cmaes": []}
+    for k, run in enumerate(sweep.runs):
+        d = par.to_design(run.u)
+        points["gradient"].append({"design_file": _save(d, out / "designs", f"gradient_{k:02d}"),
+                                   "eps_mm": float(eps[k]), "loop_feasible": run.feasible,
+                                   **fine_report(d, limits)})
+    nu, nf, ng, nok, _ = nsga.arrays()
+    good = nok & np.all(ng <= 0, axis=1) if len(nu) else np.zeros(0, bool)
+    candidates = np.flatnonzero(good)
+    if len(candidates):
+        loop_points = np.c_[-nf[candidates, 0], nf[candidates, 1]]
+        candidates = candidates[pareto.non_dominated(loop_points)][-24:]
+    for j, i in enumerate(candidates):
+        d = par.to_design(nu[i])
+        points["nsga2"].append({"design_file": _save(d, out / "designs", f"nsga2_{j:02d}"),
+                                **fine_report(d, limits)})
+    best = baselines.feasible_best(cma, c_ref)
+    if best is not None:
+        d = par.to_design(cma.u[best])
+        points["cmaes"].append({"design_file": _save(d, out / "designs", "cmaes"),
+                                **fine_report(d, limits)})
+    fronts, hv = {}, {}
+    for method, rows in points.items():
+        ok = [r for r in rows if r["feasible"]]
+        xy = np.array([[r["workspace_mm3"], r["max_correction_mm"]] for r in ok]).reshape(-1, 2)
+        keep = pareto.non_dominated(xy) if len(xy) else []
+        fronts[method] = [ok[i] for i in keep]
+        hv[method] = pareto.hypervolume(xy, reference_correction)
+
+    # 4. the chosen designs
+    front = fronts["gradient"]
+    wide = [r for r in front if r["max_correction_mm"] <= fine_b["max_correction_mm"]]
+    precise = [r for r in front if r["workspace_mm3"] >= fine_b["workspace_mm3"]]
+    chosen = {"largest workspace, correction <= (b)":
+              max(wide, key=lambda r: r["workspace_mm3"]) if wide else None,
+              "least correction, workspace >= (b)":
+              min(precise, key=lambda r: r["max_correction_mm"]) if precise else None}
+    fidelity_rows = {}
+    for name, row in chosen.items():
+        if row is not None:
+            fidelity_rows[name] = fidelity(mech.load_design(out / row["design_file"]), name)
+
+    pareto_rows = [{**{k: r[k] for k in ("design_file", "workspace_mm3", "max_correction_mm",
+                                          "rms_correction_mm", "max_hinge_stress_MPa",
+                                          "min_stiffness", "feasible")}, "method": method}
+                   for method, rows in points.items() for r in rows]
+    (out / "pareto.json").write_text(json.dumps(pareto_rows, indent=1))
+    main_row = chosen["largest workspace, correction <= (b)"] or (front[-1] if front else None)
+    keys = ("workspace_mm3", "max_correction_mm", "rms_correction_mm", "max_hinge_stress_MPa")
+    summary = {
+        "design_file": main_row["design_file"] if main_row else None,
+        **{k: (main_row[k] if main_row else None) for k in keys},
+        "allowable_stress_MPa": limits.allowable,
+        "baselines": {"a": {k: fine_a[k] for k in keys}, "b": {k: fine_b[k] for k in keys}},
+        "hypervolume": hv, "hypervolume_reference": [0.0, reference_correction],
+        "wall_s": {"gradient": sweep.wall_s, "nsga2": float(nsga.seconds[-1]) if nsga.seconds
+                   else 0.0, "cmaes": float(cma.seconds[-1]) if cma.seconds else 0.0,
+                   "gradient_single_eps": single_wall, "total": time.perf_counter() - t_start},
+        "evaluations": {"gradient": sweep.evaluations, "nsga2": len(nsga.u),
+                        "cmaes": len(cma.u), "gradient_single_eps": single.evaluations},
+        "cmaes_vs_gradient": {
+            "eps_mm": c_ref, "gradient_objective": single.objective,
+            "gradient_feasible": single.feasible,
+            "cmaes_best_objective": (float(cma.objectives[best][0]) if best is not None
+                                     else None),
+            "cmaes_time_to_gradient_optimum_s": baselines.time_to_reach(
+                cma, single.objective, c_ref)},
+        "chosen": chosen, "fidelity": fidelity_rows,
+        "goals": goals(chosen, fine_b),
+        "quick": args.quick, "loop_estimator": objectives.LOOP.__dict__,
+        "fine_estimator": objectives.FINE.__dict__,
+        "paper_poses_max_correction_mm": {
+            "b": float(objectives.paper_pose_corrections(b)[0].max()),
+            **({"chosen": float(objectives.paper_pose_corrections(mech.load_design(
+                out / main_row["design_file"]))[0].max())} if main_row else {})},
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=1, default=_json))
+    (out / "history.json").write_text(json.dumps(
+        [{"eps_mm": float(e), "history": r.history} for e, r in zip(eps, sweep.runs,
+                                                                      strict=True)],
+        default=_json))
+    _plot_front(points, fronts, fine_a, fine_b, out / "pareto.png")
+    if main_row:
+        best_design = mech.load_design(out / main_row["design_file"])
+        fig = mech.plot.plot_designs({
+            "(b)": b, "chosen": best_design},
+            {"(b)": _note(fine_b), "chosen": _note(main_row)})
+        fig.savefig(out / "designs.png", dpi=110)
+    print(json.dumps({k: summary[k] for k in ("workspace_mm3", "max_correction_mm",
+                                              "hypervolume", "wall_s", "goals")}, indent=1,
+                     default=_json))
+    if args.quick and not summary["goals"]["beats_b_on_both"]:
+        print("the quick run did not beat (b) on both objectives", file=sys.stderr)
+        return 1
+    return 0
+
+
+def goals(chosen, fine_b):
+    """The issue's goals, measured at the fine estimator."""
+    wide = chosen["largest workspace, correction <= (b)"]
+    precise = chosen["least correction, workspace >= (b)"]
+    return {
+        "workspace_ratio_at_correction_le_b": wide["workspace_mm3"] / fine_b["workspace_mm3"]
+        if wide else None,
+        "correction_ratio_at_workspace_ge_b": precise["max_correction_mm"]
+        / fine_b["max_correction_mm"] if precise else None,
+        "beats_b_on_both": bool(wide) and wide["workspace_mm3"] > fine_b["workspace_mm3"]
+        and wide["max_correction_mm"] < fine_b["max_correction_mm"],
+    }
+
+
+def _note(row):
+    return (f"workspace {row['workspace_mm3']:.0f} mm$^3$, max correction "
+            f"{1e3 * row['max_correction_mm']:.1f} um, peak hinge {row['max_hinge_stress_MPa']:.0f}"
+            " MPa")
+
+
+def _json(x):
+    if isinstance(x, np.generic | np.ndarray):
+        return np.asarray(x).tolist()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    raise TypeError(type(x))
+
+
+def _plot_front(points, fronts, fine_a, fine_b, path):
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(8, 5.5))
+    ax = fig.add_subplot()
+    style = {"gradient": ("C0", "o", "gradient (epsilon sweep)"), "nsga2": ("C1", "^", "NSGA-II"),
+             "cmaes": ("C2", "s", "CMA-ES (one eps)")}
+    for method, rows in points.items():
+        color, marker, label = style[method]
+        ok = [r for r in rows if r["feasible"]]
+        bad = [r for r in rows if not r["feasible"]]
+        if ok:
+            ax.plot([r["workspace_mm3"] for r in ok], [1e3 * r["max_correction_mm"] for r in ok],
+                    marker, color=color, label=label, alpha=0.8)
+        if bad:
+            ax.plot([r["workspace_mm3"] for r in bad],
+                    [1e3 * r["max_correction_mm"] for r in bad], marker, mfc="none",
+                    color=color, alpha=0.5, label=f"{label}, infeasible at the fine check")
+        front = fronts[method]
+        if front and method == "gradient":
+            ax.plot([r["workspace_mm3"] for r in front],
+                    [1e3 * r["max_correction_mm"] for r in front], "-", color=color, lw=1)
+    for name, row, color in (("(a)", fine_a, "k"), ("(b)", fine_b, "C3")):
+        ax.plot(row["workspace_mm3"], 1e3 * row["max_correction_mm"], "*", ms=14, color=color,
+                label=f"paper {name}" + ("" if row["feasible"] else " (over the allowable)"))
+    ax.set(xlabel="stress-limited workspace (mm$^3$)",
+           ylabel="max |correction| at the checking poses (um)",
+           title="Workspace versus correction magnitude, 27 N (fine estimator)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

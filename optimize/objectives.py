@@ -1,0 +1,284 @@
+"""The optimisation's measures of a design: workspace, correction magnitude and the constraints.
+
+Each measure is a differentiable scalar built from `mechanism` (this module computes no physics of
+its own), under the paper's load, 27 N along -z at the platform centre:
+
+- workspace: the stress-limited constant-orientation volume at zero orientation
+  (`mechanism.workspace.stress_limited_workspace`), mm^3;
+- correction: |compliant inverse - rigid IK| (the paper's "corrected values", every input) at the
+  checking poses, at the fractions `Estimator.fractions` of each boundary ray of the design's own
+  stress-limited workspace: its smooth maximum (a log-sum-exp, an upper bound of the maximum by
+  at most `Estimator.temperature` * ln(count)), its exact maximum and its RMS, mm;
+- constraints (`constraints`), each normalised so that <= 0 is feasible: the peak hinge stress at
+  every checking pose at most the allowable, the smallest eigenvalue of the home stiffness and
+  the home deflection no worse than structure (b)'s, the Jacobian's condition number bounded, the
+  clearances, and `mechanism.design_margins` >= 0.
+
+The allowable stress is the hinge's yield strength over `SAFETY_FACTOR`.
+"""
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import mechanism as mech
+from mechanism.design import attachment_angles
+from mechanism.kinematics import condition_one
+from mechanism.linear_model import linear_system
+from mechanism.workspace import stress_limited_workspace
+
+
+LOAD_N = 27.0
+"""The paper's platform load, N, along -z (Section IV)."""
+
+SAFETY_FACTOR = 1.5
+"""Allowable hinge stress = yield strength / 1.5. The load is known (27 N, static), the yield is
+a specification minimum (ASTM B196, `mechanism.design`), and the stresses are checked against two
+FE codes to 1e-3: the uncertainty left is in the material and the making of a 0.6-4 mm hinge
+(surface finish, stress concentration at the hinge's ends, which the beam model does not see).
+1.5 is the upper end of the 1.25-1.5 that machine-design texts give for well-known materials
+under well-known static loads (Juvinall and Marshek, Fundamentals of Machine Component Design,
+Sec. 6.12); it is not a fatigue design, which cyclic positioning would need."""
+
+PLATFORM_CLEARANCE_MM = 10.0
+"""Least distance between neighbouring platform hinge points: a hinge clamp about 10 mm wide."""
+
+BASE_CLEARANCE_MM = 25.0
+"""Least distance between neighbouring slider stages on the base: a compact stage 25 mm wide."""
+
+CONDITION_LIMIT = 100.0
+"""Largest condition number of the rigid Jacobian (rotations scaled by the platform radius) at a
+checking pose: a velocity amplification of 100 between the best and worst directions, against
+about 10-30 for the paper's designs (their values are reported beside it)."""
+
+
+def load_wrench(load_n=LOAD_N):
+    """The platform wrench [0, 0, -load_n N, 0, 0, 0] (jnp, traceable)."""
+    return jnp.zeros(6).at[2].set(-jnp.asarray(load_n, jnp.float64))
+
+
+@dataclasses.dataclass(frozen=True)
+class Estimator:
+    """The sizes of the estimators (hashable: a static argument of jitted functions).
+
+    Attributes:
+        n_theta, n_phi: Rays of the workspace quadrature (n_theta * n_phi).
+        n_samples, n_refine: Stress samples and regula-falsi steps per ray
+            (`stress_limited_workspace`).
+        fractions: Fractions of each stress-limited boundary ray at which the checking poses lie.
+        temperature: Temperature of the log-sum-exp smooth maxima, mm (correction) and 1
+            (condition number, relative).
+    """
+
+    n_theta: int = 4
+    n_phi: int = 8
+    n_samples: int = 4
+    n_refine: int = 0
+    fractions: tuple = (0.5, 0.9)
+    temperature: float = 1e-3
+
+    @property
+    def rays(self) -> int:
+        return self.n_theta * self.n_phi
+
+    @property
+    def checking_poses(self) -> int:
+        return self.rays * len(self.fractions)
+
+
+LOOP = Estimator()
+"""The optimisation loop's cheap estimator: 32 rays, 4 stress samples each, 64 checking poses."""
+
+FINE = Estimator(n_theta=12, n_phi=24, n_samples=12, n_refine=3)
+"""The reporting estimator: 288 rays, 12 samples and 3 refinements each, 576 checking poses."""
+
+
+class Measures(NamedTuple):
+    """A design's measures (see the module docstring); units mm, mm^3, MPa, N/mm.
+
+    Attributes:
+        workspace: Stress-limited workspace volume, mm^3.
+        kinematic_workspace: Its kinematic volume on the same rays, mm^3.
+        smooth_max_correction: Log-sum-exp of |correction| over the checking poses and inputs, mm.
+        max_correction: Max |correction|, mm.
+        rms_correction: RMS correction, mm.
+        max_hinge_stress: Peak hinge von Mises stress over the checking poses and home, MPa.
+        min_stiffness: Smallest eigenvalue of the home stiffness (rotations scaled by the platform
+            radius r: rotation columns and rows divided by r), N/mm. The stiffness is that of the
+            straight limbs at home (`linear_model.linear_system`), which is the exact tangent
+            of the unloaded mechanism there: 27 N changes it by the load's geometric stiffness,
+            measured below 1e-4 relative (experiments/README.md).
+        home_deflection: |platform centre displacement| at home under the load, by that
+            stiffness (linear), mm.
+        max_condition: Smooth maximum of the Jacobian's condition number over the checking poses.
+        platform_clearance: Least distance between neighbouring platform points, mm.
+        base_clearance: Least distance between neighbouring base points, mm.
+        margins: `design_margins` flattened, each in its own unit (mm, rad, MPa).
+        converged: Every compliant solve converged.
+        result: Their combined solver result bits (`mechanism.Result`).
+    """
+
+    workspace: jax.Array
+    kinematic_workspace: jax.Array
+    smooth_max_correction: jax.Array
+    max_correction: jax.Array
+    rms_correction: jax.Array
+    max_hinge_stress: jax.Array
+    min_stiffness: jax.Array
+    home_deflection: jax.Array
+    max_condition: jax.Array
+    platform_clearance: jax.Array
+    base_clearance: jax.Array
+    margins: jax.Array
+    converged: jax.Array
+    result: jax.Array
+
+
+def allowable_stress(design) -> jax.Array:
+    """The allowable hinge stress, MPa: yield strength / `SAFETY_FACTOR`."""
+    return design.hinge_material.yield_strength / SAFETY_FACTOR
+
+
+def smooth_max(x, temperature):
+    """temperature * log(sum(exp(x / temperature))): >= max(x), by at most temperature * ln(n)."""
+    x = jnp.ravel(x)
+    return temperature * jax.nn.logsumexp(x / temperature)
+
+
+def min_eigenvalue(k):
+    """Smallest eigenvalue of a symmetric matrix, with the derivative v^T dK v of its eigenvector
+    v: well defined where the eigenvalue is repeated (the x-y pair of a three-fold design), where
+    `jnp.linalg.eigh`'s own derivative divides by the zero gap."""
+    k = 0.5 * (k + k.T)
+    w, v = jnp.linalg.eigh(jax.lax.stop_gradient(k))
+    v0 = v[:, 0]
+    return w[0] + v0 @ (k - jax.lax.stop_gradient(k)) @ v0
+
+
+def neighbour_distances(radius, angles):
+    """Distances (mm) between neighbouring points at `angles` (rad, from +y towards -x) on a
+    circle of `radius` (mm), in the order of the limbs (point i and i + 1, cyclic)."""
+    gap = angles - jnp.roll(angles, -1)
+    return 2.0 * radius * jnp.abs(jnp.sin(0.5 * gap))
+
+
+def _flat_margins(design):
+    return jnp.concatenate([jnp.ravel(m) for m in mech.design_margins(design).values()])
+
+
+def margin_names(design) -> list:
+    """The label of each entry of `Measures.margins`."""
+    out = []
+    for name, m in mech.design_margins(design, np).items():
+        size = int(np.size(m))
+        out += [name] if size == 1 else [f"{name}[{i}]" for i in range(size)]
+    return out
+
+
+def measures(design, estimator: Estimator = LOOP, load_n=LOAD_N) -> Measures:
+    """Every measure of `design` with `estimator` under `load_n` N along -z (see `Measures`).
+
+    Differentiable in the design (jit, grad); where a compliant solve did not converge,
+    `converged` is False and the derivatives of what depends on it are zero."""
+    load = load_wrench(load_n)
+    allowable = allowable_stress(design)
+    ws = stress_limited_workspace(design, load, allowable, n_theta=estimator.n_theta,
+                                  n_phi=estimator.n_phi, n_samples=estimator.n_samples,
+                                  n_refine=estimator.n_refine)
+    fractions = jnp.asarray(estimator.fractions)
+    points = (fractions[:, None, None] * ws.radii[None, :, None]) * ws.directions[None]
+    poses = jnp.concatenate([points, jnp.zeros_like(points)], axis=-1).reshape(-1, 6)
+    eq = mech.solve_inverse(design, poses, load)
+    correction = jnp.sqrt(eq.corrected**2 + 1e-12)          # |c| smooth at 0 (1e-6 mm)
+    stress = jnp.max(eq.hinge_stress)
+    k = linear_system(design)[0]
+    scale = jnp.concatenate([jnp.ones(3), jnp.full(3, 1.0 / design.platform_radius)])
+    stiffness = min_eigenvalue(k * scale[:, None] * scale[None, :])
+    deflection = jnp.linalg.norm(jnp.linalg.solve(k, load)[:3])
+    condition = jax.vmap(lambda p: condition_one(design, p, design.platform_radius))(poses)
+    t = attachment_angles(design.alpha)
+    converged = ws.converged & jnp.all(eq.converged)
+    bits = jnp.asarray(ws.result) | jnp.max(eq.result & 7)
+    return Measures(
+        workspace=ws.volume,
+        kinematic_workspace=ws.kinematic_volume,
+        smooth_max_correction=smooth_max(correction, estimator.temperature),
+        max_correction=jnp.max(correction),
+        rms_correction=jnp.sqrt(jnp.mean(eq.corrected**2)),
+        max_hinge_stress=jnp.maximum(stress, ws.home_stress),
+        min_stiffness=stiffness,
+        home_deflection=deflection,
+        max_condition=smooth_max(condition, 1.0),
+        platform_clearance=jnp.min(neighbour_distances(design.platform_radius,
+                                                       t + design.platform_offsets)),
+        base_clearance=jnp.min(neighbour_distances(design.base_radius, t)),
+        margins=_flat_margins(design),
+        converged=converged,
+        result=bits,
+    )
+
+
+class Limits(NamedTuple):
+    """The constraints' reference values (float64 scalars).
+
+    Attributes:
+        allowable: Allowable hinge stress, MPa.
+        min_stiffness: Least allowed smallest scaled stiffness eigenvalue, N/mm (structure (b)'s).
+        max_deflection: Largest allowed home deflection, mm (structure (b)'s).
+        max_condition: Largest allowed condition number (`CONDITION_LIMIT`).
+    """
+
+    allowable: float
+    min_stiffness: float
+    max_deflection: float
+    max_condition: float = CONDITION_LIMIT
+
+
+CONSTRAINTS = ("stress", "stiffness", "deflection", "condition", "platform_clearance",
+               "base_clearance")
+"""The names of `constraints`' first entries; the margins of `design_margins` follow."""
+
+
+def constraints(m: Measures, limits: Limits):
+    """The constraint values, feasible where <= 0, dimensionless: (len(CONSTRAINTS) + margins,).
+
+    stress: max stress / allowable - 1; stiffness: 1 - min eigenvalue / (b)'s; deflection:
+    deflection / (b)'s - 1; condition: smooth max / limit - 1; clearances: 1 - distance / least
+    distance; margins: -margin (in its own unit)."""
+    return jnp.concatenate([jnp.stack([
+        m.max_hinge_stress / limits.allowable - 1.0,
+        1.0 - m.min_stiffness / limits.min_stiffness,
+        m.home_deflection / limits.max_deflection - 1.0,
+        m.max_condition / limits.max_condition - 1.0,
+        1.0 - m.platform_clearance / PLATFORM_CLEARANCE_MM,
+        1.0 - m.base_clearance / BASE_CLEARANCE_MM,
+    ]), -m.margins])
+
+
+def reference_limits(estimator: Estimator = LOOP, load_n=LOAD_N) -> Limits:
+    """The limits from structure (b) (`mechanism.paper_design("b")`), measured with `estimator`:
+    its scaled stiffness eigenvalue and its home deflection."""
+    b = mech.paper_design("b")
+    m = evaluate(b, estimator, load_n)
+    return Limits(float(allowable_stress(b)), float(m.min_stiffness), float(m.home_deflection))
+
+
+_measures_jit = jax.jit(measures, static_argnames=("estimator",))
+
+
+def evaluate(design, estimator: Estimator = LOOP, load_n=LOAD_N) -> Measures:
+    """`measures` compiled (one program per estimator), on concrete designs."""
+    return _measures_jit(design, estimator, jnp.asarray(load_n, jnp.float64))
+
+
+def paper_pose_corrections(design, load_n=LOAD_N):
+    """|corrected values| (mm, (6, 6)) at the paper's six Table II poses under the load."""
+    poses = mech.pose_from_degrees([row["pose"] for row in mech.reference.paper_tables()["table2"]])
+    eq = mech.solve_inverse(design, poses, load_wrench(load_n))
+    return np.abs(np.asarray(eq.corrected)), np.asarray(eq.converged)
+
+
+

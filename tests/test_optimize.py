@@ -1,0 +1,195 @@
+"""The optimisation: measures and their gradients, the augmented-Lagrangian loop (one step,
+checkpoints and resume, a failed solve), the Pareto tools and the baselines.
+
+One small problem is shared by every test here (its programs compile once): structure (b)'s
+parameters, a loop estimator of 8 rays (`SMALL`)."""
+
+import functools
+import math
+
+import numpy as np
+import pytest
+
+import mechanism as mech
+from optimize import objectives, pareto
+from optimize.optimizer import Problem, Settings, optimize
+from optimize.parametrization import Parametrization
+
+
+SMALL = objectives.Estimator(n_theta=2, n_phi=4, n_samples=3)
+
+
+@functools.cache
+def small_problem():
+    b = mech.paper_design("b")
+    par = Parametrization(b)
+    limits = objectives.reference_limits(SMALL)
+    m = objectives.evaluate(b, SMALL)
+    return Problem(par, limits, float(m.workspace), SMALL), par.from_design(b), m
+
+
+def test_hypervolume_and_filter_agree_with_pymoo():
+    """Our 2D hypervolume against pymoo's HV (an independent implementation), on random points
+    with dominated, duplicate and out-of-reference ones; the filter keeps exactly the points no
+    other dominates (checked by brute force)."""
+    hv_module = pytest.importorskip("pymoo.indicators.hv")
+    rng = np.random.default_rng(3)
+    points = np.c_[rng.uniform(0, 1000, 40), rng.uniform(0, 0.06, 40)]
+    points = np.vstack([points, points[:3]])
+    ref = 0.05
+    theirs = hv_module.HV(ref_point=np.array([0.0, ref]))(np.c_[-points[:, 0], points[:, 1]])
+    assert pareto.hypervolume(points, ref) == pytest.approx(theirs, rel=1e-12)
+    keep = set(pareto.non_dominated(points).tolist())
+    for i, (w, c) in enumerate(points):
+        dominated = np.any((points[:, 0] >= w) & (points[:, 1] <= c)
+                           & ((points[:, 0] > w) | (points[:, 1] < c)))
+        assert (i in keep) == (not dominated)
+    assert pareto.hypervolume(np.array([[100.0, 0.06]]), ref) == 0.0   # beyond the reference
+
+
+@pytest.mark.slow
+def test_stress_limited_boundary_is_where_the_stress_reaches_the_allowable():
+    """The stress-limited boundary, checked by solving the loaded inverse problem there directly:
+    on a stress-limited ray the peak hinge stress is the allowable (to the interpolation's
+    error), and it is below it halfway; an infinite allowable gives the kinematic workspace
+    (`workspace`'s rays)."""
+    b = mech.paper_design("b")
+    load = objectives.load_wrench()
+    ws = mech.workspace.stress_limited_workspace(b, load, 500.0, n_theta=2, n_phi=4,
+                                                 n_samples=6, n_refine=4)
+    assert bool(ws.converged) and int(ws.result) == 0
+    k = np.flatnonzero(np.asarray(ws.stress_limited))
+    assert len(k) > 0
+    dirs, radii = np.asarray(ws.directions), np.asarray(ws.radii)
+    poses = np.concatenate([radii[k, None] * dirs[k], np.zeros((len(k), 3))], axis=1)
+    eq = mech.solve_inverse(b, np.concatenate([poses, 0.5 * poses]), load)
+    peak = np.max(np.asarray(eq.hinge_stress), axis=(1, 2))
+    np.testing.assert_allclose(peak[:len(k)], 500.0, rtol=5e-3)
+    assert np.all(peak[len(k):] < 500.0)
+    free = mech.workspace.stress_limited_workspace(b, load, np.inf, n_theta=2, n_phi=4,
+                                                   n_samples=2)
+    kinematic = mech.workspace.workspace(b, n_theta=2, n_phi=4)
+    np.testing.assert_allclose(np.asarray(free.radii), np.asarray(kinematic.radii), rtol=1e-12)
+    assert not np.any(np.asarray(free.stress_limited))
+
+
+def test_min_eigenvalue_derivative_on_a_repeated_eigenvalue():
+    """The smallest eigenvalue's derivative where it is repeated: for K(t) = diag(1 + t, 1 + t,
+    3) the exact derivative is 1 (both eigenvalues move together), where eigh's own derivative
+    divides by the zero gap."""
+    import jax
+    import jax.numpy as jnp
+
+    d = jax.grad(lambda t: objectives.min_eigenvalue(jnp.diag(jnp.array([1.0, 1.0, 3.0]) + t
+                                                               * jnp.array([1.0, 1.0, 0.0]))))
+    assert float(d(0.0)) == pytest.approx(1.0, abs=1e-12)
+
+
+@pytest.mark.slow
+def test_every_measure_and_constraint_gradient_against_finite_differences():
+    """The gradient of each measure and of the constraint vector in u, reverse mode against
+    central differences along a random direction (`mechanism.gradcheck`)."""
+    import jax.numpy as jnp
+
+    problem, u0, _ = small_problem()
+    u = jnp.asarray(u0) + 0.05    # off the symmetric start: no tie in any max
+
+    def outputs(u):
+        f, g, m = problem.terms(u, 0.02)
+        return {"objective": f, "constraints": g, "workspace": m.workspace,
+                "smooth_max_correction": m.smooth_max_correction,
+                "rms_correction": m.rms_correction, "max_hinge_stress": m.max_hinge_stress,
+                "min_stiffness": m.min_stiffness, "home_deflection": m.home_deflection,
+                "max_condition": m.max_condition}
+
+    report = mech.gradcheck.check_gradients(lambda p: outputs(p), u, steps=(1e-4, 1e-5, 1e-6),
+                                            chunk=64)
+    for name, groups in report.items():
+        for group, check in groups.items():
+            assert check.error < 1e-4, (name, group, check)
+
+
+@pytest.mark.slow
+def test_one_step_lowers_the_objective_and_the_run_keeps_margins():
+    """One L-BFGS step (zoom line search) lowers the augmented Lagrangian; a short run ends with
+    every design margin >= 0 and its history complete."""
+    problem, u0, m0 = small_problem()
+    run = optimize(problem, u0, eps=float(m0.smooth_max_correction),
+                   settings=Settings(outer=2, inner_steps=3), progress=False)
+    h = run.history
+    assert len(h) == 6 and all(r["converged"] and not r["rejected"] for r in h)
+    assert h[1]["value"] < h[0]["value"]
+    for key in ("objective", "constraints", "grad_norm", "result", "max_violation"):
+        assert all(key in r for r in h)
+    design = problem.parametrization.to_design(run.last_u)
+    margins = mech.design_margins(design)
+    assert all(np.all(np.asarray(v) >= 0) for v in margins.values())
+    assert run.evaluations >= len(h)
+
+
+@pytest.mark.slow
+def test_a_killed_and_resumed_run_ends_bit_for_bit_as_one_that_ran_through(tmp_path):
+    problem, u0, m0 = small_problem()
+    settings = Settings(outer=2, inner_steps=2)
+    eps = float(m0.smooth_max_correction)
+    through = optimize(problem, u0, eps, settings, progress=False)
+    stem = tmp_path / "run"
+    first = optimize(problem, u0, eps, settings, checkpoint=stem, checkpoint_every=1,
+                     stop_after=3, progress=False)
+    assert len(first.history) == 3 and stem.with_suffix(".npz").exists()
+    resumed = optimize(problem, u0, eps, settings, checkpoint=stem, checkpoint_every=1,
+                       resume=True, progress=False)
+    assert np.array_equal(resumed.last_u, through.last_u)
+    assert np.array_equal(resumed.u, through.u)
+    assert [r["value"] for r in resumed.history] == [r["value"] for r in through.history]
+    assert np.array_equal(resumed.multipliers, through.multipliers)
+
+
+@pytest.mark.slow
+def test_a_failed_solve_mid_run_is_rejected_without_a_nan():
+    """Trial designs beyond a plane in u report a failed solve (the `fault` hook). L-BFGS: the
+    line search never accepts one, no design or memory entry is non-finite. Adam (fixed steps):
+    it steps in, the step is undone (recorded as rejected with its result code), and it goes on
+    from the last good design."""
+    import optax
+
+    problem, u0, m0 = small_problem()
+    eps = float(m0.smooth_max_correction)
+    clean = optimize(problem, u0, eps, Settings(outer=1, inner_steps=2), progress=False)
+    moved = clean.history[-1]
+    direction = np.asarray(clean.last_u) - np.asarray(u0)
+    wall = 0.3 * float(direction @ direction)      # between the start and the first steps' end
+    faulty = problem.with_fault(lambda u: float((u - u0) @ direction) > wall)
+    run = optimize(faulty, u0, eps, Settings(outer=1, inner_steps=3), progress=False)
+    assert np.all(np.isfinite(run.last_u))
+    assert float((run.last_u - u0) @ direction) <= wall
+    memory = jax.tree_util.tree_leaves(run.state)
+    assert memory and all(np.all(np.isfinite(np.asarray(a))) for a in memory
+                          if np.issubdtype(np.asarray(a).dtype, np.floating))
+    assert moved["converged"]
+    adam = optimize(faulty, u0, eps, Settings(method="adam", outer=1, inner_steps=6,
+                                               learning_rate=0.5), progress=False)
+    rejected = [r for r in adam.history if r["rejected"]]
+    assert rejected and all(np.isfinite(r["value"]) or r["result"] & 1 for r in rejected)
+    assert np.all(np.isfinite(adam.last_u))
+    assert float((adam.last_u - u0) @ direction) <= wall
+    assert math.isfinite(adam.history[0]["value"])
+
+
+@pytest.mark.slow
+def test_baselines_run_on_the_shared_evaluator():
+    """NSGA-II and CMA-ES (optional extra) run for a short budget on the same evaluator and
+    return evaluations with objectives, constraints and times."""
+    pytest.importorskip("pymoo")
+    pytest.importorskip("cma")
+    from optimize import baselines
+
+    problem, u0, m0 = small_problem()
+    nsga = baselines.nsga2(problem, budget_s=3.0, population=8, u0=u0)
+    u, f, g, ok, t = nsga.arrays()
+    assert len(u) >= 8 and f.shape == (len(u), 2) and np.all(np.diff(t) >= 0)
+    np.testing.assert_allclose(u[0], u0, atol=1e-6)           # (b) seeded into the population
+    assert ok[0] and f[0, 0] == pytest.approx(-1.0, rel=1e-9)
+    cma = baselines.cmaes(problem, float(m0.smooth_max_correction), u0, budget_s=3.0)
+    assert len(cma.u) > 0 and baselines.feasible_best(cma, float(m0.smooth_max_correction)) \
+        is not None
