@@ -38,14 +38,17 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 
 import mechanism as mech  # noqa: E402
+import mechanism.plot  # noqa: E402, F401
 from mechanism import fe  # noqa: E402
 from optimize import baselines, objectives, pareto  # noqa: E402
 from optimize.optimizer import Problem, Settings, optimize  # noqa: E402
 from optimize.parametrization import Parametrization  # noqa: E402
 
 
-FULL = {"points": 12, "settings": Settings(outer=5, inner_steps=10), "cma_cap_s": None}
-QUICK = {"points": 4, "settings": Settings(outer=3, inner_steps=6), "cma_cap_s": 60.0}
+FULL = {"points": 12, "settings": Settings(outer=5, inner_steps=10), "cma_cap_s": None,
+        "nsga_rescored": 24, "compile_in_budget": True}
+QUICK = {"points": 3, "settings": Settings(outer=3, inner_steps=5), "cma_cap_s": 30.0,
+         "nsga_rescored": 8, "compile_in_budget": False}
 FIDELITY_POSES = ((0.5, 0.2), (0.9, 0.6), (0.9, 1.3))   # (fraction of a boundary ray, its polar angle)
 
 
@@ -137,9 +140,13 @@ def main(argv=None):
     single_wall = time.perf_counter() - t0
     cma_budget = 10 * single_wall if plan["cma_cap_s"] is None else min(
         10 * single_wall, plan["cma_cap_s"])
-    nsga = baselines.nsga2(problem, budget_s=sweep.wall_s, u0=u_b)
+    # quick: the budgets leave out the gradient's compile (its first step), which would be most
+    # of them; the full run gives NSGA-II the sweep's whole wall time, compile included
+    first_step = sweep.runs[0].history[0]["seconds"] if sweep.runs[0].history else 0.0
+    nsga_budget = sweep.wall_s if plan["compile_in_budget"] else sweep.wall_s - first_step
+    nsga = baselines.nsga2(problem, budget_s=nsga_budget, u0=u_b)
     cma = baselines.cmaes(problem, c_ref, u_b, budget_s=cma_budget, target=single.objective)
-    print(f"NSGA-II: {len(nsga.u)} evaluations in {sweep.wall_s:.0f} s; CMA-ES: {len(cma.u)} "
+    print(f"NSGA-II: {len(nsga.u)} evaluations in {nsga_budget:.0f} s; CMA-ES: {len(cma.u)} "
           f"evaluations in at most {cma_budget:.0f} s")
 
     # 3. fine re-evaluation, feasible non-dominated points, hypervolume
@@ -156,7 +163,9 @@ def main(argv=None):
     candidates = np.flatnonzero(good)
     if len(candidates):
         loop_points = np.c_[-nf[candidates, 0], nf[candidates, 1]]
-        candidates = candidates[pareto.non_dominated(loop_points)][-24:]
+        keep = pareto.non_dominated(loop_points)
+        candidates = candidates[keep[np.linspace(0, len(keep) - 1, min(len(keep), plan[
+            "nsga_rescored"])).round().astype(int)]]
     for j, i in enumerate(candidates):
         d = par.to_design(nu[i])
         points["nsga2"].append({"design_file": _save(d, out / "designs", f"nsga2_{j:02d}"),

@@ -294,7 +294,7 @@ _SOLVER_BITS = 1 | 2 | 4   # Result.MAX_ITERATIONS | NONFINITE | LINE_SEARCH_STA
 def _any_bits(codes):
     """The bitwise or of an integer array's entries."""
     bits = jnp.left_shift(jnp.ones((), codes.dtype), jnp.arange(8, dtype=codes.dtype))
-    present = jnp.any((jnp.reshape(codes, (-1, 1)) & bits) != 0, axis=0)
+    present = jnp.any((jnp.reshape(codes, (-1, 1)) & bits[None, :]) != 0, axis=0)
     return jnp.sum(jnp.where(present, bits, 0)).astype(codes.dtype)
 
 
@@ -406,7 +406,7 @@ def _stress_limited(design, load, allowable, orientation, t_max, n_theta, n_phi,
     ends = ends.reshape(n, 2)
     finite = jnp.all(jnp.isfinite(ends), axis=1)
     usable = finite & limited & (ends[:, 1] > ends[:, 0])
-    safe = jnp.where(usable[:, None], ends, jnp.array([0.0, 1.0]))   # no 0/0 in derivatives
+    safe = jnp.where(usable[:, None], ends, jnp.array([[0.0, 1.0]]))   # no 0/0 in derivatives
     w = jnp.clip((allowable - safe[:, 0]) / (safe[:, 1] - safe[:, 0]), 0.0, 1.0)
     fraction = jnp.where(limited, f_lo + w * (f_hi - f_lo), 1.0)
     home_stress = sampled[0, 0]

@@ -11,7 +11,8 @@ minimised over u by `inner_steps` steps of optax (L-BFGS with its zoom line sear
 one jitted step, then lam_i <- max(0, lam_i + mu g_i) and mu grows tenfold (to `mu_max`) while
 the largest violation falls by less than a quarter. Penalties alone would end infeasible by an
 amount that shrinks only as mu grows; the multipliers converge to the KKT ones with a bounded mu.
-The run returns the best design whose loop-estimator constraints all hold (`Run.feasible`).
+The run returns the best design whose loop-estimator constraints all hold (`Run.feasible`),
+among every design it measured (each step's start and each outer iteration's end).
 
 A trial design on which a compliant solve fails has L = inf and a zero gradient: the line search
 rejects it. A step whose start, update or accepted point is not finite is undone (the last
@@ -257,8 +258,8 @@ class Settings:
     method: str = "lbfgs"
     outer: int = 4
     inner_steps: int = 8
-    mu: float = 10.0
-    mu_max: float = 1e4
+    mu: float = 100.0
+    mu_max: float = 1e5
     feasibility_tol: float = 0.0
     learning_rate: float = 0.05
 
@@ -373,10 +374,15 @@ def optimize(problem: Problem, u0, eps=math.inf, settings: Settings = Settings()
                     _save_checkpoint(checkpoint, carry, lam, mu, counters, history, best)
                 bar.close()
                 return _finish(carry, best, history, t0, lam, last_state)
+            start = np.asarray(carry[0])
             carry, record = _step(problem, settings.method, opt, carry, lam, mu, eps)
             last_state = carry[1]
             record = _to_host(record)
+            if (record["converged"] and record["max_violation"] <= settings.feasibility_tol
+                    and (best[0] is None or record["objective"] < best[1])):
+                best = (start, record["objective"])    # the step's start, where it was measured
             record.update(outer=counters[0], step=len(history), mu=mu,
+                          seconds=time.perf_counter() - t0,
                           evaluations=1 + _linesearch_count(carry[1], settings.method))
             history.append(record)
             counters[1] += 1

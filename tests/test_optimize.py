@@ -7,6 +7,7 @@ parameters, a loop estimator of 8 rays (`SMALL`)."""
 import functools
 import math
 
+import jax
 import numpy as np
 import pytest
 
@@ -102,11 +103,13 @@ def test_every_measure_and_constraint_gradient_against_finite_differences():
                 "min_stiffness": m.min_stiffness, "home_deflection": m.home_deflection,
                 "max_condition": m.max_condition}
 
-    report = mech.gradcheck.check_gradients(lambda p: outputs(p), u, steps=(1e-4, 1e-5, 1e-6),
-                                            chunk=64)
-    for name, groups in report.items():
-        for group, check in groups.items():
-            assert check.error < 1e-4, (name, group, check)
+    from mechanism.gradcheck import check_gradients
+
+    report = check_gradients(outputs, u, steps=(1e-4, 1e-5, 1e-6),
+                             chunk=64)
+    assert len(report) >= 9
+    for name, check in report.items():
+        assert check.error < 1e-4, (name, check)
 
 
 @pytest.mark.slow
