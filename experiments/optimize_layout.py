@@ -49,13 +49,14 @@ FULL = {"points": 12, "settings": Settings(outer=5, inner_steps=10), "cma_cap_s"
         "nsga_rescored": 24, "compile_in_budget": True}
 QUICK = {"points": 3, "settings": Settings(outer=3, inner_steps=5), "cma_cap_s": 30.0,
          "nsga_rescored": 8, "compile_in_budget": False}
-FIDELITY_POSES = ((0.5, 0.2), (0.9, 0.6), (0.9, 1.3))   # (fraction of a boundary ray, its polar angle)
+FIDELITY_POSES = ((0.5, 0.2), (0.9, 0.6), (0.9, 1.3))   # (fraction of a boundary ray, polar angle)
 
 
 def fine_report(design, limits):
     """The fine estimator's measures of a design as the pareto.json keys, and its feasibility
     (every constraint but eps, at the fine estimator)."""
     m = objectives.evaluate(design, objectives.FINE)
+    loop = objectives.evaluate(design)
     g = np.asarray(objectives.constraints(m, limits))
     feasible = bool(m.converged) and bool(np.all(g <= 0))
     return {"workspace_mm3": float(m.workspace), "max_correction_mm": float(m.max_correction),
@@ -64,7 +65,27 @@ def fine_report(design, limits):
             "min_stiffness": float(m.min_stiffness), "home_deflection_mm": float(m.home_deflection),
             "max_condition": float(m.max_condition),
             "kinematic_workspace_mm3": float(m.kinematic_workspace),
-            "worst_constraint": float(np.max(g)), "feasible": feasible}
+            "worst_constraint": float(np.max(g)), "feasible": feasible,
+            "loop_workspace_mm3": float(loop.workspace),
+            "loop_smooth_max_correction_mm": float(loop.smooth_max_correction),
+            "loop_max_correction_mm": float(loop.max_correction)}
+
+
+def estimator_agreement(rows):
+    """How the loop estimator's workspace and max correction compare with the fine ones over
+    feasible designs: median and worst of loop / fine."""
+    rows = [r for r in rows if r["feasible"]]
+    if not rows:
+        return None
+    out = {}
+    for name, loop, fine in (("workspace", "loop_workspace_mm3", "workspace_mm3"),
+                             ("max_correction", "loop_max_correction_mm", "max_correction_mm"),
+                             ("smooth_max_correction", "loop_smooth_max_correction_mm",
+                              "max_correction_mm")):
+        ratio = np.array([r[loop] / r[fine] for r in rows])
+        out[name] = {"median_loop_over_fine": float(np.median(ratio)),
+                     "min": float(ratio.min()), "max": float(ratio.max()), "designs": len(rows)}
+    return out
 
 
 def _save(design, folder, name):
@@ -222,6 +243,8 @@ def main(argv=None):
             "cmaes_time_to_gradient_optimum_s": baselines.time_to_reach(
                 cma, single.objective, c_ref)},
         "chosen": chosen, "fidelity": fidelity_rows,
+        "estimator_agreement": estimator_agreement(
+            [r for rows in points.values() for r in rows] + [fine_a, fine_b]),
         "goals": goals(chosen, fine_b),
         "quick": args.quick, "loop_estimator": objectives.LOOP.__dict__,
         "fine_estimator": objectives.FINE.__dict__,

@@ -21,7 +21,8 @@ Module map (module: the concept it holds):
                    differentiable outputs), platform stiffness
     linear_model   the paper's small-displacement stiffness model (Eq. 1-7)
     kinematics     rigid inverse and forward kinematics, Jacobian, conditioning
-    workspace      constant-orientation workspace: ray casting, volume, sections
+    workspace      constant-orientation workspace: ray casting, volume, sections; the
+                   stress-limited workspace under a load
     newton         the one Newton-Raphson driver and `SolverConfig`
     solution       result codes (`Result`, `describe`) and the statistics every result carries
     implicit       implicit differentiation of converged solves (the one rule)
@@ -32,7 +33,7 @@ Module map (module: the concept it holds):
     cache          the persistent caches: compiled and traced programs
                    (`enable_compilation_cache`)
     fe             the mechanism in OpenSees and CalculiX (independent checks)
-    plot           figures shared by experiments and notebooks
+    plot           figures shared by experiments and notebooks (workspaces, design drawings)
 """
 
 import os

@@ -131,7 +131,8 @@ def device_mesh():
     devices = jax.devices()
     reserved = int(os.environ.get(RESERVED_ENV, "0") or 0)
     if not 0 <= reserved < len(devices):
-        raise ValueError(f"{RESERVED_ENV}={reserved} leaves no device of {len(devices)} to solve on")
+        raise ValueError(f"{RESERVED_ENV}={reserved} leaves none of the {len(devices)} devices "
+                         "to solve on")
     devices = devices[:len(devices) - reserved]
     return jax.make_mesh((len(devices),), ("batch",), devices=devices,
                          axis_types=(jax.sharding.AxisType.Auto,))

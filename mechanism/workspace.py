@@ -301,7 +301,7 @@ def _any_bits(codes):
 def _peak_hinge_stress(design, poses, load, config, model):
     """Peak hinge stress (MPa) of the loaded inverse solve at each pose (inf where it failed),
     whether it converged, and its solver result bits."""
-    from .equilibrium import solve_inverse   # equilibrium is the heavier module; import late
+    from .equilibrium import solve_inverse  # equilibrium is the heavier module; import late
 
     eq = solve_inverse(design, poses, load, config, model)
     peak = jnp.max(eq.hinge_stress, axis=(-2, -1))

@@ -2,8 +2,13 @@
 
 Modules:
     parametrization   unconstrained vectors <-> designs within stated bounds (`Parametrization`)
-
-The measures, optimisers and the Pareto sweep are the optimisation issue's next steps.
+    objectives        a design's measures: stress-limited workspace, correction magnitude, the
+                      constraints (stress, stiffness, deflection, conditioning, clearances,
+                      margins), the loop and fine estimators
+    optimizer         the augmented Lagrangian around optax L-BFGS / Adam: jitted updates,
+                      history, checkpoints and resume, failed solves rejected
+    pareto            the epsilon-constraint sweep, the non-dominated filter, the hypervolume
+    baselines         NSGA-II (pymoo) and CMA-ES (cma) on the same evaluator (optional extra)
 """
 
 import jax
@@ -11,4 +16,6 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
+from . import objectives, optimizer, pareto  # noqa: E402, F401
+from .optimizer import Problem as Problem, Settings as Settings, optimize as optimize  # noqa: E402
 from .parametrization import BOUNDS as BOUNDS, Parametrization as Parametrization  # noqa: E402

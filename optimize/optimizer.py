@@ -31,7 +31,7 @@ import os
 import pathlib
 import tempfile
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
@@ -41,7 +41,7 @@ import optax
 from mechanism import batching
 
 from . import objectives
-from .objectives import Estimator, Limits, Measures
+from .objectives import Estimator, Limits
 from .parametrization import Parametrization
 
 
@@ -330,7 +330,7 @@ def _load_checkpoint(path, state_template):
     return carry, arrays["lam"], meta["mu"], counters, meta["history"], best
 
 
-def optimize(problem: Problem, u0, eps=math.inf, settings: Settings = Settings(), *,
+def optimize(problem: Problem, u0, eps=math.inf, settings: Settings | None = None, *,
              checkpoint=None, checkpoint_every: int = 0, resume: bool = False,
              stop_after=None, progress: bool = True, label: str = "optimise") -> Run:
     """Maximises the workspace subject to the constraints (and smooth max correction <= eps, mm),
@@ -352,6 +352,7 @@ def optimize(problem: Problem, u0, eps=math.inf, settings: Settings = Settings()
         Run.
     """
     t0 = time.perf_counter()
+    settings = settings or Settings()
     key = ("optimizer", settings.method, settings.learning_rate)
     if key not in problem._compiled:
         problem._compiled[key] = make_optimizer(settings.method, settings.learning_rate)

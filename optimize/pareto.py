@@ -63,7 +63,7 @@ class Sweep:
     evaluations: int
 
 
-def epsilon_sweep(problem: Problem, u0, eps, settings: Settings = Settings(), *,
+def epsilon_sweep(problem: Problem, u0, eps, settings: Settings | None = None, *,
                   progress: bool = True, checkpoint_folder=None) -> Sweep:
     """Maximises the workspace subject to smooth max correction <= eps_k for each eps_k in turn
     (mm, in the order given: loosest first is the usual), each run warm-started from the last
@@ -77,6 +77,7 @@ def epsilon_sweep(problem: Problem, u0, eps, settings: Settings = Settings(), *,
         checkpoint_folder: Where each run checkpoints (`point_<k>`) and resumes from.
     """
     t0 = time.perf_counter()
+    settings = settings or Settings()
     runs, u = [], np.asarray(u0, float)
     for k, e in enumerate(np.asarray(eps, float)):
         stem = None if checkpoint_folder is None else f"{checkpoint_folder}/point_{k:02d}"

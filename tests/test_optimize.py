@@ -154,7 +154,6 @@ def test_a_failed_solve_mid_run_is_rejected_without_a_nan():
     line search never accepts one, no design or memory entry is non-finite. Adam (fixed steps):
     it steps in, the step is undone (recorded as rejected with its result code), and it goes on
     from the last good design."""
-    import optax
 
     problem, u0, m0 = small_problem()
     eps = float(m0.smooth_max_correction)
