@@ -3,7 +3,8 @@
 Run `python -m experiments.optimize_layout [--quick] [--out results/optimize_layout]`.
 
 1. The gradient front: an epsilon-constraint sweep (`optimize.pareto.epsilon_sweep`) from
-   structure (b), eps from 1.6 to 0.3 times (b)'s smooth max correction (12 points; 4 quick).
+   structure (b), eps from 1.6 to 0.3 times (b)'s smooth max correction (12 points; 4 quick),
+   4 outer iterations of 10 L-BFGS steps per point (quick: 3 of 6).
 2. The baselines at equal wall time: pymoo's NSGA-II for as long as the sweep took, and CMA-ES on
    the scalar problem for one eps (that of (b)'s correction) for up to 10 times the gradient
    run's time on it (capped at 60 s quick), both on the same compiled evaluator.
@@ -45,9 +46,9 @@ from optimize.optimizer import Problem, Settings, optimize  # noqa: E402
 from optimize.parametrization import Parametrization  # noqa: E402
 
 
-FULL = {"points": 12, "settings": Settings(outer=5, inner_steps=10), "cma_cap_s": None,
+FULL = {"points": 12, "settings": Settings(outer=4, inner_steps=10), "cma_cap_s": None,
         "nsga_rescored": 24, "compile_in_budget": True}
-QUICK = {"points": 3, "settings": Settings(outer=3, inner_steps=5), "cma_cap_s": 30.0,
+QUICK = {"points": 4, "settings": Settings(outer=3, inner_steps=6), "cma_cap_s": 30.0,
          "nsga_rescored": 8, "compile_in_budget": False}
 FIDELITY_POSES = ((0.5, 0.2), (0.9, 0.6), (0.9, 1.3))   # (fraction of a boundary ray, polar angle)
 

@@ -7,7 +7,8 @@ argument of the compiled step, so a sweep compiles once.
 
 Constraints enter through the Powell-Hestenes-Rockafellar augmented Lagrangian
     L(u; lam, mu) = f(u) + sum_i (max(0, lam_i + mu g_i(u))^2 - lam_i^2) / (2 mu),
-minimised over u by `inner_steps` steps of optax (L-BFGS with its zoom line search, or Adam) in
+plus a quadratic penalty on |u| above `U_CAP` (the parametrisation's sigmoid is flat near
+its bounds), minimised over u by `inner_steps` steps of optax (L-BFGS with its zoom line search, or Adam) in
 one jitted step, then lam_i <- max(0, lam_i + mu g_i) and mu grows tenfold (to `mu_max`) while
 the largest violation falls by less than a quarter. Penalties alone would end infeasible by an
 amount that shrinks only as mu grows; the multipliers converge to the KKT ones with a bounded mu.
@@ -104,21 +105,28 @@ class Problem:
             return np.float64(np.inf), g, self._failed(m)
         return f, g, m
 
-    def objective(self, u, lam, mu, eps):
+    def objective(self, u, lam, mu, eps, margin):
         """The augmented Lagrangian at u (module docstring): (value, gradient, (f, g,
         measures)), compiled once; value inf and gradient zero where a solve failed."""
         if "program" not in self._compiled:
             self._compiled["program"] = _objective_program(self)
-        value, grad, (f, g, m) = self._compiled["program"](*_host(u, lam, mu, eps))
+        value, grad, (f, g, m) = self._compiled["program"](*_host(u, lam, mu, eps, margin))
         if self._faulty(u):
             return np.float64(np.inf), np.zeros_like(grad), (f, g, self._failed(m))
         return value, grad, (f, g, m)
 
 
-def _augmented(problem: Problem, u, lam, mu, eps):
+U_CAP = 4.0
+"""|u| beyond which `_augmented` adds a quadratic penalty: the sigmoid of the parametrisation
+is flat near its bounds (slope 3e-4 of its peak at |u| = 8, where runs without it drifted and
+stuck: a quantity at a bound could not come back), and at |u| = 4 a quantity is within 1.8 % of
+its range from a bound with a slope 1/14 of the peak."""
+
+
+def _augmented(problem: Problem, u, lam, mu, eps, margin):
     f, g, m = problem.terms(u, eps)
-    psi = (jnp.maximum(0.0, lam + mu * g) ** 2 - lam**2) / (2.0 * mu)
-    value = f + jnp.sum(psi)
+    psi = (jnp.maximum(0.0, lam + mu * (g + margin)) ** 2 - lam**2) / (2.0 * mu)
+    value = f + jnp.sum(psi) + jnp.sum(jnp.maximum(0.0, jnp.abs(u) - U_CAP) ** 2)
     ok = m.converged & jnp.isfinite(value)
     return jnp.where(ok, value, jnp.inf), (f, g, m)
 
@@ -140,16 +148,16 @@ def make_optimizer(method: str, learning_rate: float = 0.05, memory_size: int = 
 
 def _objective_program(problem: Problem):
     """The augmented Lagrangian's value, gradient and terms at u, compiled once per problem."""
-    def program(u, lam, mu, eps):
+    def program(u, lam, mu, eps, margin):
         (value, (f, g, m)), grad = jax.value_and_grad(
-            lambda x: _augmented(problem, x, lam, mu, eps), has_aux=True)(u)
+            lambda x: _augmented(problem, x, lam, mu, eps, margin), has_aux=True)(u)
         ok = jnp.isfinite(value) & jnp.all(jnp.isfinite(grad))
         return jnp.where(ok, value, jnp.inf), jnp.where(ok, grad, 0.0), (f, g, m)
 
     return jax.jit(program)
 
 
-def _host_value_fn(objective, lam, mu, eps):
+def _host_value_fn(objective, lam, mu, eps, margin):
     """value_fn(u) for optax's line search: its value and gradient computed by `program` (its own
     compiled executable, called back from the update's), so that the update's program holds
     optax's arithmetic only and compiles in a second, not a copy of the objective's."""
@@ -159,7 +167,7 @@ def _host_value_fn(objective, lam, mu, eps):
         out = (shapes[0], jax.ShapeDtypeStruct(u.shape, jnp.float64))
         return jax.pure_callback(
             lambda *a: tuple(np.asarray(y) for y in objective(*a)[:2]), out,
-            u, lam, mu, eps)
+            u, lam, mu, eps, margin)
 
     @jax.custom_vjp
     def value_fn(u):
@@ -179,12 +187,12 @@ def _host_value_fn(objective, lam, mu, eps):
 def _update_function(objective, method: str, opt):
     """One optimiser update, jitted: (grad, value) at u -> the next u and state, or the last
     finite design again with a fresh state where anything is not finite."""
-    def update(u, state, u_good, value, grad, lam, mu, eps):
+    def update(u, state, u_good, value, grad, lam, mu, eps, margin):
         start_ok = jnp.isfinite(value) & _finite(grad)
         grad = jnp.where(start_ok, grad, 0.0)
         if method == "lbfgs":
             updates, new_state = opt.update(grad, state, u, value=value, grad=grad,
-                                            value_fn=_host_value_fn(objective, lam, mu, eps))
+                                            value_fn=_host_value_fn(objective, lam, mu, eps, margin))
             accepted_ok = jnp.isfinite(optax.tree.get(new_state, "value"))
         else:
             updates, new_state = opt.update(grad, state, u)
@@ -219,7 +227,7 @@ def _driver_put(method, *arrays):
     return tuple(jax.device_put(a, device) for a in arrays)
 
 
-def _step(problem, method, opt, carry, lam, mu, eps):
+def _step(problem, method, opt, carry, lam, mu, eps, margin):
     """One step: the objective at u (value, gradient, terms for the history), then the update."""
     key = ("update", method, id(opt))
     if key not in problem._compiled:
@@ -230,9 +238,10 @@ def _step(problem, method, opt, carry, lam, mu, eps):
     update = problem._compiled[key]
     u, state, u_good = carry
     mu = np.float64(mu)
-    value, grad, (f, g, m) = problem.objective(u, lam, mu, eps)
+    margin = np.float64(margin)
+    value, grad, (f, g, m) = problem.objective(u, lam, mu, eps, margin)
     u, state, u_good, rejected = update(u, state, u_good,
-                                        *_driver_put(method, value, grad, lam, mu, eps))
+                                        *_driver_put(method, value, grad, lam, mu, eps, margin))
     record = {"value": value, "objective": f, "constraints": g, "max_violation": jnp.max(g),
               "grad_norm": jnp.linalg.norm(grad), "converged": m.converged, "result": m.result,
               "rejected": rejected, "workspace_mm3": m.workspace,
@@ -252,15 +261,19 @@ class Settings:
         mu: Initial penalty weight (dimensionless: the constraints are normalised).
         mu_max: Largest penalty weight.
         feasibility_tol: A design counts as feasible where every constraint is <= this.
+        margin: The loop aims at every constraint <= -margin (the augmented Lagrangian is
+            built on g + margin), so that its last iterates, which approach the boundary from
+            outside by a few 1e-3, count as feasible (g <= feasibility_tol).
         learning_rate: Adam's step size (in u, whose unit is a logit).
     """
 
     method: str = "lbfgs"
     outer: int = 4
     inner_steps: int = 8
-    mu: float = 100.0
-    mu_max: float = 1e5
+    mu: float = 10.0
+    mu_max: float = 1e4
     feasibility_tol: float = 0.0
+    margin: float = 0.005
     learning_rate: float = 0.05
 
 
@@ -376,7 +389,8 @@ def optimize(problem: Problem, u0, eps=math.inf, settings: Settings | None = Non
                 bar.close()
                 return _finish(carry, best, history, t0, lam, last_state)
             start = np.asarray(carry[0])
-            carry, record = _step(problem, settings.method, opt, carry, lam, mu, eps)
+            carry, record = _step(problem, settings.method, opt, carry, lam, mu, eps,
+                                  settings.margin)
             last_state = carry[1]
             record = _to_host(record)
             if (record["converged"] and record["max_violation"] <= settings.feasibility_tol
@@ -398,7 +412,7 @@ def optimize(problem: Problem, u0, eps=math.inf, settings: Settings | None = Non
         if bool(m.converged) and violation <= settings.feasibility_tol and (
                 best[0] is None or float(f) < best[1]):
             best = (np.asarray(carry[0]), float(f))
-        lam = np.maximum(0.0, np.asarray(lam) + mu * g)
+        lam = np.maximum(0.0, np.asarray(lam) + mu * (g + settings.margin))
         if violation > 0.25 * counters[2]:
             mu = min(10.0 * mu, settings.mu_max)
         counters = [counters[0] + 1, 0, max(violation, 0.0)]
