@@ -327,7 +327,7 @@ def _plot_front(points, fronts, fine_a, fine_b, path):
                     [1e3 * r["max_correction_mm"] for r in front], "-", color=color, lw=1)
     for name, row, color in (("(a)", fine_a, "k"), ("(b)", fine_b, "C3")):
         ax.plot(row["workspace_mm3"], 1e3 * row["max_correction_mm"], "*", ms=14, color=color,
-                label=f"paper {name}" + ("" if row["feasible"] else " (over the allowable)"))
+                label=f"paper {name}" + ("" if row["feasible"] else " (violates a constraint)"))
     ax.set(xlabel="stress-limited workspace (mm$^3$)",
            ylabel="max |correction| at the checking poses (um)",
            title="Workspace versus correction magnitude, 27 N (fine estimator)")
