@@ -50,16 +50,20 @@ FULL = {"points": 12, "settings": Settings(outer=4, inner_steps=10), "cma_cap_s"
         "nsga_rescored": 24, "compile_in_budget": True}
 QUICK = {"points": 4, "settings": Settings(outer=3, inner_steps=6), "cma_cap_s": 30.0,
          "nsga_rescored": 8, "compile_in_budget": False}
+FEASIBLE_TOL = 1e-9
+"""A design is feasible where every normalised constraint is <= this: (a) and (b) sit exactly on
+the stiffness and deflection limits, which are (b)'s own (and (a)'s are equal: with the sliders
+held the slider directions do not enter), so round-off must not decide."""
 FIDELITY_POSES = ((0.5, 0.2), (0.9, 0.6), (0.9, 1.3))   # (fraction of a boundary ray, polar angle)
 
 
 def fine_report(design, limits):
     """The fine estimator's measures of a design as the pareto.json keys, and its feasibility
-    (every constraint but eps, at the fine estimator)."""
+    (every constraint but eps <= `FEASIBLE_TOL`, at the fine estimator)."""
     m = objectives.evaluate(design, objectives.FINE)
     loop = objectives.evaluate(design)
     g = np.asarray(objectives.constraints(m, limits))
-    feasible = bool(m.converged) and bool(np.all(g <= 0))
+    feasible = bool(m.converged) and bool(np.all(g <= FEASIBLE_TOL))
     return {"workspace_mm3": float(m.workspace), "max_correction_mm": float(m.max_correction),
             "rms_correction_mm": float(m.rms_correction),
             "max_hinge_stress_MPa": float(m.max_hinge_stress),
