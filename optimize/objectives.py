@@ -158,6 +158,15 @@ def min_eigenvalue(k):
     return w[0] + v0 @ (k - jax.lax.stop_gradient(k)) @ v0
 
 
+def home_stiffness(design, load):
+    """(smallest eigenvalue of the home stiffness with rotations scaled by r, N/mm; |platform
+    centre displacement| under `load` by that stiffness, mm): see `Measures`."""
+    k = linear_system(design)[0]
+    scale = jnp.concatenate([jnp.ones(3), jnp.full(3, 1.0 / design.platform_radius)])
+    stiffness = min_eigenvalue(k * scale[:, None] * scale[None, :])
+    return stiffness, jnp.linalg.norm(jnp.linalg.solve(k, load)[:3])
+
+
 def neighbour_distances(radius, angles):
     """Distances (mm) between neighbouring points at `angles` (rad, from +y towards -x) on a
     circle of `radius` (mm), in the order of the limbs (point i and i + 1, cyclic)."""
@@ -194,10 +203,7 @@ def measures(design, estimator: Estimator = LOOP, load_n=LOAD_N) -> Measures:
     eq = mech.solve_inverse(design, poses, load)
     correction = jnp.sqrt(eq.corrected**2 + 1e-12)          # |c| smooth at 0 (1e-6 mm)
     stress = jnp.max(eq.hinge_stress)
-    k = linear_system(design)[0]
-    scale = jnp.concatenate([jnp.ones(3), jnp.full(3, 1.0 / design.platform_radius)])
-    stiffness = min_eigenvalue(k * scale[:, None] * scale[None, :])
-    deflection = jnp.linalg.norm(jnp.linalg.solve(k, load)[:3])
+    stiffness, deflection = home_stiffness(design, load)
     condition = jax.vmap(lambda p: condition_one(design, p, design.platform_radius))(poses)
     t = attachment_angles(design.alpha)
     converged = ws.converged & jnp.all(eq.converged)
@@ -258,12 +264,12 @@ def constraints(m: Measures, limits: Limits):
     ]), -m.margins])
 
 
-def reference_limits(estimator: Estimator = LOOP, load_n=LOAD_N) -> Limits:
-    """The limits from structure (b) (`mechanism.paper_design("b")`), measured with `estimator`:
-    its scaled stiffness eigenvalue and its home deflection."""
+def reference_limits(load_n=LOAD_N) -> Limits:
+    """The limits from structure (b) (`mechanism.paper_design("b")`): its scaled stiffness
+    eigenvalue and its home deflection under `load_n` N (neither depends on an estimator)."""
     b = mech.paper_design("b")
-    m = evaluate(b, estimator, load_n)
-    return Limits(float(allowable_stress(b)), float(m.min_stiffness), float(m.home_deflection))
+    stiffness, deflection = jax.jit(home_stiffness)(b, load_wrench(load_n))
+    return Limits(float(allowable_stress(b)), float(stiffness), float(deflection))
 
 
 _measures_jit = jax.jit(measures, static_argnames=("estimator",))

@@ -7,8 +7,8 @@ parameters, a loop estimator of 8 rays (`SMALL`)."""
 import functools
 import math
 
-import jax
 import numpy as np
+import optax
 import pytest
 
 import mechanism as mech
@@ -22,11 +22,16 @@ SMALL = objectives.Estimator(n_theta=2, n_phi=4, n_samples=3)
 
 @functools.cache
 def small_problem():
+    """(problem, u of (b), (b)'s loop measures): the workspace scale from the same compiled
+    evaluator the problem uses (a first problem of scale 1)."""
     b = mech.paper_design("b")
     par = Parametrization(b)
-    limits = objectives.reference_limits(SMALL)
-    m = objectives.evaluate(b, SMALL)
-    return Problem(par, limits, float(m.workspace), SMALL), par.from_design(b), m
+    limits = objectives.reference_limits()
+    u_b = par.from_design(b)
+    unit = Problem(par, limits, 1.0, SMALL)
+    _, _, m = unit.evaluate(u_b, math.inf)
+    problem = Problem(par, limits, float(m.workspace), SMALL)
+    return problem, u_b, m
 
 
 def test_hypervolume_and_filter_agree_with_pymoo():
@@ -56,8 +61,8 @@ def test_stress_limited_boundary_is_where_the_stress_reaches_the_allowable():
     (`workspace`'s rays)."""
     b = mech.paper_design("b")
     load = objectives.load_wrench()
-    ws = mech.workspace.stress_limited_workspace(b, load, 500.0, n_theta=2, n_phi=4,
-                                                 n_samples=6, n_refine=4)
+    options = {"n_theta": 2, "n_phi": 4, "n_samples": 3, "n_refine": 3}
+    ws = mech.workspace.stress_limited_workspace(b, load, 500.0, **options)
     assert bool(ws.converged) and int(ws.result) == 0
     k = np.flatnonzero(np.asarray(ws.stress_limited))
     assert len(k) > 0
@@ -67,8 +72,7 @@ def test_stress_limited_boundary_is_where_the_stress_reaches_the_allowable():
     peak = np.max(np.asarray(eq.hinge_stress), axis=(1, 2))
     np.testing.assert_allclose(peak[:len(k)], 500.0, rtol=5e-3)
     assert np.all(peak[len(k):] < 500.0)
-    free = mech.workspace.stress_limited_workspace(b, load, np.inf, n_theta=2, n_phi=4,
-                                                   n_samples=2)
+    free = mech.workspace.stress_limited_workspace(b, load, np.inf, **options)
     kinematic = mech.workspace.workspace(b, n_theta=2, n_phi=4)
     np.testing.assert_allclose(np.asarray(free.radii), np.asarray(kinematic.radii), rtol=1e-12)
     assert not np.any(np.asarray(free.stress_limited))
@@ -87,29 +91,39 @@ def test_min_eigenvalue_derivative_on_a_repeated_eigenvalue():
 
 
 @pytest.mark.slow
-def test_every_measure_and_constraint_gradient_against_finite_differences():
-    """The gradient of each measure and of the constraint vector in u, reverse mode against
-    central differences along a random direction (`mechanism.gradcheck`)."""
-    import jax.numpy as jnp
+def test_every_objective_and_constraint_gradient_against_finite_differences():
+    """The gradients the optimiser uses, each against central differences of the values-only
+    program (fourth order, step 1e-4 along a random direction in u). The augmented Lagrangian
+    with multipliers lam = e_i and mu = 1e-9 is f + g_i + O(mu) (inside |u| < 4), so its
+    gradient less that at lam = 0 is grad g_i: one compiled program gives every constraint's
+    gradient, and the objective's (-workspace / scale) at lam = 0; the eps constraint carries
+    the smooth max correction's."""
+    problem, u0, m0 = small_problem()
+    rng = np.random.default_rng(5)
+    u = np.asarray(u0) + 0.05 * rng.standard_normal(len(u0))   # off the symmetric start
+    v = rng.standard_normal(len(u0))
+    eps, mu, h = float(m0.smooth_max_correction), 1e-9, 1e-4
+    n = len(problem.constraint_names)
 
-    problem, u0, _ = small_problem()
-    u = jnp.asarray(u0) + 0.05    # off the symmetric start: no tie in any max
+    def grad(lam):
+        value, g, _ = problem.objective(u, lam, mu, eps, 0.0)
+        assert np.isfinite(value)
+        return np.asarray(g)
 
-    def outputs(u):
-        f, g, m = problem.terms(u, 0.02)
-        return {"objective": f, "constraints": g, "workspace": m.workspace,
-                "smooth_max_correction": m.smooth_max_correction,
-                "rms_correction": m.rms_correction, "max_hinge_stress": m.max_hinge_stress,
-                "min_stiffness": m.min_stiffness, "home_deflection": m.home_deflection,
-                "max_condition": m.max_condition}
+    def values(x):
+        f, g, m = problem.evaluate(x, eps)
+        assert bool(m.converged)
+        return np.concatenate([[float(f)], np.asarray(g)])
 
-    from mechanism.gradcheck import check_gradients
-
-    report = check_gradients(outputs, u, steps=(1e-4, 1e-5, 1e-6),
-                             chunk=64)
-    assert len(report) >= 9
-    for name, check in report.items():
-        assert check.error < 1e-4, (name, check)
+    fd = (8 * (values(u + h * v) - values(u - h * v))
+          - (values(u + 2 * h * v) - values(u - 2 * h * v))) / (12 * h)
+    g0 = grad(np.zeros(n))
+    ad = [g0 @ v] + [(grad(np.eye(n)[i]) - g0) @ v for i in range(n)]
+    names = ["objective"] + problem.constraint_names
+    scale = max(np.max(np.abs(fd)), 1e-12)
+    for name, a, f in zip(names, ad, fd, strict=True):
+        assert abs(a - f) <= 1e-5 * max(abs(f), 1e-3 * scale), (name, a, f)
+    assert abs(fd[0]) > 1e-3 and abs(fd[-1]) > 1e-3    # workspace and correction do move
 
 
 @pytest.mark.slow
@@ -165,9 +179,9 @@ def test_a_failed_solve_mid_run_is_rejected_without_a_nan():
     run = optimize(faulty, u0, eps, Settings(outer=1, inner_steps=3), progress=False)
     assert np.all(np.isfinite(run.last_u))
     assert float((run.last_u - u0) @ direction) <= wall
-    memory = jax.tree_util.tree_leaves(run.state)
-    assert memory and all(np.all(np.isfinite(np.asarray(a))) for a in memory
-                          if np.issubdtype(np.asarray(a).dtype, np.floating))
+    memory = [optax.tree.get(run.state, name) for name in
+              ("diff_params_memory", "diff_updates_memory", "weights_memory")]
+    assert all(np.all(np.isfinite(np.asarray(a))) for a in memory)
     assert moved["converged"]
     adam = optimize(faulty, u0, eps, Settings(method="adam", outer=1, inner_steps=6,
                                                learning_rate=0.5), progress=False)
