@@ -109,10 +109,12 @@ class Measures(NamedTuple):
         min_stiffness: Smallest eigenvalue of the home stiffness (rotations scaled by the platform
             radius r: rotation columns and rows divided by r), N/mm. The stiffness is that of the
             straight limbs at home (`linear_model.linear_system`), which is the exact tangent
-            of the unloaded mechanism there: 27 N changes it by the load's geometric stiffness,
-            measured below 1e-4 relative (experiments/README.md).
+            of the unloaded mechanism there. Measured against `stiffness_at` the loaded home
+            equilibrium (27 N): the smallest eigenvalue 0.18 % higher for (a) and (b) and
+            0.04-0.05 % for the chosen designs of experiments/README.md (the load's geometric
+            stiffness), so the comparison with (b)'s is unchanged.
         home_deflection: |platform centre displacement| at home under the load, by that
-            stiffness (linear), mm.
+            stiffness (linear), mm; within 1e-5 relative of the nonlinear forward solve's.
         max_condition: Smooth maximum of the Jacobian's condition number over the checking poses.
         platform_clearance: Least distance between neighbouring platform points, mm.
         base_clearance: Least distance between neighbouring base points, mm.

@@ -6,11 +6,11 @@ smooth maximum correction <= eps. The objective is -workspace / (b)'s workspace;
 argument of the compiled step, so a sweep compiles once.
 
 Constraints enter through the Powell-Hestenes-Rockafellar augmented Lagrangian
-    L(u; lam, mu) = f(u) + sum_i (max(0, lam_i + mu g_i(u))^2 - lam_i^2) / (2 mu),
+    L(u; lam, mu) = f(u) + sum_i (max(0, lam_i + mu (g_i(u) + margin))^2 - lam_i^2) / (2 mu),
 plus a quadratic penalty on |u| above `U_CAP` (the parametrisation's sigmoid is flat near
-its bounds), minimised over u by `inner_steps` steps of optax (L-BFGS with its zoom line search, or Adam) in
-one jitted step, then lam_i <- max(0, lam_i + mu g_i) and mu grows tenfold (to `mu_max`) while
-the largest violation falls by less than a quarter. Penalties alone would end infeasible by an
+its bounds), minimised over u by `inner_steps` steps of optax (L-BFGS with its zoom line
+search, or Adam) in one jitted update per step, then lam_i <- max(0, lam_i + mu g_i) and mu
+grows tenfold (to `mu_max`) while the largest violation falls by less than a quarter. Penalties alone would end infeasible by an
 amount that shrinks only as mu grows; the multipliers converge to the KKT ones with a bounded mu.
 The run returns the best design whose loop-estimator constraints all hold (`Run.feasible`),
 among every design it measured (each step's start and each outer iteration's end).
@@ -191,8 +191,9 @@ def _update_function(objective, method: str, opt):
         start_ok = jnp.isfinite(value) & _finite(grad)
         grad = jnp.where(start_ok, grad, 0.0)
         if method == "lbfgs":
+            value_fn = _host_value_fn(objective, lam, mu, eps, margin)
             updates, new_state = opt.update(grad, state, u, value=value, grad=grad,
-                                            value_fn=_host_value_fn(objective, lam, mu, eps, margin))
+                                            value_fn=value_fn)
             accepted_ok = jnp.isfinite(optax.tree.get(new_state, "value"))
         else:
             updates, new_state = opt.update(grad, state, u)

@@ -71,11 +71,12 @@ def test_rigid_fk_gradient_matches_finite_differences():
 
 @pytest.mark.slow
 def test_compliant_gradients_match_finite_differences():
-    # experiments.check_gradients on its 10 random cases (both structures, every float parameter
-    # perturbed, six-component loads): forward-solve pose, corrected inputs, peak hinge stress and
-    # platform stiffness, forward mode, each against central differences for every group (16
-    # design fields, pose, inputs, load).
-    for i, case in enumerate(study.cases(10)):
+    # experiments.check_gradients on the first 4 of its 10 random cases (both structures, every
+    # float parameter perturbed, six-component loads; the experiment runs all 10, the suite 4 to
+    # stay within its time): forward-solve pose, corrected inputs, peak hinge stress and platform
+    # stiffness, forward mode, each against central differences for every group (16 design
+    # fields, pose, inputs, load).
+    for i, case in enumerate(study.cases(4)):
         report = study.check_mechanism(case)
         assert len(report) == 4 * 21   # 18 design fields (yield strengths included), pose, inputs, load
         name, check = gradcheck.worst(report)

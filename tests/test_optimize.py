@@ -127,29 +127,22 @@ def test_every_objective_and_constraint_gradient_against_finite_differences():
 
 
 @pytest.mark.slow
-def test_one_step_lowers_the_objective_and_the_run_keeps_margins():
-    """One L-BFGS step (zoom line search) lowers the augmented Lagrangian; a short run ends with
-    every design margin >= 0 and its history complete."""
-    problem, u0, m0 = small_problem()
-    run = optimize(problem, u0, eps=float(m0.smooth_max_correction),
-                   settings=Settings(outer=2, inner_steps=3), progress=False)
-    h = run.history
-    assert len(h) == 6 and all(r["converged"] and not r["rejected"] for r in h)
-    assert h[1]["value"] < h[0]["value"]
-    for key in ("objective", "constraints", "grad_norm", "result", "max_violation"):
-        assert all(key in r for r in h)
-    design = problem.parametrization.to_design(run.last_u)
-    margins = mech.design_margins(design)
-    assert all(np.all(np.asarray(v) >= 0) for v in margins.values())
-    assert run.evaluations >= len(h)
-
-
-@pytest.mark.slow
-def test_a_killed_and_resumed_run_ends_bit_for_bit_as_one_that_ran_through(tmp_path):
+def test_a_run_lowers_its_objective_keeps_margins_and_resumes_bit_for_bit(tmp_path):
+    """One L-BFGS step (zoom line search) lowers the augmented Lagrangian; a short run keeps
+    every design margin >= 0 and records every step; a run stopped after 3 steps and resumed
+    from its checkpoint ends with the same design, history and multipliers, bit for bit."""
     problem, u0, m0 = small_problem()
     settings = Settings(outer=2, inner_steps=2)
     eps = float(m0.smooth_max_correction)
     through = optimize(problem, u0, eps, settings, progress=False)
+    h = through.history
+    assert len(h) == 4 and all(r["converged"] and not r["rejected"] for r in h)
+    assert h[1]["value"] < h[0]["value"]
+    for key in ("objective", "constraints", "grad_norm", "result", "max_violation"):
+        assert all(key in r for r in h)
+    margins = mech.design_margins(problem.parametrization.to_design(through.last_u))
+    assert all(np.all(np.asarray(v) >= 0) for v in margins.values())
+    assert through.evaluations >= len(h)
     stem = tmp_path / "run"
     first = optimize(problem, u0, eps, settings, checkpoint=stem, checkpoint_every=1,
                      stop_after=3, progress=False)
