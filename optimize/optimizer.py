@@ -9,9 +9,10 @@ Constraints enter through the Powell-Hestenes-Rockafellar augmented Lagrangian
     L(u; lam, mu) = f(u) + sum_i (max(0, lam_i + mu (g_i(u) + margin))^2 - lam_i^2) / (2 mu),
 plus a quadratic penalty on |u| above `U_CAP` (the parametrisation's sigmoid is flat near
 its bounds), minimised over u by `inner_steps` steps of optax (L-BFGS with its zoom line
-search, or Adam) in one jitted update per step, then lam_i <- max(0, lam_i + mu g_i) and mu
-grows tenfold (to `mu_max`) while the largest violation falls by less than a quarter. Penalties alone would end infeasible by an
-amount that shrinks only as mu grows; the multipliers converge to the KKT ones with a bounded mu.
+search, or Adam) in one jitted update per step, then lam_i <- max(0, lam_i + mu (g_i +
+margin)) and mu grows tenfold (to `mu_max`) while the largest violation falls by less than a
+quarter. Penalties alone would end infeasible by an amount that shrinks only as mu grows; the
+multipliers converge to the KKT ones with a bounded mu.
 The run returns the best design whose loop-estimator constraints all hold (`Run.feasible`),
 among every design it measured (each step's start and each outer iteration's end).
 
