@@ -134,30 +134,6 @@ def macro_micro_rows(designs, load):
     return rows
 
 
-def stroke_map(design, plane, n, load):
-    """The extension each strut needs (rigid-IK sliders) on an n x n grid of the workspace
-    section through home by `plane`, as a share of the stroke, and the peak hinge stress."""
-    boundary = mech.workspace.workspace_section(design, plane)
-    extent = 1.05 * np.max(np.abs(boundary))
-    axis = np.linspace(-extent, extent, n)
-    u, v = np.meshgrid(axis, axis, indexing="xy")
-    poses = np.zeros((n * n, 6))
-    i, j = {"xy": (0, 1), "xz": (0, 2)}[plane]
-    poses[:, i], poses[:, j] = u.ravel(), v.ravel()
-    inputs, real = mech.rigid_ik(design, poses)
-    inside = np.all(np.asarray(real) & np.asarray(mech.within_stroke(design, inputs)), axis=1)
-    eq = mech.solve_micro(design, poses[inside], np.asarray(inputs)[inside], load)
-    need = np.full(n * n, np.nan)
-    stress = np.full(n * n, np.nan)
-    share = np.max(np.asarray(objectives.stroke_share(design, eq.extensions)), axis=1)
-    need[inside] = np.where(np.asarray(eq.converged), share, np.nan)
-    stress[inside] = np.max(np.asarray(eq.hinge_stress), axis=(1, 2))
-    return {"plane": plane, "axis_mm": axis.tolist(), "boundary_mm": boundary.tolist(),
-            "stroke_share": need.reshape(n, n).tolist(),
-            "hinge_stress_mpa": stress.reshape(n, n).tolist(),
-            "converged": bool(np.all(np.asarray(eq.converged)))}
-
-
 def _summary_of_map(m, allowable):
     share = np.asarray(m["stroke_share"], float)
     stress = np.asarray(m["hinge_stress_mpa"], float)
@@ -241,7 +217,8 @@ def main(argv=None):
                                                               progress=not args.no_progress)
         mech.save_design(micro_design, out / "micro_optimised.json")
         map_designs["micro-optimised"] = micro_design
-    maps = {name: {plane: stroke_map(d, plane, plan["grid"], load) for plane in ("xy", "xz")}
+    maps = {name: {plane: mech.maps.stroke_map(d, plane, plan["grid"], load).to_dict()
+                    for plane in ("xy", "xz")}
             for name, d in map_designs.items()}
     (out / "pzt_stroke_map.json").write_text(json.dumps(
         {"pzt_stroke_mm": PZT_STROKE, "allowable_mpa": allowable, "maps": maps}))

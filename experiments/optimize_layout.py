@@ -311,37 +311,15 @@ def _json(x):
     raise TypeError(type(x))
 
 
-def _plot_front(points, fronts, fine_a, fine_b, path):
-    from matplotlib.figure import Figure
+_METHODS = {"gradient": "gradient (epsilon sweep)", "nsga2": "NSGA-II", "cmaes": "CMA-ES (one eps)"}
 
-    fig = Figure(figsize=(8, 5.5))
-    ax = fig.add_subplot()
-    style = {"gradient": ("C0", "o", "gradient (epsilon sweep)"), "nsga2": ("C1", "^", "NSGA-II"),
-             "cmaes": ("C2", "s", "CMA-ES (one eps)")}
-    for method, rows in points.items():
-        color, marker, label = style[method]
-        ok = [r for r in rows if r["feasible"]]
-        bad = [r for r in rows if not r["feasible"]]
-        if ok:
-            ax.plot([r["workspace_mm3"] for r in ok], [1e3 * r["max_correction_mm"] for r in ok],
-                    marker, color=color, label=label, alpha=0.8)
-        if bad:
-            ax.plot([r["workspace_mm3"] for r in bad],
-                    [1e3 * r["max_correction_mm"] for r in bad], marker, mfc="none",
-                    color=color, alpha=0.5, label=f"{label}, infeasible at the fine check")
-        front = fronts[method]
-        if front and method == "gradient":
-            ax.plot([r["workspace_mm3"] for r in front],
-                    [1e3 * r["max_correction_mm"] for r in front], "-", color=color, lw=1)
-    for name, row, color in (("(a)", fine_a, "k"), ("(b)", fine_b, "C3")):
-        ax.plot(row["workspace_mm3"], 1e3 * row["max_correction_mm"], "*", ms=14, color=color,
-                label=f"paper {name}" + ("" if row["feasible"] else " (violates a constraint)"))
-    ax.set(xlabel="stress-limited workspace (mm$^3$)",
-           ylabel="max |correction| at the checking poses (um)",
-           title="Workspace versus correction magnitude, 27 N (fine estimator)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
+
+def _plot_front(points, fronts, fine_a, fine_b, path):
+    fig = mech.plot.plot_front(
+        {_METHODS[m]: rows for m, rows in points.items()},
+        {"paper (a)": fine_a, "paper (b)": fine_b},
+        {_METHODS["gradient"]: fronts.get("gradient")},
+        title="Workspace versus correction magnitude, 27 N (fine estimator)")
     fig.savefig(path, dpi=110)
 
 

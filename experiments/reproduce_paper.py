@@ -12,6 +12,7 @@ import time
 import numpy as np
 
 import mechanism as mech
+import mechanism.plot  # noqa: F401
 from mechanism import reference, workspace as ws_mod
 
 
@@ -132,22 +133,11 @@ def mesh_convergence(designs):
 
 
 def _plot_deflection(defl):
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(6.5, 4.2))
-    ax = fig.add_subplot()
-    loads = np.asarray(defl["loads_N"])
-    for k, s in enumerate(STRUCTURES):
-        ax.plot(loads, 1e3 * np.asarray(defl[s]["nonlinear_mm"]), "o-", color=f"C{k}",
-                label=f"({s}) nonlinear (corotational beams)")
-        ax.plot(loads, 1e3 * np.asarray(defl[s]["linear_mm"]), "--", color=f"C{k}",
-                label=f"({s}) linear stiffness model")
-    ax.set(xlabel="load along -z (N)", ylabel="platform z-deflection at home (um)",
-           title="Home deflection under a platform load (paper Fig. 6)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    return fig
+    curves = {}
+    for s in STRUCTURES:
+        curves[f"({s}) nonlinear (corotational beams)"] = defl[s]["nonlinear_mm"]
+        curves[f"({s}) linear stiffness model"] = defl[s]["linear_mm"]
+    return mech.plot.plot_deflection(defl["loads_N"], curves)
 
 
 def _print_corrected(rows):

@@ -25,6 +25,7 @@ Module map (module: the concept it holds):
     kinematics     rigid inverse and forward kinematics, Jacobian, conditioning
     workspace      constant-orientation workspace: ray casting, volume, sections; the
                    stress-limited workspace under a load
+    maps           correction, hinge-stress and PZT-stroke maps over workspace sections
     newton         the one Newton-Raphson driver and `SolverConfig`
     solution       result codes (`Result`, `describe`) and the statistics every result carries
     implicit       implicit differentiation of converged solves (the one rule)
@@ -62,6 +63,7 @@ from . import (  # noqa: E402, F401
     linalg,
     linear_model,
     macro_micro,
+    maps,
     newton,
     prbm,
     reference,

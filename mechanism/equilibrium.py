@@ -216,6 +216,16 @@ def _settle_one(mode, design, known, load, config, model) -> Settled:
     concrete, stop-gradient inputs). The micro solve starts from the rigid 6-SPS extensions
     (each limb's length error at the given inputs and pose)."""
     mesh = limb_mod.limb_mesh(design, model)
+    start = _start(mode, design, mesh, known)
+    it = _newton(mode, mesh, start, load, config)
+    finite = jnp.isfinite(it.residual) & all_finite(it.x)
+    base = jax.tree_util.tree_map(lambda a, b: jnp.where(finite, a, b), it.x, start)
+    return Settled(base, it.aux[0], it.aux[1], it.converged, it.result, it.iterations,
+                   it.residual)
+
+
+def _start(mode, design, mesh, known):
+    """Newton's starting state: the rigid pose, inputs or extensions and the bent limbs."""
     if mode == "forward":
         inputs, extensions = known
         pose = fk_one(design, inputs, jnp.zeros(6)).pose
@@ -228,12 +238,46 @@ def _settle_one(mode, design, known, load, config, model) -> Settled:
     centre = pose[:3] + jnp.array([0.0, 0.0, 1.0]) * mesh.home_height
     rotation = euler_to_matrix(pose[3:])
     limbs = limb_mod.bent_state(mesh, inputs, centre, rotation, design.elements_per_hinge)
-    start = (limbs, inputs, centre, rotation, extensions)
-    it = _newton(mode, mesh, start, load, config)
-    finite = jnp.isfinite(it.residual) & all_finite(it.x)
-    base = jax.tree_util.tree_map(lambda a, b: jnp.where(finite, a, b), it.x, start)
-    return Settled(base, it.aux[0], it.aux[1], it.converged, it.result, it.iterations,
-                   it.residual)
+    return (limbs, inputs, centre, rotation, extensions)
+
+
+@functools.partial(jax.jit, static_argnames=("mode", "config", "model"))
+def _history_one(mode, design, known, load, config, model):
+    mesh = limb_mod.limb_mesh(design, model)
+    it = _newton(mode, mesh, _start(mode, design, mesh, known), load, config)
+    return it.history, it.iterations, it.result
+
+
+def newton_history(design: Design, mode: str, given, load=None, extensions=None,
+                   config: SolverConfig = SolverConfig(), model: BeamModel = BeamModel()):
+    """The convergence history of one forward, inverse or micro solve: Newton's max abs
+    residual (N or N*mm) at the start and after each iteration (`plot.plot_newton_history`).
+
+    Args:
+        design: The mechanism.
+        mode: "forward" (`given`: slider inputs, mm (6,)), "inverse" (`given`: target pose
+            [mm, rad] (6,)) or "micro" (`given`: (pose, inputs)).
+        load: Platform wrench [N, N*mm]; zero by default.
+        extensions: Strut extensions (mm) held in "forward" and "inverse"; zero by default.
+        config, model: As in `solve_forward`.
+
+    Returns:
+        (residuals, result): numpy (iterations + 1,) N or N*mm, and the solve's solver bits
+        (`solution.Result`; 0 where converged to `config.tol`).
+    """
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    load = jnp.zeros(6) if load is None else jnp.asarray(load, jnp.float64)
+    ext = jnp.zeros(N_LIMBS) if extensions is None else jnp.asarray(extensions, jnp.float64)
+    if mode == "micro":
+        known = tuple(jnp.asarray(g, jnp.float64) for g in given)
+    else:
+        known = (jnp.asarray(given, jnp.float64), ext)
+    if any(k.shape != (6,) for k in known) or load.shape != (6,):
+        raise ValueError("newton_history takes one solve: given, extensions and load of shape "
+                         "(6,)")
+    history, iterations, result = _history_one(mode, design, known, load, config, model)
+    return np.asarray(history)[:int(iterations) + 1], int(result)
 
 
 def _equilibrium_one(mode, design, known, load, settled, config, model):
@@ -393,6 +437,43 @@ def solve_micro(design: Design, pose, inputs, load=None, config: SolverConfig = 
     flat, load, lead = batch_with_load("pose", pose, load)
     inputs = batching.broadcast_batch("inputs", inputs, lead)
     return _SOLVES["micro"](design, (flat, inputs, load), (config, model), lead)
+
+
+class LimbShapes(NamedTuple):
+    """The deformed limbs of a solved equilibrium, for drawing (`plot.plot_mechanism`).
+
+    Attributes:
+        nodes: Node positions of each limb, slider end to platform end, (..., 6, n_e + 1, 3) mm
+            in the base frame.
+        element_stress: Peak von Mises stress of every element, (..., 6, n_e) MPa.
+        n_hinge: Elements per hinge (the first and last n_hinge of each limb).
+    """
+
+    nodes: np.ndarray
+    element_stress: np.ndarray
+    n_hinge: int
+
+
+@functools.partial(jax.jit, static_argnames=("model",))
+def _shape_one(design, limbs, inputs, centre, rotation, extensions, model):
+    mesh = limb_mod.limb_mesh(design, model)
+    _, natural = limb_mod.element_forces(mesh, limbs, inputs, centre, rotation, extensions)
+    nodes = jnp.concatenate([limb_mod.slider_end(mesh, inputs)[:, None], limbs.positions,
+                             limb_mod.platform_end(mesh, centre, rotation)[:, None]], axis=1)
+    return nodes, limb_mod.element_stresses(mesh, natural)
+
+
+def limb_shapes(design: Design, eq: Equilibrium) -> LimbShapes:
+    """The limbs' node positions (mm) and element stresses (MPa) at a solved equilibrium (one or
+    a batch, as `eq`)."""
+    lead = eq.pose.shape[:-1]
+    flat = jax.tree_util.tree_map(lambda a: jnp.reshape(a, (-1,) + a.shape[len(lead):]),
+                                  (eq.limbs, eq.inputs, eq.centre, eq.rotation, eq.extensions))
+    nodes, stress = jax.vmap(_shape_one, in_axes=(None, 0, 0, 0, 0, 0, None))(
+        design, *flat, eq.model)
+    return LimbShapes(np.asarray(nodes).reshape(lead + nodes.shape[1:]),
+                      np.asarray(stress).reshape(lead + stress.shape[1:]),
+                      design.elements_per_hinge)
 
 
 def _stiffness_of(design, eq):

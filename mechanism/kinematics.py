@@ -190,3 +190,10 @@ def within_extension(design: Design, extensions):
     """Per-limb flags, True where extension_min <= extension <= extension_max (mm, (..., 6))."""
     extensions = jnp.asarray(extensions)
     return (extensions >= design.extension_min) & (extensions <= design.extension_max)
+
+
+def stroke_share(design: Design, extensions):
+    """|e - e_mid| / half the PZT stroke, elementwise (dimensionless): <= 1 inside the stroke
+    [`design.extension_min`, `design.extension_max`] (extensions in mm, (..., 6))."""
+    half = 0.5 * (design.extension_max - design.extension_min)
+    return jnp.abs(extensions - 0.5 * (design.extension_max + design.extension_min)) / half

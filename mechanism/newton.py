@@ -76,7 +76,9 @@ class SolverConfig:
 
 class Iterate(NamedTuple):
     """What `newton` ends with: the state `x`, its residual `r` and `aux`, `residual` (max abs),
-    `iterations`, `converged` and the solver bits of the result code (`solution.Result`)."""
+    `iterations`, `converged`, the solver bits of the result code (`solution.Result`) and
+    `history`: the max abs residual of the start and after each iteration,
+    (max_iterations + 1,), NaN beyond the last (the convergence history)."""
 
     x: Any
     r: Any
@@ -85,6 +87,7 @@ class Iterate(NamedTuple):
     iterations: jax.Array
     converged: jax.Array
     result: jax.Array
+    history: jax.Array
 
 
 def max_abs(tree):
@@ -142,13 +145,15 @@ def newton(residual, linearise, solve, retract, x0, config: SolverConfig) -> Ite
         # Stalled: the halvings ran out with the residual no lower (never without a line search).
         stalled = ~(t["res"] < res) & jnp.isfinite(t["res"]) & (config.max_backtracks > 0)
         out = {"x": t["x"], "r": t["r"], "aux": t["aux"], "res": t["res"], "res_prev": res,
-               "it": c["it"] + 1, "stalled": stalled}
+               "it": c["it"] + 1, "stalled": stalled,
+               "history": c["history"].at[c["it"] + 1].set(t["res"])}
         if adaptive:
             out["factors"] = factors
         return out
 
     carry = {"x": x0, "r": r0, "aux": aux0, "res": res0, "res_prev": jnp.asarray(jnp.inf),
-             "it": jnp.asarray(0), "stalled": jnp.asarray(False)}
+             "it": jnp.asarray(0), "stalled": jnp.asarray(False),
+             "history": jnp.full(config.max_iterations + 1, jnp.nan, res0.dtype).at[0].set(res0)}
     if adaptive:
         carry["factors"] = factors0
     c = jax.lax.while_loop(not_done, step, carry)
@@ -158,4 +163,5 @@ def newton(residual, linearise, solve, retract, x0, config: SolverConfig) -> Ite
                        jnp.where(~finite, flag(True, Result.NONFINITE),
                                  jnp.where(c["stalled"], flag(True, Result.LINE_SEARCH_STALLED),
                                            flag(True, Result.MAX_ITERATIONS))))
-    return Iterate(c["x"], c["r"], c["aux"], c["res"], c["it"], converged, result)
+    return Iterate(c["x"], c["r"], c["aux"], c["res"], c["it"], converged, result,
+                   c["history"])

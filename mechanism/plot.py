@@ -1,13 +1,40 @@
-"""Figures shared by experiments and notebooks (matplotlib; no pyplot state is left behind)."""
+"""Figures shared by experiments and notebooks (matplotlib; no pyplot state is left behind).
+
+Each function returns a matplotlib `Figure` (shown inline in Jupyter, saved by the experiments
+with `savefig`); those that draw one panel take an optional `ax` to draw into instead. Positions
+are in mm, stresses in MPa, corrections in um on the axes.
+
+    plot_designs           designs drawn at home (top and side view)
+    plot_mechanism         the deformed mechanism in 3D, hinges' bending magnified, coloured
+                           by stress
+    plot_workspaces        the paper's Fig. 5: 3D boundaries and sections of the workspace
+    plot_sections          workspace boundaries of several designs in one section
+    plot_section_map       a correction, hinge-stress or PZT-stroke map over a section
+    plot_stroke_maps       PZT-stroke maps of several designs and sections
+    plot_deflection        the paper's Fig. 6: home deflection against the load
+    plot_newton_history    Newton's residual per iteration (convergence histories)
+    plot_history           an optimisation run's history (objective, violation, measures)
+    plot_front             workspace against correction: Pareto fronts and reference designs
+    plot_prbm_errors       the PRBM against the beam model
+"""
 
 import matplotlib
 import matplotlib.colors
 import matplotlib.lines
+import matplotlib.ticker
 import numpy as np
 from matplotlib.figure import Figure
 
 from .units import rad_to_deg
 from .workspace import workspace_boundary, workspace_section
+
+
+def _figure_and_axes(ax, figsize, **subplot):
+    """A new figure with one axes, or the given axes' figure."""
+    if ax is not None:
+        return ax.figure, ax
+    fig = Figure(figsize=figsize)
+    return fig, fig.add_subplot(**subplot)
 
 
 def plot_workspaces(designs: dict, orientation=(0.0, 0.0, 0.0), volumes: dict | None = None):
@@ -227,4 +254,267 @@ def plot_stroke_maps(maps: dict, allowable=None):
     fig.legend(handles=handles, loc="lower center", ncol=len(handles))
     fig.suptitle("PZT stroke the micro stage needs with the sliders at rigid IK (27 N load)")
     fig.tight_layout(rect=(0, 0.03, 1, 0.98))
+    return fig
+
+
+def plot_mechanism(design, eq, magnify: float = 10.0, ax=None, title: str | None = None,
+                   vmax: float | None = None):
+    """The deformed mechanism of a solved equilibrium in 3D, each element coloured by its peak
+    von Mises stress.
+
+    The limbs' deviation from their straight slider-to-platform chord (the hinges' bending) is
+    magnified `magnify` times; the chord ends (sliders and platform points) are true to scale.
+    Drawn: the sliders' strokes, the deformed limbs, the platform through its points.
+
+    Args:
+        design: The mechanism.
+        eq: One `Equilibrium` (`solve_forward`, `solve_inverse`, `solve_micro`), pose (6,).
+        magnify: Factor on the bending deviation (1: true shape).
+        ax: A 3D axes to draw into, or None for a new figure.
+        title: The title; by default the pose and the peak stress.
+        vmax: Top of the stress colour scale, MPa (default: the peak stress).
+
+    Returns:
+        The matplotlib Figure.
+    """
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection
+
+    from . import geometry
+    from .equilibrium import limb_shapes
+
+    if np.shape(eq.pose) != (6,):
+        raise ValueError(f"plot_mechanism draws one equilibrium, got poses {np.shape(eq.pose)}")
+    shapes = limb_shapes(design, eq)
+    nodes = shapes.nodes                                          # (6, n + 1, 3)
+    start, end = nodes[:, :1], nodes[:, -1:]
+    chord = end - start
+    along = np.sum((nodes - start) * chord, -1, keepdims=True) / np.sum(chord**2, -1,
+                                                                         keepdims=True)
+    straight = start + along * chord
+    drawn = straight + magnify * (nodes - straight)
+    segments = np.stack([drawn[:, :-1], drawn[:, 1:]], axis=2).reshape(-1, 2, 3)
+    stress = shapes.element_stress.reshape(-1)
+    fig, ax = _figure_and_axes(ax, (7, 6), projection="3d")
+    norm = matplotlib.colors.Normalize(0.0, vmax or max(float(stress.max()), 1e-9))
+    lines = Line3DCollection(segments, cmap="plasma", norm=norm, linewidths=3)
+    lines.set_array(stress)
+    ax.add_collection3d(lines)
+    base = np.asarray(geometry.base_points(design))
+    dirs = np.asarray(geometry.slider_directions(design))
+    for k in range(base.shape[0]):
+        stroke = base[k] + np.outer([float(design.stroke_min), float(design.stroke_max)],
+                                    dirs[k])
+        ax.plot(*stroke.T, color="C1", lw=5, alpha=0.6, solid_capstyle="butt",
+                label="slider stroke" if k == 0 else None)
+    ring = np.concatenate([end[:, 0], end[:1, 0]])
+    ax.plot(*ring.T, color="C0", lw=2, label="platform")
+    ax.plot(*start[:, 0].T, "s", color="C3", ms=4, label="slider")
+    lim = 1.1 * float(np.max(np.abs(base[:, :2]))) + float(design.stroke_max)
+    ax.set(xlim=(-lim, lim), ylim=(-lim, lim), zlim=(0, 1.1 * float(np.max(nodes[..., 2]))),
+           xlabel="x (mm)", ylabel="y (mm)", zlabel="z (mm)")
+    ax.set_box_aspect((2 * lim, 2 * lim, 1.1 * float(np.max(nodes[..., 2]))))
+    pose = np.asarray(eq.pose)
+    ax.set_title(title or (
+        f"pose [{', '.join(f'{v:.3g}' for v in pose[:3])}] mm, "
+        f"[{', '.join(f'{v:.3g}' for v in rad_to_deg(pose[3:]))}] deg; "
+        f"peak {float(stress.max()):.0f} MPa\n(bending magnified {magnify:g} x)"), fontsize=9)
+    fig.colorbar(lines, ax=ax, shrink=0.6, pad=0.12, label="element von Mises stress (MPa)")
+    ax.legend(loc="upper left", fontsize=7)
+    return fig
+
+
+def plot_sections(designs: dict, plane: str = "xy", orientation=(0.0, 0.0, 0.0), ax=None):
+    """Workspace boundaries of several designs in one section through home.
+
+    Args:
+        designs: {label: Design}.
+        plane: "xy" (z = 0), "xz" (y = 0) or "yz" (x = 0).
+        orientation: Fixed platform angles [rx, ry, rz] in rad.
+        ax: Axes to draw into, or None for a new figure.
+
+    Returns:
+        The matplotlib Figure.
+    """
+    fig, ax = _figure_and_axes(ax, (5.5, 5))
+    for k, (label, d) in enumerate(designs.items()):
+        boundary = workspace_section(d, plane, orientation)
+        ax.fill(*boundary.T, alpha=0.15, color=f"C{k}")
+        ax.plot(*boundary.T, color=f"C{k}", lw=1.5, label=label)
+    ax.plot(0, 0, "k+", ms=10)
+    other = {"xy": "z", "xz": "y", "yz": "x"}[plane]
+    ax.set(aspect="equal", xlabel=f"{plane[0]} (mm)", ylabel=f"{plane[1]} (mm)",
+           title=f"Workspace boundary, section {other} = 0")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return fig
+
+
+_MAP_QUANTITIES = {
+    "correction": (1e3, "max |corrected value| (um)", "viridis"),
+    "hinge_stress": (1.0, "peak hinge von Mises stress (MPa)", "magma"),
+    "stroke_share": (1.0, "needed extension / half the PZT stroke", "viridis"),
+}
+
+
+def plot_section_map(m, quantity: str = "correction", ax=None, allowable: float | None = None,
+                     title: str | None = None):
+    """One map over a workspace section (`maps.SectionMap`): the corrected values (um), the
+    peak hinge stress (MPa) or the PZT stroke share, with the kinematic boundary and, where
+    given, the allowable hinge stress as a dashed line.
+
+    Args:
+        m: A `maps.SectionMap` (`maps.correction_map`, `maps.stroke_map`).
+        quantity: "correction", "hinge_stress" or "stroke_share".
+        ax: Axes to draw into, or None for a new figure.
+        allowable: Allowable hinge stress (MPa) to draw, or None.
+        title: The title (default: the quantity, the plane and its range).
+
+    Returns:
+        The matplotlib Figure.
+    """
+    if quantity not in _MAP_QUANTITIES:
+        raise ValueError(f"quantity must be one of {sorted(_MAP_QUANTITIES)}, got {quantity!r}")
+    scale, label, cmap = _MAP_QUANTITIES[quantity]
+    values = scale * np.asarray(getattr(m, quantity), float)
+    if not np.isfinite(values).any():
+        raise ValueError(f"the map holds no {quantity} (see maps.correction_map, stroke_map)")
+    fig, ax = _figure_and_axes(ax, (5.8, 4.8))
+    mesh = ax.pcolormesh(m.axis, m.axis, values, cmap=cmap, shading="auto")
+    fig.colorbar(mesh, ax=ax, label=label)
+    ax.plot(*np.asarray(m.boundary).T, color="0.4", lw=1, label="kinematic workspace")
+    stress = np.asarray(m.hinge_stress, float)
+    if allowable is not None and np.nanmax(stress) >= allowable:
+        ax.contour(m.axis, m.axis, stress, levels=[allowable], colors="C3", linestyles="--",
+                   linewidths=1.2)
+        ax.plot([], [], "--", color="C3", label=f"hinge stress {allowable:.0f} MPa")
+    if quantity == "stroke_share" and np.nanmax(values) >= 1.0:
+        ax.contour(m.axis, m.axis, values, levels=[1.0], colors="k", linewidths=1.5)
+        ax.plot([], [], color="k", label="stroke's end")
+    other = {"xy": "z", "xz": "y", "yz": "x"}[m.plane]
+    ax.set(aspect="equal", xlabel=f"{m.plane[0]} (mm)", ylabel=f"{m.plane[1]} (mm)",
+           title=title or f"{label.split(' (')[0]}, section {other} = 0\n"
+                          f"{np.nanmin(values):.3g} .. {np.nanmax(values):.3g}")
+    ax.legend(loc="lower right", fontsize=7)
+    return fig
+
+
+def plot_deflection(loads, curves: dict, ax=None):
+    """The paper's Fig. 6: the platform's z-deflection at home against the load.
+
+    Args:
+        loads: (n,) loads along -z in N.
+        curves: {label: (n,) deflections in mm}; labels containing "linear" are dashed.
+        ax: Axes to draw into, or None for a new figure.
+
+    Returns:
+        The matplotlib Figure.
+    """
+    fig, ax = _figure_and_axes(ax, (6.5, 4.2))
+    for k, (label, deflection) in enumerate(curves.items()):
+        style = "--" if "linear" in label else "o-"
+        ax.plot(loads, 1e3 * np.asarray(deflection), style, color=f"C{k // 2}", label=label)
+    ax.set(xlabel="load along -z (N)", ylabel="platform z-deflection at home (um)",
+           title="Home deflection under a platform load (paper Fig. 6)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def plot_newton_history(histories: dict, tol: float | None = None, ax=None):
+    """Newton's convergence: the max abs residual (N or N*mm) per iteration, log scale.
+
+    Args:
+        histories: {label: (k + 1,) residuals} (`equilibrium.newton_history`).
+        tol: The convergence tolerance to draw, in the residual's units, or None.
+        ax: Axes to draw into, or None for a new figure.
+
+    Returns:
+        The matplotlib Figure.
+    """
+    fig, ax = _figure_and_axes(ax, (6, 4))
+    for label, h in histories.items():
+        h = np.asarray(h, float)
+        ax.semilogy(np.arange(h.shape[0]), np.maximum(h, 1e-300), "o-", label=label)
+    if tol is not None:
+        ax.axhline(tol, color="k", ls=":", label=f"tolerance {tol:g}")
+    ax.set(xlabel="Newton iteration", ylabel="max |residual| (N, N mm)",
+           title="Newton-Raphson convergence")
+    ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def plot_history(history: list, title: str = "Optimisation history"):
+    """An optimisation run's history (`optimize.optimizer.optimize`'s `Run.history`): the
+    objective, the largest constraint violation, the workspace (mm^3) and the smooth max
+    correction (um) per step, outer iterations marked.
+
+    Returns:
+        The matplotlib Figure.
+    """
+    if not history:
+        raise ValueError("the history is empty")
+    step = np.asarray([r["step"] for r in history])
+    get = lambda key: np.asarray([float(r[key]) for r in history])  # noqa: E731
+    fig = Figure(figsize=(11, 6.5))
+    panels = (("objective", 1.0, "objective (augmented Lagrangian, scaled)", "linear"),
+              ("max_violation", 1.0, "largest constraint violation (scaled)", "symlog"),
+              ("workspace_mm3", 1.0, "workspace (mm$^3$)", "linear"),
+              ("smooth_max_correction_mm", 1e3, "smooth max correction (um)", "linear"))
+    outer = np.asarray([r["outer"] for r in history])
+    starts = step[np.r_[True, np.diff(outer) != 0]]
+    for k, (key, scale, label, yscale) in enumerate(panels):
+        ax = fig.add_subplot(2, 2, k + 1)
+        ax.plot(step, scale * get(key), ".-", color=f"C{k}")
+        for s in starts[1:]:
+            ax.axvline(s, color="0.7", lw=0.8, ls="--")
+        if key == "max_violation":
+            ax.axhline(0.0, color="k", lw=0.8)
+        ax.set(xlabel="step", ylabel=label, yscale=yscale)
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"{title} (dashed: a new outer iteration)")
+    fig.tight_layout()
+    return fig
+
+
+def plot_front(points: dict, references: dict | None = None, fronts: dict | None = None,
+               ax=None, title: str = "Workspace versus correction magnitude, 27 N"):
+    """Workspace against max correction: each method's designs (filled: feasible, open: not),
+    its front as a line, and reference designs as stars.
+
+    Args:
+        points: {method label: [row with "workspace_mm3", "max_correction_mm", "feasible"]}.
+        references: {label: such a row} drawn as stars (the paper's designs).
+        fronts: {method label: [rows of its non-dominated front]} drawn as lines.
+        ax: Axes to draw into, or None for a new figure.
+
+    Returns:
+        The matplotlib Figure.
+    """
+    fig, ax = _figure_and_axes(ax, (8, 5.5))
+    markers = "o^sDv"
+    for k, (label, rows) in enumerate(points.items()):
+        for feasible in (True, False):
+            sel = [r for r in rows if bool(r["feasible"]) == feasible]
+            if sel:
+                ax.plot([r["workspace_mm3"] for r in sel],
+                        [1e3 * r["max_correction_mm"] for r in sel], markers[k % 5],
+                        color=f"C{k}", mfc=None if feasible else "none", alpha=0.8,
+                        label=label if feasible else f"{label}, infeasible")
+        front = (fronts or {}).get(label)
+        if front:
+            ax.plot([r["workspace_mm3"] for r in front],
+                    [1e3 * r["max_correction_mm"] for r in front], "-", color=f"C{k}", lw=1)
+    for k, (label, row) in enumerate((references or {}).items()):
+        ax.plot(row["workspace_mm3"], 1e3 * row["max_correction_mm"], "*", ms=14,
+                color=("k", "C3", "C5", "C6")[k % 4],
+                label=label + ("" if row.get("feasible", True) else " (violates a constraint)"))
+    ax.set(xlabel="stress-limited workspace (mm$^3$)",
+           ylabel="max |correction| at the checking poses (um)", title=title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
     return fig

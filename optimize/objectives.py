@@ -30,7 +30,7 @@ import numpy as np
 
 import mechanism as mech
 from mechanism.design import attachment_angles
-from mechanism.kinematics import condition_one
+from mechanism.kinematics import condition_one, stroke_share
 from mechanism.linear_model import linear_system
 from mechanism.workspace import stress_limited_workspace
 
@@ -207,13 +207,6 @@ def micro_extensions(design, poses, load):
     compliance (`mechanism.solve_micro`), and whether each solve converged (n,)."""
     eq = mech.solve_micro(design, poses, mech.rigid_ik(design, poses)[0], load)
     return eq.extensions, eq.converged
-
-
-def stroke_share(design, extensions):
-    """|e - e_mid| / half the PZT stroke, elementwise (dimensionless): <= 1 inside the stroke
-    [`design.extension_min`, `design.extension_max`] (mm)."""
-    half = 0.5 * (design.extension_max - design.extension_min)
-    return jnp.abs(extensions - 0.5 * (design.extension_max + design.extension_min)) / half
 
 
 def micro_stroke_at(design, poses, load, temperature=LOOP.temperature):

@@ -1,0 +1,152 @@
+"""Maps over a workspace section: the corrected values, hinge stresses and PZT stroke needed on a
+grid of poses through home (`plot.plot_section_map`, `plot.plot_stroke_maps`).
+
+A grid point is solved where the rigid mechanism reaches it (real rigid IK within the slider
+strokes); elsewhere every map holds NaN. The grid is square, n x n, over the plane's two position
+coordinates (mm from home) at a fixed orientation, and spans the section's boundary
+(`workspace.workspace_section`) by 5 %.
+"""
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .design import Design
+from .equilibrium import solve_inverse, solve_micro
+from .kinematics import rigid_ik, stroke_share, within_stroke
+from .workspace import workspace_section
+
+
+PLANES = {"xy": (0, 1), "xz": (0, 2), "yz": (1, 2)}
+
+
+class SectionMap(NamedTuple):
+    """Fields over an n x n grid of a workspace section; rows follow the plane's second
+    coordinate (index [j, i] is at (axis[i], axis[j]), as `pcolormesh` draws it).
+
+    Attributes:
+        plane: "xy", "xz" or "yz".
+        axis: (n,) grid coordinates along both of the plane's axes, mm from home.
+        boundary: (m, 2) the kinematic section's boundary, mm.
+        inside: (n, n) True where the rigid mechanism reaches the point within its strokes.
+        hinge_stress: (n, n) peak hinge von Mises stress under the load, MPa (NaN outside).
+        correction: (n, n) max |corrected value| over the sliders, mm (`correction_map`; NaN
+            outside or where not computed).
+        stroke_share: (n, n) largest |e - e_mid| over the struts / half the PZT stroke
+            (`stroke_map`; NaN outside or where not computed).
+        result: (n, n) result codes (`solution.Result`), -1 outside.
+        converged: Whether every solve inside converged.
+    """
+
+    plane: str
+    axis: np.ndarray
+    boundary: np.ndarray
+    inside: np.ndarray
+    hinge_stress: np.ndarray
+    correction: np.ndarray
+    stroke_share: np.ndarray
+    result: np.ndarray
+    converged: bool
+
+    def to_dict(self) -> dict:
+        """JSON-ready lists (NaN as None is left to the caller's encoder), keys with units."""
+        def listed(a):
+            return np.where(np.isfinite(a), a, np.nan).tolist()
+        return {"plane": self.plane, "axis_mm": self.axis.tolist(),
+                "boundary_mm": self.boundary.tolist(), "inside": self.inside.tolist(),
+                "hinge_stress_mpa": listed(self.hinge_stress),
+                "correction_mm": listed(self.correction),
+                "stroke_share": listed(self.stroke_share), "result": self.result.tolist(),
+                "converged": bool(self.converged)}
+
+
+def section_grid(design: Design, plane: str = "xy", n: int = 21, orientation=(0.0, 0.0, 0.0)):
+    """The grid of a section map: (axis (n,) mm, poses (n * n, 6) [mm, rad], boundary (m, 2) mm).
+
+    Raises:
+        ValueError: an unknown plane or n < 2.
+    """
+    if plane not in PLANES:
+        raise ValueError(f"plane must be one of {sorted(PLANES)}, got {plane!r}")
+    if not (isinstance(n, int) and n >= 2):
+        raise ValueError(f"n must be an int >= 2, got {n!r}")
+    boundary = workspace_section(design, plane, orientation)
+    extent = 1.05 * float(np.max(np.abs(boundary)))
+    axis = np.linspace(-extent, extent, n)
+    u, v = np.meshgrid(axis, axis, indexing="xy")
+    poses = np.zeros((n * n, 6))
+    i, j = PLANES[plane]
+    poses[:, i], poses[:, j] = u.ravel(), v.ravel()
+    poses[:, 3:] = np.asarray(orientation, np.float64)
+    return axis, poses, boundary
+
+
+def _reachable(design, poses):
+    inputs, real = rigid_ik(design, poses)
+    inputs = np.asarray(inputs)
+    inside = np.all(np.asarray(real) & np.asarray(within_stroke(design, inputs)), axis=1)
+    return inputs, inside
+
+
+def _fill(n, inside, values):
+    out = np.full(n * n, np.nan)
+    out[inside] = values
+    return out.reshape(n, n)
+
+
+def _section_map(plane, axis, boundary, inside, eq, correction=None, share=None):
+    n = axis.shape[0]
+    stress = np.max(np.asarray(eq.hinge_stress), axis=(1, 2))
+    converged = np.asarray(eq.converged)
+    result = np.full(n * n, -1)
+    result[inside] = np.asarray(eq.result)
+    blank = np.full((n, n), np.nan)
+    keep = lambda v: _fill(n, inside, np.where(converged, v, np.nan))  # noqa: E731
+    return SectionMap(plane, axis, boundary, inside.reshape(n, n), keep(stress),
+                      blank if correction is None else keep(correction),
+                      blank if share is None else keep(share), result.reshape(n, n),
+                      bool(np.all(converged)))
+
+
+def correction_map(design: Design, plane: str = "xy", n: int = 21, load=None,
+                   orientation=(0.0, 0.0, 0.0), **solve_options) -> SectionMap:
+    """The corrected values (compliant inverse minus rigid IK) and hinge stresses over a
+    workspace section under a platform load.
+
+    Args:
+        design: The mechanism.
+        plane, n, orientation: The grid (`section_grid`); orientation [rx, ry, rz] in rad.
+        load: Platform wrench [N, N*mm] (`solve_inverse`); zero by default.
+        solve_options: `config`, `model` of `solve_inverse`.
+
+    Returns:
+        SectionMap with `correction` (mm) and `hinge_stress` (MPa).
+    """
+    axis, poses, boundary = section_grid(design, plane, n, orientation)
+    _, inside = _reachable(design, poses)
+    if not inside.any():
+        raise ValueError("no point of the grid is reachable: the section is empty")
+    eq = solve_inverse(design, poses[inside], load, **solve_options)
+    correction = np.max(np.abs(np.asarray(eq.corrected)), axis=1)
+    return _section_map(plane, axis, boundary, inside, eq, correction=correction)
+
+
+def stroke_map(design: Design, plane: str = "xy", n: int = 21, load=None,
+               orientation=(0.0, 0.0, 0.0), **solve_options) -> SectionMap:
+    """The PZT extensions the micro stage needs with the sliders at rigid IK (`solve_micro`),
+    as a share of half the stroke, and the hinge stresses, over a workspace section.
+
+    Args:
+        As `correction_map`.
+
+    Returns:
+        SectionMap with `stroke_share` (dimensionless; <= 1 inside the stroke) and
+        `hinge_stress` (MPa).
+    """
+    axis, poses, boundary = section_grid(design, plane, n, orientation)
+    inputs, inside = _reachable(design, poses)
+    if not inside.any():
+        raise ValueError("no point of the grid is reachable: the section is empty")
+    eq = solve_micro(design, poses[inside], inputs[inside], load, **solve_options)
+    share = np.max(np.asarray(stroke_share(design, eq.extensions)), axis=1)
+    return _section_map(plane, axis, boundary, inside, eq, share=share)
