@@ -1,10 +1,11 @@
 """Times the compliant solves: forward and inverse, single pose and batched, and the jit compile.
 
-Run `python -m experiments.benchmark [--out results/benchmark] [--batch 1000]`; writes
-`benchmark.json` (schema in experiments/README.md) and prints medians.
+Run `python -m experiments.benchmark [--out results/benchmark] [--batch 1000] [--quick]
+[--seed N]` (--quick: 64 poses, 20 single solves, 8 gradient poses, one OpenSees pose, no
+fresh-process latencies); writes `benchmark.json` (schema in experiments/README.md) and prints
+medians and a summary table.
 """
 
-import argparse
 import json
 import os
 import pathlib
@@ -28,6 +29,8 @@ import numpy as np  # noqa: E402
 
 import mechanism as mech  # noqa: E402
 from mechanism import fe  # noqa: E402
+
+from . import cli  # noqa: E402
 
 
 LOAD = np.array([0.0, 0.0, -27.0, 0.0, 0.0, 0.0])  # N, the paper's load
@@ -151,19 +154,27 @@ def first_call_latency():
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default="results/benchmark")
-    parser.add_argument("--batch", type=int, default=1000, help="poses in the batched runs")
-    parser.add_argument("--singles", type=int, default=100, help="single-pose solves timed")
+    parser = cli.parser(__doc__, "results/benchmark",
+                        "64 poses, 20 singles, 8 gradient poses, 1 OpenSees pose, no first_call")
+    parser.add_argument("--batch", type=int, default=None,
+                        help="poses in the batched runs (default 1000; 64 quick)")
+    parser.add_argument("--singles", type=int, default=None,
+                        help="single-pose solves timed (default 100; 20 quick)")
     parser.add_argument("--hinge-elements", type=int, default=2)
     parser.add_argument("--strut-elements", type=int, default=1)
-    parser.add_argument("--grad-poses", type=int, default=64,
-                        help="poses in the gradient timing")
-    parser.add_argument("--opensees-poses", type=int, default=5,
-                        help="poses solved in OpenSees where openseespy is installed (0: none)")
+    parser.add_argument("--grad-poses", type=int, default=None,
+                        help="poses in the gradient timing (default 64; 8 quick)")
+    parser.add_argument("--opensees-poses", type=int, default=None,
+                        help="poses solved in OpenSees where openseespy is installed (0: none; "
+                             "default 5, 1 quick)")
     parser.add_argument("--no-first-call", action="store_true",
                         help="skip the fresh-process latency measurements (first_call)")
     args = parser.parse_args(argv)
+    for name, full, quick in (("batch", 1000, 64), ("singles", 100, 20), ("grad_poses", 64, 8),
+                              ("opensees_poses", 5, 1)):
+        if getattr(args, name) is None:
+            setattr(args, name, quick if args.quick else full)
+    args.no_first_call = args.no_first_call or args.quick
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
 
@@ -173,7 +184,7 @@ def main(argv=None):
             "shear": True, "tangent": config.tangent, "refresh": config.refresh, "tol": config.tol}
     print(f"mesh {mesh}, structure (a), load 27 N along -z, {jax.local_device_count()} "
           f"{jax.devices()[0].platform} device(s) (batches spread over them)")
-    poses = workspace_poses(design, max(args.batch, args.singles))
+    poses = workspace_poses(design, max(args.batch, args.singles), args.seed)
     inverse = lambda p: mech.solve_inverse(design, p, load=LOAD).inputs  # noqa: E731
 
     jax.clear_caches()  # a compile even where this process has solved before (the tests)
@@ -258,6 +269,21 @@ def main(argv=None):
             f"{k} {v:.1f}" for k, v in result["first_call"].items()))
     (out / "benchmark.json").write_text(json.dumps(result, indent=1))
     print(f"wrote {out / 'benchmark.json'}")
+    table = [("inverse, single pose (median)", f"{inverse_single:.2f} ms"),
+             (f"inverse, batched ({args.batch} poses)", f"{inverse_batched:.3f} ms per pose"),
+             ("forward, single / batched", f"{forward_single:.2f} / {forward_batched:.3f} ms"),
+             ("compile (first inverse)", f"{compile_s:.1f} s"),
+             ("Newton iterations (median, max)",
+              f"{np.median(iterations):.0f}, {iterations.max()}"),
+             ("design gradient / objective time", f"{grads['grad_over_forward']:.2f}"),
+             ("gradient against central differences: speed-up", f"{grads['fd_speedup']:.1f} x"),
+             ("OpenSees inverse / ours (batched)",
+              f"{result['speedup_vs_opensees']:.0f} x" if result["speedup_vs_opensees"]
+              else "not run")]
+    table += [(f"first call in a fresh Python: {k}", f"{v:.1f} s")
+              for k, v in result.get("first_call", {}).items()]
+    cli.summary_table(f"Summary: solve speed ({jax.local_device_count()} "
+                      f"{jax.devices()[0].platform} device(s))", table)
     return result
 
 

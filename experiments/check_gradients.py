@@ -1,6 +1,7 @@
 """Implicit derivatives against central finite differences on random designs (issue: gradients).
 
-Run `python -m experiments.check_gradients [--cases 10] [--quick] [--out results/gradients]`.
+Run `python -m experiments.check_gradients [--cases 10] [--quick] [--seed N]
+[--out results/gradients]`.
 For each random (design, pose, load) case it checks, per parameter group (every float leaf of the
 design, the pose, the inputs, the load), the derivatives of the forward-solve pose, the inverse
 solve's corrected inputs, the peak hinge stress, the platform stiffness and the rigid workspace
@@ -8,7 +9,6 @@ volume with `mechanism.gradcheck` (2nd/4th-order central differences, steps 1e-2
 and writes `report.json` with the worst relative error per quantity and group.
 """
 
-import argparse
 import dataclasses
 import json
 import pathlib
@@ -20,6 +20,8 @@ import numpy as np
 
 import mechanism as mech
 from mechanism import gradcheck
+
+from . import cli
 
 
 TOL = mech.SolverConfig(tol=1e-8)   # tighter than the default 1e-7 N: less FD noise
@@ -99,10 +101,8 @@ def check_workspace(design):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default="results/gradients")
-    parser.add_argument("--cases", type=int, default=10)
-    parser.add_argument("--quick", action="store_true", help="one case")
+    parser = cli.parser(__doc__, "results/gradients", "one case")
+    parser.add_argument("--cases", type=int, default=10, help="random cases")
     args = parser.parse_args(argv)
     mech.enable_compilation_cache()   # on by default in experiments (HEXAFLEX_CACHE_DIR)
     n = 1 if args.quick else args.cases
@@ -110,7 +110,8 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     worst = {}
     t0 = time.perf_counter()
-    for i, case in enumerate(cases(n)):
+    for i, case in enumerate(cli.progress(cases(n, args.seed), not args.no_progress,
+                                          total=n, desc="gradient cases")):
         reports = {"mechanism": check_mechanism(case), "workspace": check_workspace(case[0])}
         for report in reports.values():
             for key, check in report.items():
@@ -129,6 +130,11 @@ def main(argv=None):
         print(f"{q:18s} worst {check.error:.1e} ({name}, step {check.step:g}, order "
               f"{check.order})")
     print(f"wrote {out / 'report.json'}; all within {BAR:g}: {result['passed']}")
+    cli.summary_table(f"Summary: implicit derivatives against central differences ({n} cases)",
+                      [(q, max(c.error for c in g.values()),
+                        max(g.items(), key=lambda kv: kv[1].error)[0]) for q, g in worst.items()]
+                      + [("all within", BAR, "passed" if result["passed"] else "FAILED")],
+                      header=("quantity", "worst relative error", "group"))
     return result
 
 

@@ -1,6 +1,7 @@
 """The micro stage: the PRBM against the beam model, macro-micro positioning, the PZT stroke map.
 
-Run `python -m experiments.micro_stage [--quick] [--out results/micro_stage] [--design PATH]`.
+Run `python -m experiments.micro_stage [--quick] [--seed N] [--out results/micro_stage]
+[--design PATH]` (the seed draws the micro motions of 1).
 
 1. PRBM versus beam model (`mechanism.prbm` against `mechanism.solve_micro`), under the paper's
    27 N: at home and the paper's six poses (sliders at rigid IK), the extensions each model needs
@@ -21,7 +22,6 @@ experiments/README.md. Exits with status 1 where a macro-micro positioning withi
 misses 1 nm or 1 urad.
 """
 
-import argparse
 import dataclasses
 import json
 import pathlib
@@ -36,6 +36,8 @@ from mechanism.design import PZT_STROKE
 from optimize import objectives
 from optimize.optimizer import Problem, Settings, optimize
 from optimize.parametrization import Parametrization
+
+from . import cli
 
 
 DESIGN_FILE = pathlib.Path(__file__).with_name("designs") / "optimised.json"
@@ -64,48 +66,28 @@ def micro_offsets(n, seed=0):
                            rng.uniform(-MICRO_ROTATION, MICRO_ROTATION, (n, 3))], axis=1)
 
 
-def prbm_error(design, macro_pose, offsets, load):
-    """At the macro pose (sliders at rigid IK): the largest |e_PRBM - e_beam| over the micro
-    offsets, as a share of the largest |e_beam|, for the extensions that each model needs to move
-    its own loaded platform by the offsets; and the PRBM stiffness' largest relative error on
-    the diagonal against the beam model's."""
-    inputs = np.asarray(mech.rigid_ik(design, macro_pose)[0])
-    beam_base = mech.solve_forward(design, inputs, load=load)
-    prbm_base = prbm.prbm_forward(design, inputs, load=load)
-    beam = mech.solve_micro(design, np.asarray(beam_base.pose) + offsets, inputs, load)
-    rigid = prbm.prbm_inverse(design, np.asarray(prbm_base.pose) + offsets, inputs, load)
-    e_beam, e_prbm = np.asarray(beam.extensions), np.asarray(rigid.extensions)
-    ok = bool(np.all(np.asarray(beam.converged)) and np.all(np.asarray(rigid.converged))
-              and bool(beam_base.converged) and bool(prbm_base.converged))
-    k_beam = np.diag(np.asarray(mech.stiffness_at(design, beam_base)))
-    k_prbm = np.diag(np.asarray(prbm.prbm_stiffness(design, inputs, load=load)))
-    return {"extension_error": float(np.max(np.abs(e_prbm - e_beam)) / np.max(np.abs(e_beam))),
-            "max_extension_um": float(1e3 * np.max(np.abs(e_beam))),
-            "stiffness_error": float(np.max(np.abs(k_prbm / k_beam - 1.0))),
-            "converged": ok}
-
-
-def prbm_study(designs, plan, load):
-    offsets = micro_offsets(plan["micro_samples"])
+def prbm_study(designs, plan, load, seed=0, progress=True):
+    offsets = micro_offsets(plan["micro_samples"], seed)
     table2 = mech.reference.paper_tables()["table2"]
     macro = {"home": [0, 0, 0, 0, 0, 0], **{str(row["pose"]): row["pose"] for row in table2}}
     poses = {}
     for name, d in designs.items():
-        poses[name] = {label: prbm_error(d, mech.pose_from_degrees(p), offsets, load)
+        poses[name] = {label: prbm.compare_with_beam(d, mech.pose_from_degrees(p), offsets, load)
                        for label, p in macro.items()}
         worst = max(poses[name].values(), key=lambda r: r["extension_error"])
         print(f"PRBM vs beam, {name}: extensions within {100 * worst['extension_error']:.2f} % "
               f"over {len(macro)} macro poses")
     b = designs["(b)"]
     hinge = []
-    for length in plan["hinge_lengths"]:
+    for length in cli.progress(plan["hinge_lengths"], progress, desc="PRBM along the hinge length",
+                               leave=False):
         d = dataclasses.replace(b, hinge_length=float(length))
-        row = prbm_error(d, np.zeros(6), offsets, load)
+        row = prbm.compare_with_beam(d, np.zeros(6), offsets, load)
         hinge.append({"hinge_length_mm": float(length),
                       "ratio": float(length) / float(d.strut_length), **row})
     amplitude = {}
     for label, pose in AMPLITUDE_POSES.items():
-        amplitude[label] = {name: [{"scale": float(s), **prbm_error(
+        amplitude[label] = {name: [{"scale": float(s), **prbm.compare_with_beam(
             d, mech.pose_from_degrees(s * np.asarray(pose, float)), offsets, load)}
             for s in plan["amplitudes"]] for name, d in designs.items() if name != "optimised"}
     return {"good_enough": GOOD_ENOUGH, "micro_range": {"translation_mm": MICRO_TRANSLATION,
@@ -176,12 +158,10 @@ def optimise_for_micro_stage(settings, progress=True):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="fewer samples, coarser maps")
-    parser.add_argument("--out", default="results/micro_stage")
+    parser = cli.parser(__doc__, "results/micro_stage",
+                        "fewer samples, coarser maps, no optimisation")
     parser.add_argument("--design", default=str(DESIGN_FILE),
                         help="the optimised design (a design JSON file)")
-    parser.add_argument("--no-progress", action="store_true", help="no tqdm bar")
     args = parser.parse_args(argv)
     mech.enable_compilation_cache()
     out = pathlib.Path(args.out)
@@ -193,7 +173,7 @@ def main(argv=None):
                "optimised": mech.load_design(args.design)}
     allowable = float(objectives.allowable_stress(designs["(b)"]))
 
-    study = prbm_study(designs, plan, load)
+    study = prbm_study(designs, plan, load, args.seed, not args.no_progress)
     (out / "prbm_vs_beam.json").write_text(json.dumps(study, indent=1))
     mech.plot.plot_prbm_errors(study).savefig(out / "prbm_vs_beam.png", dpi=120)
 
@@ -237,6 +217,16 @@ def main(argv=None):
                "wall_s": time.perf_counter() - t0}
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     print(f"wrote {out}/ in {summary['wall_s']:.0f} s")
+    table = [(f"PRBM extension error, {name} (worst of the paper's poses)", f"{100 * v:.2f} %")
+             for name, v in summary["prbm_worst"].items()]
+    table += [("macro-micro: worst pose error", f"{worst_nm:.1e} nm, {worst_urad:.1e} urad"),
+              ("macro-micro: missed 1 nm / 1 urad within the strokes", len(missed)),
+              ("macro-micro: stroke short for", len(short))]
+    table += [(f"stroke map {name}, {m['plane']}: largest need / stroke enough at",
+               f"{m['max_share']:.2f} x / {100 * m['absorbed_share_of_points']:.0f} %")
+              for name, maps_ in map_summary.items() for m in maps_]
+    table.append(("wall time", f"{summary['wall_s']:.0f} s"))
+    cli.summary_table("Summary: the micro stage", table)
     return 1 if missed else 0
 
 

@@ -1,6 +1,7 @@
 """The Pareto front of workspace versus correction magnitude, against NSGA-II and CMA-ES.
 
-Run `python -m experiments.optimize_layout [--quick] [--out results/optimize_layout]`.
+Run `python -m experiments.optimize_layout [--quick] [--seed N] [--out results/optimize_layout]`
+(the seed is the baselines': NSGA-II's population and CMA-ES's samples).
 
 1. The gradient front: an epsilon-constraint sweep (`optimize.pareto.epsilon_sweep`) from
    structure (b), eps from 1.6 to 0.3 times (b)'s smooth max correction (12 points; 4 quick),
@@ -30,7 +31,6 @@ if __name__ == "__main__" and "device_count" not in os.environ.get("XLA_FLAGS", 
                                + f" --xla_force_host_platform_device_count={os.cpu_count() + 1}")
     os.environ.setdefault("HEXAFLEX_RESERVED_DEVICES", "1")
 
-import argparse  # noqa: E402
 import json  # noqa: E402
 import math  # noqa: E402
 import pathlib  # noqa: E402
@@ -44,6 +44,8 @@ from mechanism import fe  # noqa: E402
 from optimize import baselines, objectives, pareto  # noqa: E402
 from optimize.optimizer import Problem, Settings, optimize  # noqa: E402
 from optimize.parametrization import Parametrization  # noqa: E402
+
+from . import cli  # noqa: E402
 
 
 FULL = {"points": 12, "settings": Settings(outer=4, inner_steps=10), "cma_cap_s": None,
@@ -133,10 +135,7 @@ def fidelity(design, label):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="4 front points, short baselines")
-    parser.add_argument("--out", default="results/optimize_layout")
-    parser.add_argument("--no-progress", action="store_true", help="no tqdm bars")
+    parser = cli.parser(__doc__, "results/optimize_layout", "4 front points, short baselines")
     args = parser.parse_args(argv)
     mech.enable_compilation_cache()   # on by default in experiments (HEXAFLEX_CACHE_DIR)
     out = pathlib.Path(args.out)
@@ -174,8 +173,9 @@ def main(argv=None):
     # of them; the full run gives NSGA-II the sweep's whole wall time, compile included
     first_step = sweep.runs[0].history[0]["seconds"] if sweep.runs[0].history else 0.0
     nsga_budget = sweep.wall_s if plan["compile_in_budget"] else sweep.wall_s - first_step
-    nsga = baselines.nsga2(problem, budget_s=nsga_budget, u0=u_b)
-    cma = baselines.cmaes(problem, c_ref, u_b, budget_s=cma_budget, target=single.objective)
+    nsga = baselines.nsga2(problem, budget_s=nsga_budget, u0=u_b, seed=args.seed + 1)
+    cma = baselines.cmaes(problem, c_ref, u_b, budget_s=cma_budget, target=single.objective,
+                          seed=args.seed + 1)
     print(f"NSGA-II: {len(nsga.u)} evaluations in {nsga_budget:.0f} s; CMA-ES: {len(cma.u)} "
           f"evaluations in at most {cma_budget:.0f} s")
 
@@ -274,13 +274,27 @@ def main(argv=None):
             "(b)": b, "chosen": best_design},
             {"(b)": _note(fine_b), "chosen": _note(main_row)})
         fig.savefig(out / "designs.png", dpi=110)
-    print(json.dumps({k: summary[k] for k in ("workspace_mm3", "max_correction_mm",
-                                              "hypervolume", "wall_s", "goals")}, indent=1,
-                     default=_json))
+    _summary_table(summary, fine_b)
     if args.quick and not summary["goals"]["beats_b_on_both"]:
         print("the quick run did not beat (b) on both objectives", file=sys.stderr)
         return 1
     return 0
+
+
+def _summary_table(summary, fine_b):
+    g, hv = summary["goals"], summary["hypervolume"]
+    table = [("chosen design", summary["design_file"]),
+             ("workspace: chosen / (b)", f"{summary['workspace_mm3']:.0f} / "
+              f"{fine_b['workspace_mm3']:.0f} mm^3" if summary["workspace_mm3"] else None),
+             ("max correction: chosen / (b)", f"{1e3 * summary['max_correction_mm']:.1f} / "
+              f"{1e3 * fine_b['max_correction_mm']:.1f} um" if summary["max_correction_mm"]
+              else None),
+             ("workspace ratio at correction <= (b)", g["workspace_ratio_at_correction_le_b"]),
+             ("correction ratio at workspace >= (b)", g["correction_ratio_at_workspace_ge_b"]),
+             ("beats (b) on both objectives", g["beats_b_on_both"])]
+    table += [(f"hypervolume, {m}", v) for m, v in hv.items()]
+    table += [(f"wall time, {k}", f"{v:.0f} s") for k, v in summary["wall_s"].items()]
+    cli.summary_table("Summary: the Pareto front (fine estimator)", table)
 
 
 def goals(chosen, fine_b):

@@ -1,10 +1,9 @@
 """Reproduces the seed paper's results: Table II (rigid and corrected inputs), Fig. 5, Fig. 6.
 
-Run `python -m experiments.reproduce_paper [--out DIR]`; output files are described in
-experiments/README.md.
+Run `python -m experiments.reproduce_paper [--out DIR] [--quick] [--seed N]` (--quick: 200 000
+Monte-Carlo samples and no mesh study); output files are described in experiments/README.md.
 """
 
-import argparse
 import json
 import pathlib
 import time
@@ -14,6 +13,8 @@ import numpy as np
 import mechanism as mech
 import mechanism.plot  # noqa: F401
 from mechanism import reference, workspace as ws_mod
+
+from . import cli
 
 
 STRUCTURES = ("a", "b")
@@ -45,13 +46,14 @@ def rigid_table(designs):
     return rows
 
 
-def workspace_summary(design, mc_samples):
+def workspace_summary(design, mc_samples, seed=0):
     """Ray-cast volume and extents, and the Monte-Carlo count as its independent check."""
     t0 = time.perf_counter()
     ws = ws_mod.workspace(design)
     volume = float(ws_mod.workspace_volume(design))
     t_ray = time.perf_counter() - t0
-    mc_volume, mc_std, box = ws_mod.workspace_volume_monte_carlo(design, n_samples=mc_samples)
+    mc_volume, mc_std, box = ws_mod.workspace_volume_monte_carlo(design, n_samples=mc_samples,
+                                                                 seed=seed)
     return {
         "volume_mm3": volume,
         "extents_mm": {axis: [float(lo), float(hi)]
@@ -110,14 +112,14 @@ def deflection_study(designs):
     return out
 
 
-def mesh_convergence(designs):
+def mesh_convergence(designs, progress=True):
     """Corrected values at 27 N for every mesh in MESHES (one element per strut)."""
     out = {"elements_per_hinge": list(MESHES), "elements_per_strut": 1, "load_N": LOAD_N}
     for s in designs:
         poses = mech.pose_from_degrees([r["pose"] for r in reference.table2_rows()
                                         if r["structure"] == s])
         runs = []
-        for n in MESHES:
+        for n in cli.progress(MESHES, progress, desc=f"mesh study ({s})", leave=False):
             t0 = time.perf_counter()
             eq = mech.solve_inverse(mech.paper_design(s, n, 1), poses, load=_wrench(LOAD_N))
             runs.append({"corrected": np.asarray(eq.corrected).tolist(),
@@ -164,13 +166,17 @@ def _print_rigid(rows):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default="results/paper", help="output folder")
-    parser.add_argument("--mc-samples", type=int, default=2_000_000,
-                        help="Monte-Carlo samples for the independent volume check")
+    parser = cli.parser(__doc__, "results/paper",
+                        "200 000 Monte-Carlo samples, no mesh-convergence study")
+    parser.add_argument("--mc-samples", type=int, default=None,
+                        help="Monte-Carlo samples for the independent volume check (default "
+                             "2 000 000; 200 000 with --quick)")
     parser.add_argument("--skip-mesh-study", action="store_true",
                         help="leave out the mesh-convergence study (the slowest part)")
     args = parser.parse_args(argv)
+    t_start = time.perf_counter()
+    mc_samples = args.mc_samples or (200_000 if args.quick else 2_000_000)
+    skip_mesh = args.skip_mesh_study or args.quick
     mech.enable_compilation_cache()   # on by default in experiments (HEXAFLEX_CACHE_DIR)
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -184,7 +190,7 @@ def main(argv=None):
     print("\n[2/7] constant-orientation workspaces (strokes -5..+5 mm, zero orientation)")
     summary = {}
     for s, design in designs.items():
-        summary[s] = workspace_summary(design, args.mc_samples)
+        summary[s] = workspace_summary(design, mc_samples, args.seed)
         w = summary[s]
         print(f"  ({s}) volume {w['volume_mm3']:8.2f} mm^3 (ray-cast, {w['rays']} rays); "
               f"Monte-Carlo {w['monte_carlo_volume_mm3']:8.2f} +- {w['monte_carlo_std_mm3']:.2f} "
@@ -232,7 +238,7 @@ def main(argv=None):
     (out / "stiffness.json").write_text(json.dumps(stiffness, indent=1))
 
     print("\n[7/7] mesh convergence of the corrected values (27 N)")
-    conv = mesh_convergence(designs) if not args.skip_mesh_study else None
+    conv = mesh_convergence(designs, not args.no_progress) if not skip_mesh else None
     if conv is not None:
         (out / "mesh_convergence.json").write_text(json.dumps(conv, indent=1))
         for s in STRUCTURES:
@@ -240,15 +246,40 @@ def main(argv=None):
                               for n, r in zip(MESHES, conv[s], strict=True))
             print(f"  ({s}) max |corrected - corrected(32)| (mm) by elements per hinge: {diffs}")
     print(f"\nwrote {', '.join(sorted(p.name for p in out.iterdir()))} to {out}/")
+    _summary(rows, summary, table2, defl, stiffness, conv, time.perf_counter() - t_start)
     return {"table2_rigid": rows, "workspace": summary, "table2": table2, "deflection": defl,
             "stiffness": stiffness, "mesh_convergence": conv}
+
+
+def _summary(rows, ws, table2, defl, stiffness, conv, wall_s):
+    rigid = max(r["max_abs_diff_mm"] for r in rows)
+    table = [("rigid IK against Table II, max |diff|", f"{rigid:.1e} mm")]
+    for s in STRUCTURES:
+        table.append((f"({s}) workspace volume (ray-cast / Monte-Carlo)",
+                      f"{ws[s]['volume_mm3']:.1f} / {ws[s]['monte_carlo_volume_mm3']:.1f} mm^3"))
+    table.append(("(b) / (a) volume", f"{ws['b']['volume_mm3'] / ws['a']['volume_mm3']:.2f}"))
+    for s in STRUCTURES:
+        worst = max(max(abs(v) for v in r["corrected"]) for r in table2
+                    if r["structure"] == s and r["load_N"] == LOAD_N)
+        table.append((f"({s}) max |corrected value| at {LOAD_N:g} N, Table II poses",
+                      f"{1e3 * worst:.2f} um"))
+        table.append((f"({s}) home deflection at {LOAD_N:g} N (nonlinear / linear)",
+                      f"{1e3 * defl[s]['nonlinear_mm'][-1]:.3f} / "
+                      f"{1e3 * defl[s]['linear_mm'][-1]:.3f} um"))
+        table.append((f"({s}) k_z at home", f"{stiffness[s]['matrix'][2][2]:.0f} N/mm"))
+    if conv is not None:
+        table.append(("mesh: 2 elements per hinge against 32",
+                      f"{max(conv[s][1]['max_abs_diff_to_finest_mm'] for s in STRUCTURES):.1e} mm"))
+    table.append(("wall time", f"{wall_s:.0f} s"))
+    cli.summary_table("Summary: the paper reproduced", table)
 
 
 EXPLANATION = """
 How these compare with the paper's Table II:
 - The exact corrected values (nonlinear corotational beams, Newton to 1e-7 N) are about ten times
   smaller than the paper's for the pure-z poses. They are what a large-displacement solve of the
-  structure gives; independent FE codes are the check (experiments/verify_fe, a later issue).
+  structure gives; independent FE codes are the check (experiments/verify_fe: OpenSees agrees
+  to 1e-3 of the motion, CalculiX within its hinge-stiffness gap).
 - The "paper method" row is the small-displacement linear stiffness model (Eq. 1-7, straight home
   limbs) solved for the target pose, minus exact rigid IK. It has the paper's magnitudes and
   pattern (the + and -2 mm asymmetry, the limb ordering of the mixed poses) but the opposite

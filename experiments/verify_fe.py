@@ -1,6 +1,7 @@
 """Verification against independent FE codes (OpenSees, CalculiX): the paper's ANSYS check redone.
 
-Run `python -m experiments.verify_fe [--quick] [--out results/verify_fe]`. Writes `table3.json`
+Run `python -m experiments.verify_fe [--quick] [--out results/verify_fe]` (deterministic:
+`--seed` is accepted for the common convention and draws nothing). Writes `table3.json`
 (our inverse inputs and rigid-IK inputs applied in each code), `deflection.json` (home deflection
 versus load), `fe_inverse.json` (our corrected values beside an OpenSees-driven inverse),
 `calculix_gap.json` (CalculiX's expanded beams against beam theory on one hinge), `timing.json`,
@@ -12,7 +13,6 @@ Max error ratio of a pose: max over components of |achieved - target| / max over
 Exits with status 1 where a bar of the verification issue is missed (see `BARS`).
 """
 
-import argparse
 import dataclasses
 import json
 import pathlib
@@ -21,15 +21,13 @@ import sys
 import time
 
 import jax
-import matplotlib
+import numpy as np
 
+import mechanism as mech
+import mechanism.plot  # noqa: F401
+from mechanism import fe, reference
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-import mechanism as mech  # noqa: E402
-from mechanism import fe, reference  # noqa: E402
+from . import cli
 
 
 LOAD_DIRECTION = np.array([0.0, 0.0, -1.0, 0.0, 0.0, 0.0])
@@ -63,10 +61,10 @@ def _cases(quick):
     return [(s, p, load) for s in ("a", "b") for p in poses for load in (0.0, 27.0)]
 
 
-def table3(designs, cases, codes):
+def table3(designs, cases, codes, progress=True):
     """Our inverse inputs and rigid-IK inputs applied in each code: rows of Table III's analogue."""
     rows = []
-    for structure, pose_deg, load_n in cases:
+    for structure, pose_deg, load_n in cli.progress(cases, progress, desc="Table III cases"):
         design = designs[structure]
         pose = np.asarray(mech.pose_from_degrees(pose_deg))
         load = load_n * LOAD_DIRECTION
@@ -180,46 +178,7 @@ def _shares(rows, code):
 
 
 def _plot(defl, rows, path):
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
-    styles = {"ours": ("k-", "hexaflex (Timoshenko)"), "ours_eb": ("k--", "hexaflex (E-B, plain)"),
-              "opensees": ("o", "OpenSees"), "calculix": ("s", "CalculiX")}
-    for ax, entry in zip(axes[:2], defl, strict=True):
-        for key, (style, label) in styles.items():
-            if key in entry:
-                ax.plot(entry["load_N"], 1e3 * np.asarray(entry[key]), style, label=label,
-                        mfc="none")
-        diffs = [f"{c}: {100 * entry[f'{c}_max_rel_diff']:.3f} %" for c in ("opensees", "calculix")
-                 if entry.get(f"{c}_max_rel_diff") is not None]
-        ax.text(0.03, 0.05, "max relative difference\n" + "\n".join(diffs),
-                transform=ax.transAxes, fontsize=8)
-        ax.set(xlabel="load along -z (N)", ylabel="home z-deflection (um)",
-               title=f"structure ({entry['structure']}): Fig. 6 analogue")
-        ax.legend()
-    ax = axes[2]
-    labels = list(dict.fromkeys((r["structure"], tuple(r["pose"]), r["load_N"]) for r in rows))
-    for j, (code, kind) in enumerate([(c, k) for c in ("opensees", "calculix")
-                                      for k in ("hexaflex", "rigid")]):
-        values = []
-        for lab in labels:
-            match = [r for r in rows if (r["structure"], tuple(r["pose"]), r["load_N"]) == lab
-                     and r["code"] == code and r["inputs_kind"] == kind]
-            values.append(100 * match[0]["max_error_ratio"] if match and
-                          match[0]["max_error_ratio"] is not None else np.nan)
-        if not np.all(np.isnan(values)):
-            ax.plot(range(len(labels)), values, "os^v"[j] + "-", label=f"{code}, {kind} inputs",
-                    mfc="none")
-    ax.set_yscale("log")
-    ax.axhline(0.1, color="grey", lw=0.8)
-    ax.set(xlabel="case: structure, Table II pose (1-6), load (N)", ylabel="max error ratio (%)",
-           title="Table III analogue (line: 0.1 %)")
-    poses = list(dict.fromkeys(p for _, p, _ in labels))
-    ax.set_xticks(range(len(labels)))
-    ax.set_xticklabels([f"{s} {poses.index(p) + 1} {load:.0f}" for s, p, load in labels],
-                       fontsize=6, rotation=90)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    mech.plot.plot_fe_check(defl, rows).savefig(path, dpi=120)
 
 
 def _print_table3(rows):
@@ -239,10 +198,8 @@ def _print_table3(rows):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default="results/verify_fe")
-    parser.add_argument("--quick", action="store_true",
-                        help="one pose per structure at 27 N, deflection at 0 and 27 N only")
+    parser = cli.parser(__doc__, "results/verify_fe",
+                        "one pose per structure at 27 N, deflection at 0 and 27 N only")
     parser.add_argument("--codes", nargs="+", choices=sorted(FORWARD), default=sorted(FORWARD),
                         help="FE codes to run (those installed)")
     args = parser.parse_args(argv)
@@ -255,7 +212,7 @@ def main(argv=None):
           f"{designs['a'].elements_per_strut} per strut (the default); codes: {codes}")
     cases = _cases(args.quick)
 
-    rows = table3(designs, cases, codes)
+    rows = table3(designs, cases, codes, not args.no_progress)
     loads = np.array([0.0, 27.0]) if args.quick else np.linspace(0.0, 27.0, 7)
     defl = deflection(designs, loads, codes)
     inverse_rows = fe_driven_inverse(designs, cases) if "opensees" in codes else []
@@ -304,6 +261,14 @@ def main(argv=None):
         "fe_inverse_max_abs_diff_mm", "calculix_hinge_gap", "calculix_share_of_correction",
         "timing", "bars")}, indent=1))
     print(f"wrote {out}/")
+    table = [(f"{k.replace('_', ' ')}: max error ratio", v)
+             for k, v in summary["max_error_ratio"].items()]
+    table += [(f"({st}) {c} deflection: max relative difference", v)
+              for st, per in summary["deflection_max_rel_diff"].items() for c, v in per.items()]
+    table += [("OpenSees-driven inverse: max |diff| to our corrected values (mm)",
+               summary["fe_inverse_max_abs_diff_mm"])]
+    table += [(f"bar {k}", "passed" if ok else "FAILED") for k, ok in bars.items()]
+    cli.summary_table("Summary: hexaflex against independent FE codes", table)
     if not all(bars.values()):
         print("FAILED bars: " + ", ".join(k for k, ok in bars.items() if not ok))
     return summary

@@ -16,6 +16,7 @@ are in mm, stresses in MPa, corrections in um on the axes.
     plot_history           an optimisation run's history (objective, violation, measures)
     plot_front             workspace against correction: Pareto fronts and reference designs
     plot_prbm_errors       the PRBM against the beam model
+    plot_fe_check          our model against OpenSees and CalculiX (deflection, error ratios)
 """
 
 import matplotlib
@@ -312,7 +313,8 @@ def plot_mechanism(design, eq, magnify: float = 10.0, ax=None, title: str | None
     lim = 1.1 * float(np.max(np.abs(base[:, :2]))) + float(design.stroke_max)
     ax.set(xlim=(-lim, lim), ylim=(-lim, lim), zlim=(0, 1.1 * float(np.max(nodes[..., 2]))),
            xlabel="x (mm)", ylabel="y (mm)", zlabel="z (mm)")
-    ax.set_box_aspect((2 * lim, 2 * lim, 1.1 * float(np.max(nodes[..., 2]))))
+    ax.set_box_aspect((2 * lim, 2 * lim, 1.1 * float(np.max(nodes[..., 2]))), zoom=1.25)
+    ax.view_init(elev=22, azim=-60)
     pose = np.asarray(eq.pose)
     ax.set_title(title or (
         f"pose [{', '.join(f'{v:.3g}' for v in pose[:3])}] mm, "
@@ -391,9 +393,11 @@ def plot_section_map(m, quantity: str = "correction", ax=None, allowable: float 
         ax.contour(m.axis, m.axis, values, levels=[1.0], colors="k", linewidths=1.5)
         ax.plot([], [], color="k", label="stroke's end")
     other = {"xy": "z", "xz": "y", "yz": "x"}[m.plane]
+    name, _, unit = label.partition(" (")
+    unit = unit.rstrip(")") if unit else ""
     ax.set(aspect="equal", xlabel=f"{m.plane[0]} (mm)", ylabel=f"{m.plane[1]} (mm)",
-           title=title or f"{label.split(' (')[0]}, section {other} = 0\n"
-                          f"{np.nanmin(values):.3g} .. {np.nanmax(values):.3g}")
+           title=title or f"{name}, section {other} = 0\n"
+                          f"{np.nanmin(values):.3g} .. {np.nanmax(values):.3g} {unit}")
     ax.legend(loc="lower right", fontsize=7)
     return fig
 
@@ -516,5 +520,60 @@ def plot_front(points: dict, references: dict | None = None, fronts: dict | None
            ylabel="max |correction| at the checking poses (um)", title=title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def plot_fe_check(defl: list, rows: list):
+    """The FE check (`experiments.verify_fe`): the home deflection against the load in each code
+    beside ours (the paper's Fig. 6 analogue, one panel per structure) and the error ratio of
+    each case (its Table III analogue, log scale).
+
+    Args:
+        defl: verify_fe's deflection.json entries (per structure: "load_N", curves in mm).
+        rows: verify_fe's table3.json rows ("structure", "pose", "load_N", "code",
+            "inputs_kind", "max_error_ratio").
+
+    Returns:
+        The matplotlib Figure.
+    """
+    fig = Figure(figsize=(15, 4.2))
+    axes = [fig.add_subplot(1, 3, k + 1) for k in range(3)]
+    styles = {"ours": ("k-", "hexaflex (Timoshenko)"), "ours_eb": ("k--", "hexaflex (E-B, plain)"),
+              "opensees": ("o", "OpenSees"), "calculix": ("s", "CalculiX")}
+    for ax, entry in zip(axes[:2], defl, strict=True):
+        for key, (style, label) in styles.items():
+            if key in entry:
+                ax.plot(entry["load_N"], 1e3 * np.asarray(entry[key]), style, label=label,
+                        mfc="none")
+        diffs = [f"{c}: {100 * entry[f'{c}_max_rel_diff']:.3f} %" for c in ("opensees", "calculix")
+                 if entry.get(f"{c}_max_rel_diff") is not None]
+        ax.text(0.03, 0.05, "max relative difference\n" + "\n".join(diffs),
+                transform=ax.transAxes, fontsize=8)
+        ax.set(xlabel="load along -z (N)", ylabel="home z-deflection (um)",
+               title=f"structure ({entry['structure']}): Fig. 6 analogue")
+        ax.legend()
+    ax = axes[2]
+    labels = list(dict.fromkeys((r["structure"], tuple(r["pose"]), r["load_N"]) for r in rows))
+    for j, (code, kind) in enumerate([(c, k) for c in ("opensees", "calculix")
+                                      for k in ("hexaflex", "rigid")]):
+        values = []
+        for lab in labels:
+            match = [r for r in rows if (r["structure"], tuple(r["pose"]), r["load_N"]) == lab
+                     and r["code"] == code and r["inputs_kind"] == kind]
+            values.append(100 * match[0]["max_error_ratio"] if match and
+                          match[0]["max_error_ratio"] is not None else np.nan)
+        if not np.all(np.isnan(values)):
+            ax.plot(range(len(labels)), values, "os^v"[j] + "-", label=f"{code}, {kind} inputs",
+                    mfc="none")
+    ax.set_yscale("log")
+    ax.axhline(0.1, color="grey", lw=0.8)
+    ax.set(xlabel="case: structure, Table II pose (1-6), load (N)", ylabel="max error ratio (%)",
+           title="Table III analogue (line: 0.1 %)")
+    poses = list(dict.fromkeys(p for _, p, _ in labels))
+    ax.set_xticks(range(len(labels)))
+    ax.set_xticklabels([f"{s} {poses.index(p) + 1} {load:.0f}" for s, p, load in labels],
+                       fontsize=6, rotation=90)
+    ax.legend(fontsize=7)
     fig.tight_layout()
     return fig

@@ -33,8 +33,14 @@ import jax.numpy as jnp
 
 from . import batching, geometry, implicit, limb as limb_mod, pytree
 from .design import Design
-from .equilibrium import batch_with_load, extensions_batch
-from .kinematics import extension_flag, fk_one, ik_one, stroke_flag
+from .equilibrium import (
+    batch_with_load,
+    extensions_batch,
+    solve_forward,
+    solve_micro,
+    stiffness_at,
+)
+from .kinematics import extension_flag, fk_one, ik_one, rigid_ik, stroke_flag
 from .newton import SolverConfig, newton
 from .rotation import align, euler_to_matrix, exp_so3, log_so3, matrix_to_euler
 from .section import circular
@@ -251,3 +257,37 @@ def _condensed_hessian(design, sol):
     h = jax.hessian(lambda d: _energy(design, _retract("forward", state, d), sol.inputs,
                                       jnp.zeros(6)))(jnp.zeros(12))
     return h[:6, :6] - h[:6, 6:] @ jnp.linalg.solve(h[6:, 6:], h[6:, :6])
+
+
+def compare_with_beam(design: Design, macro_pose, offsets, load=None) -> dict:
+    """The PRBM measured against the beam model at a macro pose (sliders at its rigid IK): the
+    extensions each model needs to move its own loaded platform by the micro offsets, and the
+    platform stiffness.
+
+    Args:
+        design: The mechanism.
+        macro_pose: [x, y, z mm from home, rx, ry, rz rad] (6,).
+        offsets: (n, 6) micro motions [mm, rad] added to each model's loaded pose.
+        load: Platform wrench [N, N*mm]; zero by default.
+
+    Returns:
+        {"extension_error": max |e_PRBM - e_beam| / max |e_beam| (dimensionless),
+        "max_extension_um": max |e_beam| (um), "stiffness_error": the largest relative error
+        of the PRBM's stiffness diagonal, "converged": every solve converged}.
+    """
+    inputs = jnp.asarray(rigid_ik(design, macro_pose)[0])
+    offsets = jnp.asarray(offsets, jnp.float64)
+    beam_base = solve_forward(design, inputs, load=load)
+    prbm_base = prbm_forward(design, inputs, load=load)
+    beam = solve_micro(design, beam_base.pose + offsets, inputs, load)
+    rigid = prbm_inverse(design, prbm_base.pose + offsets, inputs, load)
+    e_beam, e_prbm = beam.extensions, rigid.extensions
+    ok = bool(jnp.all(beam.converged) & jnp.all(rigid.converged) & beam_base.converged
+              & prbm_base.converged)
+    k_beam = jnp.diag(stiffness_at(design, beam_base))
+    k_prbm = jnp.diag(prbm_stiffness(design, inputs, load=load))
+    error = jnp.max(jnp.abs(e_prbm - e_beam)) / jnp.max(jnp.abs(e_beam))
+    return {"extension_error": float(error),
+            "max_extension_um": float(1e3 * jnp.max(jnp.abs(e_beam))),
+            "stiffness_error": float(jnp.max(jnp.abs(k_prbm / k_beam - 1.0))),
+            "converged": ok}

@@ -85,6 +85,12 @@ def design_from_controls(base: mech.Design, values: dict) -> mech.Design:
     return dataclasses.replace(base, **fields)
 
 
+def _area(boundary):
+    """Area (mm^2) inside a closed boundary (m, 2) mm (the shoelace formula)."""
+    x, y = np.asarray(boundary).T
+    return 0.5 * abs(float(np.dot(x, np.roll(y, 1)) - np.dot(y, np.roll(x, 1))))
+
+
 class Explorer:
     """The design explorer's state and drawing (see the module docstring).
 
@@ -107,6 +113,7 @@ class Explorer:
         self.allowable = float(objectives.allowable_stress(self.base))
         self.figure = Figure(figsize=(14, 10))
         self.last = None
+        self._reference_area = None
 
     def update(self, **values) -> dict:
         """Applies new control values (deg, mm), recomputes and redraws `figure`.
@@ -116,7 +123,13 @@ class Explorer:
             the map), "peak_hinge_stress_mpa" (at the pose), "pose_result" (its words),
             "area_mm2" (the xy section's), "violated" (design_margins below zero), "seconds"
             (computation), "draw_seconds" (rendering)}.
+
+        Raises:
+            ValueError: an unknown control (a bad value is reported, not raised).
         """
+        unknown = sorted(set(values) - set(CONTROLS))
+        if unknown:
+            raise ValueError(f"unknown controls {unknown}; known: {sorted(CONTROLS)}")
         t0 = time.perf_counter()
         self.values = {**self.values, **values}
         fig = self.figure
@@ -134,8 +147,9 @@ class Explorer:
         m = mech.maps.correction_map(design, "xy", self.grid, load=self.load)
         reference = mech.workspace.workspace_section(self.reference, "xz")
         section = mech.workspace.workspace_section(design, "xz")
-        x, y = np.asarray(m.boundary).T
-        area = 0.5 * abs(float(np.dot(x, np.roll(y, 1)) - np.dot(y, np.roll(x, 1))))
+        area = _area(m.boundary)
+        if self._reference_area is None:
+            self._reference_area = _area(mech.workspace.workspace_section(self.reference, "xy"))
         seconds = time.perf_counter() - t0
 
         t1 = time.perf_counter()
@@ -146,7 +160,8 @@ class Explorer:
         ax.plot(*section.T, color="C0", lw=1.5, label="this design")
         ax.plot(*reference.T, color="0.5", lw=1, ls="--", label="starting design")
         ax.set(aspect="equal", xlabel="x (mm)", ylabel="z (mm)",
-               title=f"Workspace section y = 0 (xy section: {area:.1f} mm$^2$)")
+               title=f"Workspace section y = 0\n(section z = 0: {area:.1f} mm$^2$, starting "
+                     f"design {self._reference_area:.1f} mm$^2$)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
         mech.plot.plot_section_map(m, "correction", ax=fig.add_subplot(2, 2, 3),

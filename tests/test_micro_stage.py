@@ -72,15 +72,15 @@ def test_micro_motion_is_the_jacobian_times_the_extension_to_second_order():
 
 
 def test_prbm_matches_the_beam_model_within_the_measured_error():
-    # The experiment's measure (experiments.micro_stage.prbm_error): the extensions each model
+    # The experiment's measure (prbm.compare_with_beam): the extensions each model
     # needs for micro motions within +-20 um, +-1 mrad, at the paper's fourth pose. The bounds are
     # the worst over the paper's poses of (a) and (b) that experiments/README.md reports (0.94 %
     # and 6.0 %, both at the rotated pose); at home the PRBM is within 1e-3 of the beam model.
-    from experiments.micro_stage import micro_offsets, prbm_error
+    from experiments.micro_stage import micro_offsets
     offsets = micro_offsets(8)
     for structure in "ab":
         d = mech.paper_design(structure)
-        row = prbm_error(d, MACRO_POSE, offsets, LOAD)
+        row = prbm.compare_with_beam(d, MACRO_POSE, offsets, LOAD)
         assert row["converged"]
         assert row["extension_error"] < 0.0094, (structure, row)
         assert row["stiffness_error"] < 0.06, (structure, row)
@@ -92,7 +92,7 @@ def test_prbm_matches_the_beam_model_within_the_measured_error():
                                 load=LOAD)                # the batch size of prbm_error's
         np.testing.assert_allclose(np.asarray(inv.extensions), np.tile(EXT, (8, 1)), rtol=0,
                                    atol=1e-12)
-    home = prbm_error(d, np.zeros(6), offsets, LOAD)
+    home = prbm.compare_with_beam(d, np.zeros(6), offsets, LOAD)
     assert home["stiffness_error"] < 1e-3 and home["extension_error"] < 1e-3
 
 

@@ -1,0 +1,96 @@
+"""Executes every notebook in notebooks/ top to bottom and exports each to HTML.
+
+Run `python -m experiments.notebooks [--quick] [--out results/notebooks] [--only NAME ...]`
+(needs the "notebooks" extra). --quick sets HEXAFLEX_QUICK=1 in the kernels (the notebooks' small
+sizes, as in CI). Each notebook runs in its own kernel with notebooks/ as its working directory;
+the executed copy (.ipynb, with outputs) and its HTML export go to --out, and so do the figures
+(PNG) it displayed, as <notebook>_<n>.png. The notebooks in git stay without outputs
+(tests/test_notebooks.py). Exits with status 1 where a notebook fails.
+"""
+
+import base64
+import os
+import pathlib
+import sys
+import time
+
+from . import cli
+
+
+NOTEBOOKS = pathlib.Path(__file__).resolve().parent.parent / "notebooks"
+
+
+def run_notebook(path: pathlib.Path, out: pathlib.Path, quick: bool, timeout_s: int = 900):
+    """Executes one notebook; writes the executed copy, its HTML and its PNG figures to `out`.
+
+    Returns:
+        {"notebook", "seconds", "ok", "error", "figures"}.
+    """
+    import nbformat
+    from nbclient import NotebookClient
+    from nbclient.exceptions import CellExecutionError
+    from nbconvert import HTMLExporter
+
+    nb = nbformat.read(path, as_version=4)
+    env = dict(os.environ)
+    if quick:
+        env["HEXAFLEX_QUICK"] = "1"
+    client = NotebookClient(nb, timeout=timeout_s, kernel_name="python3",
+                            resources={"metadata": {"path": str(path.parent)}})
+    t0 = time.perf_counter()
+    error = None
+    saved = os.environ.copy()
+    os.environ.update(env)          # the kernel inherits this process's environment
+    try:
+        client.execute()
+    except CellExecutionError as e:
+        error = f"{e.ename}: {e.evalue}"
+    finally:
+        os.environ.clear()
+        os.environ.update(saved)
+    seconds = time.perf_counter() - t0
+    nbformat.write(nb, out / path.name)
+    html, _ = HTMLExporter().from_notebook_node(nb)
+    (out / path.with_suffix(".html").name).write_text(html)
+    figures = 0
+    for cell in nb.cells:
+        for output in cell.get("outputs", []):
+            png = output.get("data", {}).get("image/png")
+            if png:
+                figures += 1
+                (out / f"{path.stem}_{figures}.png").write_bytes(base64.b64decode(png))
+    return {"notebook": path.name, "seconds": seconds, "ok": error is None, "error": error,
+            "figures": figures}
+
+
+def main(argv=None):
+    parser = cli.parser(__doc__, "results/notebooks", "HEXAFLEX_QUICK=1: the notebooks' small "
+                        "sizes (as in CI)")
+    parser.add_argument("--only", nargs="+", default=None,
+                        help="notebook names (stems) to run; default every one")
+    args = parser.parse_args(argv)
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = sorted(NOTEBOOKS.glob("*.ipynb"))
+    if args.only:
+        paths = [p for p in paths if p.stem in args.only]
+    if not paths:
+        print("no notebooks to run", file=sys.stderr)
+        return 1
+    rows = []
+    t0 = time.perf_counter()
+    for path in cli.progress(paths, not args.no_progress, desc="notebooks"):
+        row = run_notebook(path, out, args.quick)
+        rows.append(row)
+        print(f"{row['notebook']}: {'ok' if row['ok'] else 'FAILED: ' + row['error']} in "
+              f"{row['seconds']:.0f} s, {row['figures']} figures", flush=True)
+    cli.summary_table(
+        f"Summary: notebooks executed{' (HEXAFLEX_QUICK=1)' if args.quick else ''} in "
+        f"{time.perf_counter() - t0:.0f} s, written to {out}/",
+        [(r["notebook"], "ok" if r["ok"] else "FAILED", f"{r['seconds']:.0f} s", r["figures"])
+         for r in rows], header=("notebook", "status", "time", "figures"))
+    return 0 if all(r["ok"] for r in rows) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
