@@ -29,6 +29,8 @@ def spd_solve(a, b):
 
 
 def gauss_jordan(a, b):
+    """x with a x = b by unpivoted Gauss-Jordan elimination, unrolled (a (n, n), b (n, r); the
+    units of x are those of b over a's). For small, well-scaled systems (`spd_solve` scales)."""
     n = a.shape[-1]
     m = jnp.concatenate([a, b], axis=-1)
     eye = jnp.eye(n)

@@ -320,7 +320,7 @@ def plot_mechanism(design, eq, magnify: float = 10.0, ax=None, title: str | None
         f"pose [{', '.join(f'{v:.3g}' for v in pose[:3])}] mm, "
         f"[{', '.join(f'{v:.3g}' for v in rad_to_deg(pose[3:]))}] deg; "
         f"peak {float(stress.max()):.0f} MPa\n(bending magnified {magnify:g} x)"), fontsize=9)
-    fig.colorbar(lines, ax=ax, shrink=0.6, pad=0.12, label="element von Mises stress (MPa)")
+    fig.colorbar(lines, ax=ax, shrink=0.6, pad=0.16, label="element von Mises stress (MPa)")
     ax.legend(loc="upper left", fontsize=7)
     return fig
 
@@ -465,7 +465,7 @@ def plot_history(history: list, title: str = "Optimisation history"):
     get = lambda key: np.asarray([float(r[key]) for r in history])  # noqa: E731
     fig = Figure(figsize=(11, 6.5))
     panels = (("objective", 1.0, "objective (augmented Lagrangian, scaled)", "linear"),
-              ("max_violation", 1.0, "largest constraint violation (scaled)", "symlog"),
+              ("max_violation", 1.0, "largest constraint violation (<= 0: feasible)", "linear"),
               ("workspace_mm3", 1.0, "workspace (mm$^3$)", "linear"),
               ("smooth_max_correction_mm", 1e3, "smooth max correction (um)", "linear"))
     outer = np.asarray([r["outer"] for r in history])

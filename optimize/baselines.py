@@ -43,6 +43,7 @@ class Evaluated:
     seconds: list = dataclasses.field(default_factory=list)
 
     def arrays(self):
+        """(u, objectives, constraints, converged, seconds) as numpy arrays (see the class)."""
         return (np.asarray(self.u), np.asarray(self.objectives), np.asarray(self.constraints),
                 np.asarray(self.converged, bool), np.asarray(self.seconds))
 

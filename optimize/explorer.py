@@ -50,8 +50,9 @@ def controls_of(design: mech.Design) -> dict:
            - 90.0 * DEG)
     psi = (psi + np.pi) % (2 * np.pi) - np.pi
     tilts = np.asarray(design.slider_tilts)
-    return {"psi_0": psi[0] / DEG, "psi_1": psi[1] / DEG, "tilt_0": tilts[0] / DEG,
-            "tilt_1": tilts[1] / DEG, "hinge_radius": float(design.hinge_radius),
+    return {"psi_0": float(psi[0] / DEG), "psi_1": float(psi[1] / DEG),
+            "tilt_0": float(tilts[0] / DEG), "tilt_1": float(tilts[1] / DEG),
+            "hinge_radius": float(design.hinge_radius),
             "hinge_length": float(design.hinge_length),
             "platform_radius": float(design.platform_radius),
             "base_radius": float(design.base_radius), "alpha": float(design.alpha) / DEG}
