@@ -240,7 +240,8 @@ def main(argv=None):
         print(result["opensees_note"])
     elif args.opensees_poses > 0:
         solves = [fe.fe_inverse(fe.opensees_forward, design, p, load=LOAD)
-                  for p in poses[:args.opensees_poses]]
+                  for p in cli.progress(poses[:args.opensees_poses], not args.no_progress,
+                                        desc="OpenSees inverse solves")]
         fe_ms = statistics.median(1e3 * f.seconds for f in solves)
         ours = np.asarray(mech.solve_inverse(design, poses[:args.opensees_poses], load=LOAD,
                                              model=mech.PLAIN_COROTATIONAL).inputs)

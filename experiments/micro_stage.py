@@ -7,7 +7,7 @@ Run `python -m experiments.micro_stage [--quick] [--seed N] [--out results/micro
    27 N: at home and the paper's six poses (sliders at rigid IK), the extensions each model needs
    for random micro motions within +-20 um and +-1 mrad, their difference as a share of the beam
    model's, and the platform stiffness. Then where the PRBM stops being good enough (its
-   extensions within `GOOD_ENOUGH` of the beam model's): along the hinge length (Howell's pivot
+   extensions within `prbm.GOOD_ENOUGH` of the beam model's): along the hinge length (Howell's pivot
    wants hinges much shorter than the strut) and along ever larger macro poses.
 2. Macro-micro positioning (`mechanism.solve_macro_micro`) of the paper's six poses on (a), (b)
    and the optimised design, with each macro law: the pose reached, in nm and urad.
@@ -44,12 +44,6 @@ DESIGN_FILE = pathlib.Path(__file__).with_name("designs") / "optimised.json"
 """The optimised design: `gradient_03` of `experiments.optimize_layout`'s full run (the largest
 stress-limited workspace with a max correction no larger than (b)'s)."""
 
-GOOD_ENOUGH = 0.01
-"""The PRBM is good enough where its extensions for a micro motion are within 1 % of the beam
-model's: over the stacks' +-16 um that is 0.16 um, below the macro stage's micrometre accuracy."""
-
-MICRO_TRANSLATION = 0.020    # mm: the micro range of the comparison, +-20 um
-MICRO_ROTATION = 1e-3        # rad: +-1 mrad
 TARGET_NM, TARGET_URAD = 1.0, 1.0
 FULL = {"micro_samples": 32, "grid": 41, "hinge_lengths": np.linspace(4.0, 24.0, 11),
         "amplitudes": np.linspace(0.0, 1.0, 9), "micro_settings": Settings(outer=3, inner_steps=8)}
@@ -60,14 +54,8 @@ AMPLITUDE_POSES = {"z 4 mm": [0, 0, 4, 0, 0, 0], "x 4 mm": [4, 0, 0, 0, 0, 0],
 """Macro poses [mm, deg] scaled by `amplitudes` in the sweep of where the PRBM stops."""
 
 
-def micro_offsets(n, seed=0):
-    rng = np.random.default_rng(seed)
-    return np.concatenate([rng.uniform(-MICRO_TRANSLATION, MICRO_TRANSLATION, (n, 3)),
-                           rng.uniform(-MICRO_ROTATION, MICRO_ROTATION, (n, 3))], axis=1)
-
-
 def prbm_study(designs, plan, load, seed=0, progress=True):
-    offsets = micro_offsets(plan["micro_samples"], seed)
+    offsets = prbm.micro_motions(plan["micro_samples"], seed)
     table2 = mech.reference.paper_tables()["table2"]
     macro = {"home": [0, 0, 0, 0, 0, 0], **{str(row["pose"]): row["pose"] for row in table2}}
     poses = {}
@@ -90,9 +78,9 @@ def prbm_study(designs, plan, load, seed=0, progress=True):
         amplitude[label] = {name: [{"scale": float(s), **prbm.compare_with_beam(
             d, mech.pose_from_degrees(s * np.asarray(pose, float)), offsets, load)}
             for s in plan["amplitudes"]] for name, d in designs.items() if name != "optimised"}
-    return {"good_enough": GOOD_ENOUGH, "micro_range": {"translation_mm": MICRO_TRANSLATION,
-                                                         "rotation_rad": MICRO_ROTATION,
-                                                         "samples": int(len(offsets))},
+    return {"good_enough": prbm.GOOD_ENOUGH,
+            "micro_range": {"translation_mm": prbm.MICRO_TRANSLATION,
+                            "rotation_rad": prbm.MICRO_ROTATION, "samples": int(len(offsets))},
             "springs": {name: {k: float(v) for k, v in prbm.springs(d)._asdict().items()}
                         for name, d in designs.items()},
             "macro_poses": poses, "hinge_length": hinge, "amplitude": amplitude}

@@ -4,11 +4,12 @@ Run `python -m experiments.notebooks [--quick] [--out results/notebooks] [--only
 (needs the "notebooks" extra). --quick sets HEXAFLEX_QUICK=1 in the kernels (the notebooks' small
 sizes, as in CI). Each notebook runs in its own kernel with notebooks/ as its working directory;
 the executed copy (.ipynb, with outputs) and its HTML export go to --out, and so do the figures
-(PNG) it displayed, as <notebook>_<n>.png. The notebooks in git stay without outputs
-(tests/test_notebooks.py). Exits with status 1 where a notebook fails.
+(PNG) it displayed, as <notebook>_<n>.png, and summary.json (times). The notebooks in git stay without outputs
+(tests/test_documentation.py). Exits with status 1 where a notebook fails.
 """
 
 import base64
+import json
 import os
 import pathlib
 import sys
@@ -68,6 +69,8 @@ def main(argv=None):
                         "sizes (as in CI)")
     parser.add_argument("--only", nargs="+", default=None,
                         help="notebook names (stems) to run; default every one")
+    parser.add_argument("--max-total-s", type=float, default=None,
+                        help="fail where all of them together take longer (s); CI: 600")
     args = parser.parse_args(argv)
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -84,12 +87,19 @@ def main(argv=None):
         rows.append(row)
         print(f"{row['notebook']}: {'ok' if row['ok'] else 'FAILED: ' + row['error']} in "
               f"{row['seconds']:.0f} s, {row['figures']} figures", flush=True)
+    total = time.perf_counter() - t0
     cli.summary_table(
         f"Summary: notebooks executed{' (HEXAFLEX_QUICK=1)' if args.quick else ''} in "
-        f"{time.perf_counter() - t0:.0f} s, written to {out}/",
+        f"{total:.0f} s, written to {out}/",
         [(r["notebook"], "ok" if r["ok"] else "FAILED", f"{r['seconds']:.0f} s", r["figures"])
          for r in rows], header=("notebook", "status", "time", "figures"))
-    return 0 if all(r["ok"] for r in rows) else 1
+    (out / "summary.json").write_text(json.dumps({"quick": args.quick, "total_s": total,
+                                                  "notebooks": rows}, indent=1))
+    slow = args.max_total_s is not None and total > args.max_total_s
+    if slow:
+        print(f"the notebooks took {total:.0f} s, over the {args.max_total_s:.0f} s allowed",
+              file=sys.stderr)
+    return 0 if all(r["ok"] for r in rows) and not slow else 1
 
 
 if __name__ == "__main__":

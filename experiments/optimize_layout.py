@@ -52,27 +52,14 @@ FULL = {"points": 12, "settings": Settings(outer=4, inner_steps=10), "cma_cap_s"
         "nsga_rescored": 24, "compile_in_budget": True}
 QUICK = {"points": 4, "settings": Settings(outer=3, inner_steps=6), "cma_cap_s": 30.0,
          "nsga_rescored": 8, "compile_in_budget": False}
-FEASIBLE_TOL = 1e-9
-"""A design is feasible where every normalised constraint is <= this: (a) and (b) sit exactly on
-the stiffness and deflection limits, which are (b)'s own (and (a)'s are equal: with the sliders
-held the slider directions do not enter), so round-off must not decide."""
 FIDELITY_POSES = ((0.5, 0.2), (0.9, 0.6), (0.9, 1.3))   # (fraction of a boundary ray, polar angle)
 
 
 def fine_report(design, limits):
-    """The fine estimator's measures of a design as the pareto.json keys, and its feasibility
-    (every constraint but eps <= `FEASIBLE_TOL`, at the fine estimator)."""
-    m = objectives.evaluate(design, objectives.FINE)
+    """`objectives.report` at the fine estimator (the pareto.json keys), with the loop
+    estimator's workspace and corrections beside it."""
     loop = objectives.evaluate(design)
-    g = np.asarray(objectives.constraints(m, limits))
-    feasible = bool(m.converged) and bool(np.all(g <= FEASIBLE_TOL))
-    return {"workspace_mm3": float(m.workspace), "max_correction_mm": float(m.max_correction),
-            "rms_correction_mm": float(m.rms_correction),
-            "max_hinge_stress_MPa": float(m.max_hinge_stress),
-            "min_stiffness": float(m.min_stiffness), "home_deflection_mm": float(m.home_deflection),
-            "max_condition": float(m.max_condition),
-            "kinematic_workspace_mm3": float(m.kinematic_workspace),
-            "worst_constraint": float(np.max(g)), "feasible": feasible,
+    return {**objectives.report(design, limits),
             "loop_workspace_mm3": float(loop.workspace),
             "loop_smooth_max_correction_mm": float(loop.smooth_max_correction),
             "loop_max_correction_mm": float(loop.max_correction)}
@@ -183,7 +170,7 @@ def main(argv=None):
     fine_b, fine_a = fine_report(b, limits), fine_report(a, limits)
     reference_correction = 2.0 * fine_b["max_correction_mm"]
     points = {"gradient": [], "nsga2": [], "cmaes": []}
-    for k, run in enumerate(sweep.runs):
+    for k, run in enumerate(cli.progress(sweep.runs, progress, desc="fine re-scoring (sweep)")):
         d = par.to_design(run.u)
         points["gradient"].append({"design_file": _save(d, out / "designs", f"gradient_{k:02d}"),
                                    "eps_mm": float(eps[k]), "loop_feasible": run.feasible,
@@ -196,7 +183,7 @@ def main(argv=None):
         keep = pareto.non_dominated(loop_points)
         candidates = candidates[keep[np.linspace(0, len(keep) - 1, min(len(keep), plan[
             "nsga_rescored"])).round().astype(int)]]
-    for j, i in enumerate(candidates):
+    for j, i in enumerate(cli.progress(candidates, progress, desc="fine re-scoring (NSGA-II)")):
         d = par.to_design(nu[i])
         points["nsga2"].append({"design_file": _save(d, out / "designs", f"nsga2_{j:02d}"),
                                 **fine_report(d, limits)})

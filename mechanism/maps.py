@@ -49,9 +49,10 @@ class SectionMap(NamedTuple):
     converged: bool
 
     def to_dict(self) -> dict:
-        """JSON-ready lists (NaN as None is left to the caller's encoder), keys with units."""
+        """JSON-ready lists, keys with units; NaN (outside, not computed) as None (JSON null),
+        which `np.asarray(..., float)` reads back as NaN."""
         def listed(a):
-            return np.where(np.isfinite(a), a, np.nan).tolist()
+            return [[float(v) if np.isfinite(v) else None for v in row] for row in a]
         return {"plane": self.plane, "axis_mm": self.axis.tolist(),
                 "boundary_mm": self.boundary.tolist(), "inside": self.inside.tolist(),
                 "hinge_stress_mpa": listed(self.hinge_stress),

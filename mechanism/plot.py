@@ -311,9 +311,13 @@ def plot_mechanism(design, eq, magnify: float = 10.0, ax=None, title: str | None
     ax.plot(*ring.T, color="C0", lw=2, label="platform")
     ax.plot(*start[:, 0].T, "s", color="C3", ms=4, label="slider")
     lim = 1.1 * float(np.max(np.abs(base[:, :2]))) + float(design.stroke_max)
-    ax.set(xlim=(-lim, lim), ylim=(-lim, lim), zlim=(0, 1.1 * float(np.max(nodes[..., 2]))),
+    ends = base[:, None, :] + np.asarray([float(design.stroke_min),
+                                          float(design.stroke_max)])[None, :, None] * dirs[:, None]
+    low = min(0.0, float(np.min(ends[..., 2])), float(np.min(nodes[..., 2])))
+    high = 1.1 * float(np.max(nodes[..., 2]))
+    ax.set(xlim=(-lim, lim), ylim=(-lim, lim), zlim=(low, high),
            xlabel="x (mm)", ylabel="y (mm)", zlabel="z (mm)")
-    ax.set_box_aspect((2 * lim, 2 * lim, 1.1 * float(np.max(nodes[..., 2]))), zoom=1.25)
+    ax.set_box_aspect((2 * lim, 2 * lim, high - low), zoom=1.25)
     ax.view_init(elev=22, azim=-60)
     pose = np.asarray(eq.pose)
     ax.set_title(title or (

@@ -30,6 +30,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from . import batching, geometry, implicit, limb as limb_mod, pytree
 from .design import Design
@@ -259,6 +260,24 @@ def _condensed_hessian(design, sol):
     return h[:6, :6] - h[:6, 6:] @ jnp.linalg.solve(h[6:, 6:], h[6:, :6])
 
 
+GOOD_ENOUGH = 0.01
+"""The PRBM is good enough where its extensions for a micro motion are within 1 % of the beam
+model's: over the stacks' +-16 um that is 0.16 um, below the macro stage's micrometre accuracy."""
+
+MICRO_TRANSLATION = 0.020
+"""The micro range of the comparison with the beam model, mm: +-20 um in each direction."""
+MICRO_ROTATION = 1e-3
+"""... and rad: +-1 mrad about each axis."""
+
+
+def micro_motions(n: int, seed: int = 0):
+    """n random micro motions (n, 6) [mm, rad], uniform within +-`MICRO_TRANSLATION` and
+    +-`MICRO_ROTATION` (numpy; the comparison's samples)."""
+    rng = np.random.default_rng(seed)
+    return np.concatenate([rng.uniform(-MICRO_TRANSLATION, MICRO_TRANSLATION, (n, 3)),
+                           rng.uniform(-MICRO_ROTATION, MICRO_ROTATION, (n, 3))], axis=1)
+
+
 def compare_with_beam(design: Design, macro_pose, offsets, load=None) -> dict:
     """The PRBM measured against the beam model at a macro pose (sliders at its rigid IK): the
     extensions each model needs to move its own loaded platform by the micro offsets, and the
@@ -279,8 +298,8 @@ def compare_with_beam(design: Design, macro_pose, offsets, load=None) -> dict:
     offsets = jnp.asarray(offsets, jnp.float64)
     beam_base = solve_forward(design, inputs, load=load)
     prbm_base = prbm_forward(design, inputs, load=load)
-    beam = solve_micro(design, beam_base.pose + offsets, inputs, load)
-    rigid = prbm_inverse(design, prbm_base.pose + offsets, inputs, load)
+    beam = solve_micro(design, beam_base.pose[None, :] + offsets, inputs, load)
+    rigid = prbm_inverse(design, prbm_base.pose[None, :] + offsets, inputs, load)
     e_beam, e_prbm = beam.extensions, rigid.extensions
     ok = bool(jnp.all(beam.converged) & jnp.all(rigid.converged) & beam_base.converged
               & prbm_base.converged)

@@ -1,6 +1,6 @@
 """An interactive design explorer: controls for the slider angles and tilts, the hinge radius and
 length, the platform radii and alpha; each change redraws the mechanism, its workspace section, the
-correction map and the hinge stresses (`notebooks/explorer.ipynb`).
+correction map and the hinge stresses (`notebooks/02_design_explorer.ipynb`).
 
 `Explorer.update(**controls)` does the work and needs no browser (it is what the tests call);
 `Explorer.widget()` wraps it in ipywidgets sliders (`pip install -e ".[notebooks]"`). The controls
@@ -12,6 +12,7 @@ a changed design reuses the compiled programs (every float of a design is traced
 """
 
 import dataclasses
+import io
 import time
 
 import numpy as np
@@ -101,10 +102,11 @@ class Explorer:
         pose: The pose drawn, [x, y, z mm from home, rx, ry, rz deg].
         load_n: Platform load along -z, N (the paper's 27 N).
         grid: Points per side of the correction map (grid x grid inverse solves).
+        dpi: Resolution of the PNG the widget shows (`png`, rendered by each update).
     """
 
     def __init__(self, base: mech.Design | None = None, pose=DEFAULT_POSE,
-                 load_n: float = objectives.LOAD_N, grid: int = 15):
+                 load_n: float = objectives.LOAD_N, grid: int = 15, dpi: int = 72):
         self.base = mech.paper_design("b") if base is None else base
         self.reference = self.base
         self.values = controls_of(self.base)
@@ -113,8 +115,10 @@ class Explorer:
         self.grid = grid
         self.allowable = float(objectives.allowable_stress(self.base))
         self.figure = Figure(figsize=(14, 10))
+        self.dpi = dpi
+        self.png = None
         self.last = None
-        self._reference_area = None
+        self._reference = None
 
     def update(self, **values) -> dict:
         """Applies new control values (deg, mm), recomputes and redraws `figure`.
@@ -123,7 +127,7 @@ class Explorer:
             {"valid": bool, "error": the reason where not, "design", "max_correction_um" (over
             the map), "peak_hinge_stress_mpa" (at the pose), "pose_result" (its words),
             "area_mm2" (the xy section's), "violated" (design_margins below zero), "seconds"
-            (computation), "draw_seconds" (rendering)}.
+            (computation), "draw_seconds" (drawing and rendering the PNG, `png`)}.
 
         Raises:
             ValueError: an unknown control (a bad value is reported, not raised).
@@ -137,20 +141,21 @@ class Explorer:
         fig.clear()
         try:
             design = design_from_controls(self.base, self.values)
-        except ValueError as error:
+            eq = mech.solve_inverse(design, self.pose, load=self.load)
+            m = mech.maps.correction_map(design, "xy", self.grid, load=self.load)
+            section = mech.workspace.workspace_section(design, "xz")
+        except ValueError as error:         # a rejected design, or one with no workspace
             fig.text(0.5, 0.5, f"invalid design:\n{error}", ha="center", va="center",
                      fontsize=12, color="C3")
             self.last = {"valid": False, "error": str(error), "design": None}
             return self.last
         margins = {k: float(np.min(v)) for k, v in mech.design_margins(design).items()}
         violated = sorted(k for k, v in margins.items() if v < 0)
-        eq = mech.solve_inverse(design, self.pose, load=self.load)
-        m = mech.maps.correction_map(design, "xy", self.grid, load=self.load)
-        reference = mech.workspace.workspace_section(self.reference, "xz")
-        section = mech.workspace.workspace_section(design, "xz")
+        if self._reference is None:
+            self._reference = (mech.workspace.workspace_section(self.reference, "xz"),
+                               _area(mech.workspace.workspace_section(self.reference, "xy")))
+        reference, reference_area = self._reference
         area = _area(m.boundary)
-        if self._reference_area is None:
-            self._reference_area = _area(mech.workspace.workspace_section(self.reference, "xy"))
         seconds = time.perf_counter() - t0
 
         t1 = time.perf_counter()
@@ -162,7 +167,7 @@ class Explorer:
         ax.plot(*reference.T, color="0.5", lw=1, ls="--", label="starting design")
         ax.set(aspect="equal", xlabel="x (mm)", ylabel="z (mm)",
                title=f"Workspace section y = 0\n(section z = 0: {area:.1f} mm$^2$, starting "
-                     f"design {self._reference_area:.1f} mm$^2$)")
+                     f"design {reference_area:.1f} mm$^2$)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
         mech.plot.plot_section_map(m, "correction", ax=fig.add_subplot(2, 2, 3),
@@ -171,7 +176,9 @@ class Explorer:
         status = "valid" if not violated else "violates " + ", ".join(violated)
         fig.suptitle(f"Design explorer: {status}; pose {mech.describe(eq.result)}", fontsize=11)
         fig.tight_layout(rect=(0, 0, 1, 0.96))
-        fig.canvas.draw()
+        buffer = io.BytesIO()
+        fig.savefig(buffer, format="png", dpi=self.dpi)   # the rendering the widget shows
+        self.png = buffer.getvalue()
         draw = time.perf_counter() - t1
         self.last = {"valid": True, "error": None, "design": design,
                      "max_correction_um": 1e3 * float(np.nanmax(m.correction)),
@@ -197,7 +204,7 @@ class Explorer:
         """ipywidgets sliders (one per control, over its range) and the figure; a released
         slider calls `update`. Needs ipywidgets and IPython (the "notebooks" extra)."""
         import ipywidgets
-        from IPython.display import display
+        from IPython.display import Image, display
 
         out = ipywidgets.Output()
         sliders = {}
@@ -214,7 +221,10 @@ class Explorer:
             result = self.update(**{k: s.value for k, s in sliders.items()})
             with out:
                 out.clear_output(wait=True)
-                display(self.figure)
+                if result["valid"]:
+                    display(Image(self.png))
+                else:
+                    display(self.figure)
             if result["valid"]:
                 timing.value = (f"computed in {result['seconds']:.2f} s, drawn in "
                                 f"{result['draw_seconds']:.2f} s; max correction "

@@ -319,6 +319,35 @@ def evaluate(design, estimator: Estimator = LOOP, load_n=LOAD_N) -> Measures:
     return _measures_jit(design, estimator, jnp.asarray(load_n, jnp.float64))
 
 
+FEASIBLE_TOL = 1e-9
+"""A design is feasible where every normalised constraint is <= this: (a) and (b) sit exactly on
+the stiffness and deflection limits, which are (b)'s own (and (a)'s are equal: with the sliders
+held the slider directions do not enter), so round-off must not decide."""
+
+
+def report(design, limits: Limits, estimator: Estimator = FINE, load_n=LOAD_N) -> dict:
+    """A design's measures (`evaluate`) as a flat dict with units in the keys, the worst of its
+    constraints but eps (`constraints`, normalised: <= 0 is met) and whether it is feasible
+    (every one <= `FEASIBLE_TOL`, every solve converged): what the experiments and notebooks
+    compare designs by. At the fine estimator by default.
+
+    Returns:
+        {"workspace_mm3", "max_correction_mm", "rms_correction_mm", "max_hinge_stress_MPa",
+        "min_stiffness" (N/mm), "home_deflection_mm", "max_condition", "kinematic_workspace_mm3",
+        "worst_constraint", "feasible"}.
+    """
+    m = evaluate(design, estimator, load_n)
+    g = np.asarray(constraints(m, limits))
+    return {"workspace_mm3": float(m.workspace), "max_correction_mm": float(m.max_correction),
+            "rms_correction_mm": float(m.rms_correction),
+            "max_hinge_stress_MPa": float(m.max_hinge_stress),
+            "min_stiffness": float(m.min_stiffness), "home_deflection_mm": float(m.home_deflection),
+            "max_condition": float(m.max_condition),
+            "kinematic_workspace_mm3": float(m.kinematic_workspace),
+            "worst_constraint": float(np.max(g)),
+            "feasible": bool(m.converged) and bool(np.all(g <= FEASIBLE_TOL))}
+
+
 def paper_pose_corrections(design, load_n=LOAD_N):
     """|corrected values| (mm, (6, 6)) at the paper's six Table II poses under the load."""
     poses = mech.pose_from_degrees([row["pose"] for row in mech.reference.paper_tables()["table2"]])

@@ -30,8 +30,9 @@ def test_controls_reproduce_the_paper_layouts():
     directions = np.asarray(geometry.slider_directions(made))
     rails = np.radians([60, 240, 180, 0, -60, 120])
     np.testing.assert_allclose(directions[:, :2], np.c_[np.cos(rails), np.sin(rails)], atol=1e-12)
-    assert all(lo < (ca | cb)[k] < hi or lo <= (ca | cb)[k] <= hi
-               for k, (lo, hi, _) in ex_mod.control_ranges().items())
+    ranges = ex_mod.control_ranges()
+    for controls in (ca, cb):          # both paper designs lie within the explorer's ranges
+        assert all(lo <= controls[k] <= hi for k, (lo, hi, _) in ranges.items()), controls
 
 
 def test_update_computes_and_draws(explorer):
@@ -56,6 +57,7 @@ def test_update_computes_and_draws(explorer):
     np.testing.assert_allclose(sorted(p.get_height() for p in bars),
                                sorted(np.asarray(eq.hinge_stress).ravel()), rtol=1e-12)
     assert thick["peak_hinge_stress_mpa"] == pytest.approx(float(np.max(eq.hinge_stress)))
+    assert explorer.png.startswith(b"\x89PNG") and thick["draw_seconds"] > 0
 
 
 def test_update_reports_a_bad_design_instead_of_drawing_it(explorer):

@@ -76,8 +76,7 @@ def test_prbm_matches_the_beam_model_within_the_measured_error():
     # needs for micro motions within +-20 um, +-1 mrad, at the paper's fourth pose. The bounds are
     # the worst over the paper's poses of (a) and (b) that experiments/README.md reports (0.94 %
     # and 6.0 %, both at the rotated pose); at home the PRBM is within 1e-3 of the beam model.
-    from experiments.micro_stage import micro_offsets
-    offsets = micro_offsets(8)
+    offsets = prbm.micro_motions(8)
     for structure in "ab":
         d = mech.paper_design(structure)
         row = prbm.compare_with_beam(d, MACRO_POSE, offsets, LOAD)

@@ -8,7 +8,6 @@ import pytest
 import mechanism as mech
 import mechanism.plot as plot
 from mechanism import geometry, kinematics, maps
-from optimize import objectives
 
 
 LOAD = np.array([0.0, 0.0, -27.0, 0.0, 0.0, 0.0])
@@ -104,6 +103,9 @@ def test_stroke_map_is_the_micro_solve_at_rigid_ik(design):
     assert np.all(np.isnan(m.correction))
     d = m.to_dict()
     assert d["plane"] == "xz" and len(d["stroke_share"]) == 7
+    back = np.asarray(d["stroke_share"], float)              # JSON null reads back as NaN
+    np.testing.assert_array_equal(np.isnan(back), np.isnan(m.stroke_share))
+    assert "NaN" not in __import__("json").dumps(d)
 
 
 def test_newton_history_converges_quadratically(design):
@@ -147,4 +149,3 @@ def test_history_front_deflection_and_sections_are_labelled(design):
     assert "(N)" in fig.axes[0].get_xlabel() and "(um)" in fig.axes[0].get_ylabel()
     fig = plot.plot_sections({"(a)": design})
     assert fig.axes[0].get_xlabel() == "x (mm)" and fig.axes[0].get_legend() is not None
-    assert float(objectives.allowable_stress(design)) > 0
