@@ -317,15 +317,15 @@ def plot_mechanism(design, eq, magnify: float = 10.0, ax=None, title: str | None
     high = 1.1 * float(np.max(nodes[..., 2]))
     ax.set(xlim=(-lim, lim), ylim=(-lim, lim), zlim=(low, high),
            xlabel="x (mm)", ylabel="y (mm)", zlabel="z (mm)")
-    ax.set_box_aspect((2 * lim, 2 * lim, high - low), zoom=1.25)
+    ax.set_box_aspect((2 * lim, 2 * lim, high - low), zoom=1.1)
     ax.view_init(elev=22, azim=-60)
     pose = np.asarray(eq.pose)
     ax.set_title(title or (
         f"pose [{', '.join(f'{v:.3g}' for v in pose[:3])}] mm, "
         f"[{', '.join(f'{v:.3g}' for v in rad_to_deg(pose[3:]))}] deg; "
         f"peak {float(stress.max()):.0f} MPa\n(bending magnified {magnify:g} x)"), fontsize=9)
-    fig.colorbar(lines, ax=ax, shrink=0.6, pad=0.16, label="element von Mises stress (MPa)")
-    ax.legend(loc="upper left", fontsize=7)
+    fig.colorbar(lines, ax=ax, shrink=0.5, pad=0.22, label="element von Mises stress (MPa)")
+    ax.legend(loc="upper right", fontsize=7)
     return fig
 
 

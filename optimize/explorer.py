@@ -175,7 +175,9 @@ class Explorer:
         self._stress_bars(fig.add_subplot(2, 2, 4), design, eq)
         status = "valid" if not violated else "violates " + ", ".join(violated)
         fig.suptitle(f"Design explorer: {status}; pose {mech.describe(eq.result)}", fontsize=11)
-        fig.tight_layout(rect=(0, 0, 1, 0.96))
+        # a fixed layout: tight_layout would render the figure once more (0.3-0.4 s measured)
+        fig.subplots_adjust(left=0.05, right=0.95, bottom=0.06, top=0.9, wspace=0.35,
+                            hspace=0.35)
         buffer = io.BytesIO()
         fig.savefig(buffer, format="png", dpi=self.dpi)   # the rendering the widget shows
         self.png = buffer.getvalue()
