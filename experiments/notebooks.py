@@ -2,7 +2,7 @@
 
 Run `python -m experiments.notebooks [--quick] [--out results/notebooks] [--only NAME ...]`
 (needs the "notebooks" extra). --quick sets HEXAFLEX_QUICK=1 in the kernels (the notebooks' small
-sizes, as in CI) and compiles as the tests do (`QUICK_XLA_FLAGS`). Each notebook runs in its own kernel with notebooks/ as its working directory;
+sizes, as in CI). Each notebook runs in its own kernel with notebooks/ as its working directory;
 the executed copy (.ipynb, with outputs) and its HTML export go to --out, and so do the figures
 (PNG) it displayed, as <notebook>_<n>.png, and summary.json (times). The notebooks in git stay without outputs
 (tests/test_documentation.py). Exits with status 1 where a notebook fails.
@@ -19,11 +19,6 @@ from . import cli
 
 
 NOTEBOOKS = pathlib.Path(__file__).resolve().parent.parent / "notebooks"
-QUICK_XLA_FLAGS = "--xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters=false"
-"""With --quick the kernels compile as the test suite does (tests/conftest.py): XLA's backend
-optimisation off, which halves compile time, most of a quick notebook's; results agree to
-round-off, and the programs run slower (the explorer's timings of a quick run are not its
-speed)."""
 
 
 def run_notebook(path: pathlib.Path, out: pathlib.Path, quick: bool, timeout_s: int = 900):
@@ -41,7 +36,6 @@ def run_notebook(path: pathlib.Path, out: pathlib.Path, quick: bool, timeout_s: 
     env = dict(os.environ)
     if quick:
         env["HEXAFLEX_QUICK"] = "1"
-        env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " " + QUICK_XLA_FLAGS).strip()
     client = NotebookClient(nb, timeout=timeout_s, kernel_name="python3",
                             resources={"metadata": {"path": str(path.parent)}})
     t0 = time.perf_counter()
