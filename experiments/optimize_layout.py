@@ -4,7 +4,7 @@ Run `python -m experiments.optimize_layout [--quick] [--seed N] [--out results/o
 (the seed is the baselines': NSGA-II's population and CMA-ES's samples).
 
 1. The gradient front: an epsilon-constraint sweep (`optimize.pareto.epsilon_sweep`) from
-   structure (b), eps from 1.6 to 0.3 times (b)'s smooth max correction (12 points; 4 quick),
+   structure (b), eps from 1.6 to 0.3 times (b)'s smooth max correction (12 points; 3 quick),
    4 outer iterations of 10 L-BFGS steps per point (quick: 3 of 6).
 2. The baselines at equal wall time: pymoo's NSGA-II for as long as the sweep took, and CMA-ES on
    the scalar problem for one eps (that of (b)'s correction) for up to 10 times the gradient
@@ -50,7 +50,7 @@ from . import cli  # noqa: E402
 
 FULL = {"points": 12, "settings": Settings(outer=4, inner_steps=10), "cma_cap_s": None,
         "nsga_rescored": 24, "compile_in_budget": True}
-QUICK = {"points": 4, "settings": Settings(outer=3, inner_steps=6), "cma_cap_s": 30.0,
+QUICK = {"points": 3, "settings": Settings(outer=3, inner_steps=6), "cma_cap_s": 30.0,
          "nsga_rescored": 8, "compile_in_budget": False}
 FIDELITY_POSES = ((0.5, 0.2), (0.9, 0.6), (0.9, 1.3))   # (fraction of a boundary ray, polar angle)
 
@@ -122,7 +122,7 @@ def fidelity(design, label):
 
 
 def main(argv=None):
-    parser = cli.parser(__doc__, "results/optimize_layout", "4 front points, short baselines")
+    parser = cli.parser(__doc__, "results/optimize_layout", "3 front points, short baselines")
     args = parser.parse_args(argv)
     mech.enable_compilation_cache()   # on by default in experiments (HEXAFLEX_CACHE_DIR)
     out = pathlib.Path(args.out)
