@@ -5,6 +5,7 @@ adding rotation vectors. The converged state is differentiable (implicit functio
 everything the frame and the loads are made of: section, moduli, node positions, loads.
 """
 
+import dataclasses
 import functools
 
 import jax
@@ -18,11 +19,17 @@ from .solution import Solution
 
 
 FRAME_CONFIG = SolverConfig(tangent="exact", refresh="always", max_backtracks=0)
-"""Frames' default numerics: full Newton with the exact tangent and no line search. A slender
+"""Frames' default numerics: full Newton with the exact tangent and no line search. Any other
+`SolverConfig` works too (`SolverConfig(load_steps=6)`, say): a config that leaves `nonmonotone`
+None gets `FRAME_NONMONOTONE`."""
+
+FRAME_NONMONOTONE = 4
+"""The line search's non-monotone allowance for frames (`SolverConfig.nonmonotone`). A slender
 beam's first Newton step from a straight state raises the residual (measured: 0.098 N to 188 N,
-the axial force of the new bend) before the next steps remove it; backtracking on the residual
-rejects that step and stalls (LINE_SEARCH_STALLED on every load step of the Mattiasson
-cantilever), so frames take load steps (`load_steps`) for robustness instead."""
+the axial force of the new bend) before the next steps remove it; a monotone backtracking line
+search rejects that step and creeps (LINE_SEARCH_STALLED after 240 iterations on the 45-degree
+bend of Bathe and Bolourchi under `SolverConfig(load_steps=6)`, measured); with 4 full steps
+allowed to raise it, the same config converges in 50 iterations (full Newton: 13 in one step)."""
 
 
 @pytree.dataclass
@@ -51,7 +58,8 @@ def solve_frame(frame: frame_mod.Frame, fixed, forces, moments,
         forces: (n, 3) dead nodal forces in N.
         moments: (n, 3) nodal moments in N*mm about fixed spatial axes.
         config: Solver numerics (default `FRAME_CONFIG`); `load_steps` equal increments of the
-            load; `tangent` exact (autodiff) or closed form.
+            load; `tangent` exact (autodiff) or closed form; `nonmonotone` None means
+            `FRAME_NONMONOTONE`.
         initial: Starting state (default: the rest state).
 
     Returns:
@@ -59,6 +67,8 @@ def solve_frame(frame: frame_mod.Frame, fixed, forces, moments,
         (nodes, axes, element properties) and the loads; zero derivatives where not converged.
     """
     initial = frame_mod.rest_state(frame) if initial is None else initial
+    if config.nonmonotone is None:
+        config = dataclasses.replace(config, nonmonotone=FRAME_NONMONOTONE)
     connectivity = tuple(map(tuple, np.asarray(frame.connectivity).tolist()))
     return _solve_frame_jit(frame.nodes, frame.axes, frame.props, jnp.asarray(fixed),
                             jnp.asarray(forces, jnp.float64), jnp.asarray(moments, jnp.float64),

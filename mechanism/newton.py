@@ -8,8 +8,17 @@ inverse solves) is this loop with its own residual, tangent, linear solve and re
     solve(factors, r, aux) -> dx      the Newton step, K dx = -r (dense, or a condensation)
     retract(x, dx, lam) -> x'         x moved by lam dx (additive, or rotations by exp)
 
-The loop owns the rest: the backtracking line search (step halvings while the max-abs residual
-does not fall), the tangent refresh policy, the caps and the result code (`solution.Result`). It
+The loop owns the rest: a non-monotone backtracking line search, the tangent refresh policy, the
+caps and the result code (`solution.Result`). The line search is a watchdog (Chamberlain, Powell,
+Lemarechal and Pedersen, Math. Prog. Study 16, 1982; the non-monotone family of Grippo,
+Lampariello and Lucidi, SIAM J. Numer. Anal. 23, 1986): up to `nonmonotone` full Newton steps
+that raise the max-abs residual are accepted, since a slender beam's first step from a straight
+state does (measured: 0.098 N to 188 N on the Mattiasson cantilever) before the next ones remove
+it; every new lowest residual gives that allowance back. Once it is spent, steps are halved
+while the residual does not fall below the current one. The allowance is the problem's default
+where a config leaves it None: frames take it (`frame_solve.FRAME_NONMONOTONE`), the mechanism's
+solves and rigid FK do not (measured: it changes none of their solves inside the workspace, and
+outside it sends some to other, far-off equilibria). It
 is one `lax.while_loop`, jit-compiled once and vmapped over poses and designs. It computes values
 only: callers differentiate the converged root implicitly (`implicit.implicit_root`), never
 through the iterations. Newton and the chord (modified Newton) method are two refresh settings of
@@ -46,7 +55,11 @@ class SolverConfig:
             (N and N*mm for the beam solves, mm for rigid FK); finite and > 0.
         max_iterations: Cap on Newton iterations (per load step for frames), >= 1.
         max_backtracks: Step halvings of the line search when a step does not lower the
-            residual, >= 0.
+            residual, >= 0 (0: full Newton steps, no line search).
+        nonmonotone: Full steps that raise the residual accepted before the line search halves
+            steps, renewed at each new lowest residual (the watchdog of the module docstring),
+            >= 0 (0: monotone backtracking), or None (default): the problem's own, 4 for
+            `solve_frame` (`frame_solve.FRAME_NONMONOTONE`), 0 for the mechanism and rigid FK.
         load_steps: Load increments for `solve_frame` (continuation), >= 1.
     """
 
@@ -56,6 +69,7 @@ class SolverConfig:
     tol: float = 1e-7
     max_iterations: int = 40
     max_backtracks: int = 8
+    nonmonotone: int | None = None
     load_steps: int = 1
 
     def __post_init__(self):
@@ -68,8 +82,10 @@ class SolverConfig:
         if not (isinstance(self.tol, int | float) and math.isfinite(self.tol) and self.tol > 0):
             raise ValueError(f"SolverConfig.tol must be a finite number > 0, got {self.tol!r}")
         for name, low in (("tangent_refresh", 1), ("max_iterations", 1), ("max_backtracks", 0),
-                          ("load_steps", 1)):
+                          ("nonmonotone", 0), ("load_steps", 1)):
             value = getattr(self, name)
+            if name == "nonmonotone" and value is None:
+                continue
             if not (isinstance(value, int) and not isinstance(value, bool) and value >= low):
                 raise ValueError(f"SolverConfig.{name} must be an int >= {low}, got {value!r}")
 
@@ -111,6 +127,7 @@ def newton(residual, linearise, solve, retract, x0, config: SolverConfig) -> Ite
     # Jitted, so that each is traced once (the starting residual and the line search's share one
     # trace, and so do the tangent's shape and its rebuild).
     residual, linearise = jax.jit(residual), jax.jit(linearise)
+    allowance = config.nonmonotone or 0
     r0, aux0 = residual(x0)
     res0 = max_abs(r0)
     adaptive = config.refresh == "adaptive"
@@ -130,23 +147,33 @@ def newton(residual, linearise, solve, retract, x0, config: SolverConfig) -> Ite
             factors = linearise(x, aux)
         dx = solve(factors, r, aux)
 
-        # Backtracking: the full step first, then halvings while the residual does not fall.
+        # The full step first; it is taken even where it raises the residual while the watchdog
+        # allows (`free` > 0), otherwise halved while the residual does not fall.
+        allow = c["free"] > 0 if allowance else jnp.asarray(False)
+
         def trial(lam, k):
             x_t = retract(x, dx, lam)
             r_t, aux_t = residual(x_t)
             return {"lam": lam, "x": x_t, "r": r_t, "aux": aux_t, "res": max_abs(r_t), "k": k}
 
         def worse(t):
-            bad = ~(t["res"] < res) | ~jnp.isfinite(t["res"])
+            finite = jnp.isfinite(t["res"])
+            bad = (~(t["res"] < res) & ~(allow & (t["k"] == 0))) | ~finite
             return bad & (t["k"] < config.max_backtracks)
 
         t = jax.lax.while_loop(worse, lambda t: trial(0.5 * t["lam"], t["k"] + 1),
                                trial(jnp.asarray(1.0, res.dtype), jnp.asarray(0)))
-        # Stalled: the halvings ran out with the residual no lower (never without a line search).
-        stalled = ~(t["res"] < res) & jnp.isfinite(t["res"]) & (config.max_backtracks > 0)
+        raised = ~(t["res"] < res) & jnp.isfinite(t["res"])
+        # Stalled: the halvings ran out with the residual no lower and no allowance left (never
+        # without a line search).
+        stalled = raised & ~allow & (config.max_backtracks > 0)
         out = {"x": t["x"], "r": t["r"], "aux": t["aux"], "res": t["res"], "res_prev": res,
                "it": c["it"] + 1, "stalled": stalled,
                "history": c["history"].at[c["it"] + 1].set(t["res"])}
+        if allowance:
+            out["best"] = jnp.minimum(c["best"], t["res"])
+            out["free"] = jnp.where(t["res"] < c["best"], allowance,
+                                    jnp.where(raised, c["free"] - 1, c["free"]))
         if adaptive:
             out["factors"] = factors
         return out
@@ -154,6 +181,8 @@ def newton(residual, linearise, solve, retract, x0, config: SolverConfig) -> Ite
     carry = {"x": x0, "r": r0, "aux": aux0, "res": res0, "res_prev": jnp.asarray(jnp.inf),
              "it": jnp.asarray(0), "stalled": jnp.asarray(False),
              "history": jnp.full(config.max_iterations + 1, jnp.nan, res0.dtype).at[0].set(res0)}
+    if allowance:
+        carry["best"], carry["free"] = res0, jnp.asarray(allowance)
     if adaptive:
         carry["factors"] = factors0
     c = jax.lax.while_loop(not_done, step, carry)
