@@ -167,3 +167,77 @@ def test_small_load_matches_linear_theory_with_shear():
     f = 1e-6 * EI / L**2
     expected = f * L**3 / (3 * EI) + f * L / (float(SEC.shear_factor_z) * G * float(SEC.area))
     assert -float(sol.state.positions[-1, 2]) == pytest.approx(expected, rel=1e-6)
+
+
+# The 45-degree bend of Bathe and Bolourchi, "Large displacement analysis of three-dimensional beam
+# structures", Int. J. Numer. Meth. Engng 14 (1979): a 45-degree arc of radius 100 in, 1 in square
+# section, E = 1e7 psi, G = 5e6 psi (J = 1/6 in^4, shear factor 5/6 as in the benchmark's later
+# uses), clamped at one end, a fixed-direction tip force normal to the arc's plane. The arc starts
+# at the origin along y and bends towards +x (centre (100, 0, 0)): the tip is at (29.29, 70.71, 0).
+# Tip positions (in) of Simo and Vu-Quoc, "A three-dimensional finite-strain rod model. Part II",
+# Comput. Methods Appl. Mech. Engrg 58 (1986), Table 1 (8 elements), at 300, 450 and 600 lb; and
+# Bathe and Bolourchi's own at 600 lb, (15.9, 47.2, 53.4) (their tip displacement
+# (-13.4, -23.5, 53.4), as quoted in kynema's documentation of the benchmark).
+SIMO_VU_QUOC = {300.0: (22.33, 58.84, 40.08), 450.0: (18.62, 52.32, 48.39),
+                600.0: (15.79, 47.23, 53.37)}
+BATHE_BOLOURCHI_600 = (15.9, 47.2, 53.4)
+SQUARE = section.Section(*(jnp.asarray(v, jnp.float64) for v in
+                           (1.0, 1 / 12, 1 / 12, 1 / 6, 5 / 6, 5 / 6, np.sqrt(0.5))))
+
+
+def _bend_tip(n, load, config):
+    angle = np.linspace(0, np.pi / 4, n + 1)
+    nodes = np.stack([100 * (1 - np.cos(angle)), 100 * np.sin(angle), np.zeros(n + 1)], 1)
+    conn = np.stack([np.arange(n), np.arange(1, n + 1)], 1)
+    fr = frame.make_frame(nodes, conn, SQUARE, 1e7, 5e6)
+    fixed = np.zeros((n + 1, 6), bool)
+    fixed[0] = True
+    forces = np.zeros((n + 1, 3))
+    forces[-1, 2] = load
+    sol = mech.solve_frame(fr, fixed, forces, np.zeros((n + 1, 3)), config)
+    assert bool(sol.converged) and int(sol.result) == 0, (n, load, int(sol.result))
+    return np.asarray(sol.state.positions[-1])
+
+
+def test_45_degree_bend_with_load_steps_as_a_user_asks():
+    # Load steps asked for the obvious way, the mechanism's defaults otherwise (closed-form
+    # tangent, adaptive refresh, the line search on): with a monotone line search this stalled
+    # (LINE_SEARCH_STALLED after 240 iterations, the tip at (28.1, 68.6, 18.1) for 600 lb).
+    config = mech.SolverConfig(load_steps=6)
+    tips = {n: {p: _bend_tip(n, p, config) for p in SIMO_VU_QUOC} for n in (4, 8, 16)}
+    for p, ref in SIMO_VU_QUOC.items():
+        # Converging with the mesh: each halving of the elements at least halves the change.
+        d1 = np.abs(tips[8][p] - tips[4][p]).max()
+        d2 = np.abs(tips[16][p] - tips[8][p]).max()
+        assert d2 < 0.5 * d1, (p, d1, d2)
+        # Within 0.15 in (0.2 % of the 78.5 in arc) of Simo and Vu-Quoc's 8 elements.
+        np.testing.assert_allclose(tips[16][p], ref, atol=0.15, err_msg=str(p))
+    # Bathe and Bolourchi's 600 lb tip (three significant digits).
+    np.testing.assert_allclose(tips[16][600.0], BATHE_BOLOURCHI_600, atol=0.25)
+    # Full Newton with the line search on, as the issue's user also tried.
+    always = mech.SolverConfig(refresh="always", load_steps=6, max_iterations=40)
+    np.testing.assert_allclose(_bend_tip(8, 600.0, always), tips[8][600.0], atol=1e-6)
+
+
+@pytest.mark.parametrize("load", [60.0, 600.0])
+def test_straight_cantilever_large_oblique_tip_force(load):
+    # The bend's section as a straight 100 in cantilever along x under a tip force normal to it,
+    # oblique to the section axes (0, 0.6, 0.8): a square section bends alike about any axis, so
+    # the tip follows the planar elastica of P L^2 / EI in that plane (the quadrature above,
+    # itself checked against Mattiasson's table; left out: the axial and shear strains,
+    # P/EA and P/(kappa G A) ~ 1e-4 in). With SolverConfig(load_steps=6) a monotone line search
+    # stalled here too (LINE_SEARCH_STALLED, tip at 7.5 in of the 22.7 in for 60 lb).
+    n, length, ei = 16, 100.0, 1e7 / 12
+    nodes = np.stack([np.linspace(0, length, n + 1), np.zeros(n + 1), np.zeros(n + 1)], 1)
+    conn = np.stack([np.arange(n), np.arange(1, n + 1)], 1)
+    fr = frame.make_frame(nodes, conn, SQUARE, 1e7, 5e6)
+    fixed = np.zeros((n + 1, 6), bool)
+    fixed[0] = True
+    direction = np.array([0.0, 0.6, 0.8])
+    forces = np.zeros((n + 1, 3))
+    forces[-1] = load * direction
+    sol = mech.solve_frame(fr, fixed, forces, np.zeros((n + 1, 3)), mech.SolverConfig(load_steps=6))
+    assert bool(sol.converged) and int(sol.result) == 0
+    tip = np.asarray(sol.state.positions[-1])
+    u, w = _elastica(load * length**2 / ei)
+    np.testing.assert_allclose(tip, [length * (1 - u), *(w * length * direction[1:])], atol=0.05)

@@ -144,6 +144,7 @@ def test_solver_config_rejects_bad_numerics():
                           ({"tol": float("nan")}, "tol"), ({"tol": float("inf")}, "tol"),
                           ({"max_iterations": 0}, "max_iterations"),
                           ({"max_backtracks": -1}, "max_backtracks"),
+                          ({"nonmonotone": -1}, "nonmonotone"), ({"nonmonotone": 1.5}, "nonmonotone"),
                           ({"load_steps": 0}, "load_steps"), ({"refresh": "never"}, "refresh"),
                           ({"tangent": "secant"}, "tangent")]:
         with pytest.raises(ValueError, match=match):
