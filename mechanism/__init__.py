@@ -18,7 +18,7 @@ Module map (module: the concept it holds):
     limb           the six limbs as beam meshes; element forces, tangents, stresses per limb
     condensation   the limbs' tangents condensed onto sliders and platform; the Newton increment
     equilibrium    the mechanism's forward, inverse and micro (strut PZT) solves (Newton on
-                   values, then the differentiable outputs), platform stiffness
+                   values, then the differentiable outputs), platform stiffness, strain energy
     macro_micro    macro-micro positioning: sliders by a macro law, PZT extensions for the rest
     prbm           the micro stage's pseudo-rigid-body 6-SPS model (spring joints)
     linear_model   the paper's small-displacement stiffness model (Eq. 1-7)
@@ -85,6 +85,7 @@ from .design import (  # noqa: E402
 from .design_file import load_design as load_design, save_design as save_design  # noqa: E402
 from .equilibrium import (  # noqa: E402
     Equilibrium as Equilibrium,
+    energy as energy,
     platform_stiffness as platform_stiffness,
     solve_forward as solve_forward,
     solve_inverse as solve_inverse,

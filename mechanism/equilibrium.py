@@ -504,6 +504,29 @@ def _stiffness_flat(design, eq):
     return jax.vmap(_stiffness_of, in_axes=(None, 0))(design, eq)
 
 
+def _energy_of(design, eq):
+    mesh = limb_mod.limb_mesh(design, eq.model)
+    e = limb_mod.element_energies(mesh, eq.limbs, eq.inputs, eq.centre, eq.rotation,
+                                  eq.extensions)
+    return implicit.zero_derivatives_unless(eq.converged, jnp.sum(e))
+
+
+@batching.jit
+def _energy_flat(design, eq):
+    return jax.vmap(_energy_of, in_axes=(None, 0))(design, eq)
+
+
+def energy(design: Design, eq: Equilibrium):
+    """The strain energy stored in the six limbs at an equilibrium solved by `solve_forward`,
+    `solve_inverse` or `solve_micro` with the same design, in N*mm (the element theory it was
+    solved with; strut extensions as imposed stretches, so zero for a limb only stretched by its
+    PZT). Batched like `eq`, differentiable through its implicit derivatives; check
+    `eq.converged`."""
+    lead = jnp.shape(eq.converged)
+    flat = jax.tree_util.tree_map(lambda a: jnp.reshape(a, (-1,) + jnp.shape(a)[len(lead):]), eq)
+    return _energy_flat(design, flat).reshape(lead)
+
+
 def platform_stiffness(design: Design, inputs=None, load=None, extensions=None,
                        config: SolverConfig = SolverConfig(), model: BeamModel = BeamModel()):
     """The platform's 6x6 stiffness at the equilibrium for `inputs` (default zero: home) and

@@ -191,6 +191,15 @@ def exact_tangents(mesh: LimbMesh, state: LimbState, inputs, centre, rotation, e
     return _per_element(beam.exact_tangent, mesh, state, inputs, centre, rotation, extensions)
 
 
+def element_energies(mesh: LimbMesh, state: LimbState, inputs, centre, rotation, extensions):
+    """Strain energy (N*mm) of every element at a state, (6, n_e) (`beam.strain_energy`)."""
+    def energy(node1, node2, props):
+        (a1, m1, t1), (a2, m2, t2) = node1, node2
+        return beam.strain_energy(a1 + m1, t1, a2 + m2, t2, props)
+
+    return _per_element(energy, mesh, state, inputs, centre, rotation, extensions)
+
+
 def element_stresses(mesh: LimbMesh, natural_forces):
     """Peak von Mises stress (MPa) of every element (6, n_e) from its natural forces
     (6, n_e, 7) (`beam.natural_stress`)."""
