@@ -36,6 +36,72 @@ def test_linear_cantilever_closed_forms(shear):
     assert tip[0] == pytest.approx(float(LENGTH / (E * SEC.area)), rel=1e-12)
 
 
+# A rectangle 1.2 (along z) x 2 (along y) mm, 3 mm long: shear-flexible (Phi_z = 1.39, Phi_y =
+# 0.52); its two shear factors unequal on purpose, so that a plane given the other's is caught.
+RECT = section.Section(*(jnp.asarray(v, jnp.float64) for v in
+                         (2.4, 2.0 * 1.2**3 / 12, 1.2 * 2.0**3 / 12, 0.2, 5 / 6, 0.8, 1.0)))
+SHORT = 3.0
+# (lateral dof, rotation dofs at node 1 and 2, inertia, shear factor) per bending plane.
+PLANES = (((1, 5, 11), RECT.inertia_z, RECT.shear_factor_y),   # x-y: bending about z
+          ((2, 4, 10), RECT.inertia_y, RECT.shear_factor_z))   # x-z: bending about y
+
+
+def _timoshenko_by_flexibility(sec, l):
+    """The 12x12 from beam theory alone, without Phi: a cantilever's tip flexibility under a tip
+    force P and moment M (deflection P l^3 / 3EI + P l / (kappa G A) + M l^2 / 2EI, rotation
+    P l^2 / 2EI + M l / EI: shear adds deflection, never rotation), inverted, and spread over both
+    nodes by rigid-body kinematics (the tip's deformation relative to node 1's rigid motion,
+    d = D u: K = D^T F^-1 D). Axial E A / l, torsion G J / l."""
+    area, iy, iz, j, ky, kz = (float(v) for v in sec[:6])
+    k = np.zeros((12, 12))
+    # sign: a rotation about +z turns the x axis towards +y, one about +y towards -z.
+    for dofs, inertia, kappa, sign in (((1, 5, 7, 11), iz, ky, 1.0), ((2, 4, 8, 10), iy, kz, -1.0)):
+        ei = E * inertia
+        flex = np.array([[l**3 / (3 * ei) + l / (kappa * G * area), sign * l**2 / (2 * ei)],
+                         [sign * l**2 / (2 * ei), l / ei]])
+        d = np.array([[-1.0, -sign * l, 1.0, 0.0], [0.0, -1.0, 0.0, 1.0]])
+        k[np.ix_(dofs, dofs)] = d.T @ np.linalg.inv(flex) @ d
+    for a, b, stiff in ((0, 6, E * area / l), (3, 9, G * j / l)):
+        k[np.ix_([a, b], [a, b])] = stiff * np.array([[1.0, -1.0], [-1.0, 1.0]])
+    return k
+
+
+def test_timoshenko_shear_term_against_closed_forms():
+    # Reference 1: the whole 12x12 built from cantilever flexibilities (beam theory, no Phi).
+    # Reference 2: Przemieniecki's entries ("Theory of Matrix Structural Analysis", 1968, sec.
+    # 5.6) with Phi = 12 E I / (kappa G A l^2): k22 = 12 E I / (l^3 (1 + Phi)),
+    # k66 = (4 + Phi) E I / (l (1 + Phi)), k6,12 = (2 - Phi) E I / (l (1 + Phi)); Phi = 0 without
+    # shear. Reference 3, direction and size: a tip force P deflects a cantilever by
+    # P l^3 / 3EI + P l / (kappa G A) = (P l^3 / 3EI) (1 + Phi / 4) (one element is exact for it):
+    # shear makes it softer (Phi > 0) by exactly the factor 1 + Phi / 4, and leaves the tip
+    # rotation under that force, and the whole response to a tip moment, unchanged.
+    k = np.asarray(beam.linear_stiffness(RECT, SHORT, E, G, shear=True))
+    k_eb = np.asarray(beam.linear_stiffness(RECT, SHORT, E, G, shear=False))
+    np.testing.assert_allclose(k, _timoshenko_by_flexibility(RECT, SHORT), rtol=0,
+                               atol=1e-12 * np.abs(k).max())
+    l = SHORT
+    for (lateral, rot1, rot2), inertia, kappa in PLANES:
+        ei = E * float(inertia)
+        phi = 12 * ei / (float(kappa) * G * float(RECT.area) * l**2)
+        assert phi > 0.5                                      # shear matters on this beam
+        for matrix, p in ((k, phi), (k_eb, 0.0)):
+            assert matrix[lateral, lateral] == pytest.approx(12 * ei / (l**3 * (1 + p)), rel=1e-12)
+            assert matrix[rot1, rot1] == pytest.approx((4 + p) * ei / (l * (1 + p)), rel=1e-12)
+            assert matrix[rot1, rot2] == pytest.approx((2 - p) * ei / (l * (1 + p)), rel=1e-12)
+        force = np.zeros(6)
+        force[lateral] = 1.0
+        tip, tip_eb = _cantilever_tip(k, force), _cantilever_tip(k_eb, force)
+        assert tip[lateral] == pytest.approx(l**3 / (3 * ei) * (1 + phi / 4), rel=1e-12)
+        assert tip[lateral] / tip_eb[lateral] == pytest.approx(1 + phi / 4, rel=1e-12)
+        assert tip[lateral] > tip_eb[lateral]                 # direction: softer
+        assert abs(tip[rot2 - 6]) == pytest.approx(l**2 / (2 * ei), rel=1e-12)
+        assert tip[rot2 - 6] == pytest.approx(tip_eb[rot2 - 6], rel=1e-12)
+        moment = np.zeros(6)
+        moment[rot2 - 6] = 1.0
+        np.testing.assert_allclose(_cantilever_tip(k, moment), _cantilever_tip(k_eb, moment),
+                                   rtol=1e-12, atol=1e-12 * l**2 / ei)
+
+
 def test_linear_stiffness_symmetric_with_six_rigid_modes():
     k = np.asarray(beam.linear_stiffness(SEC, LENGTH, E, G))
     np.testing.assert_allclose(k, k.T, rtol=0, atol=1e-9 * np.abs(k).max())

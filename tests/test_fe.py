@@ -1,15 +1,19 @@
-"""Our compliant model against independent FE codes (OpenSees, CalculiX) on the same mesh.
+"""Our compliant model, and the Timoshenko element on its own, against independent FE codes
+(OpenSees, CalculiX) on the same mesh.
 
 Where a code is missing the tests skip with the reason; with HEXAFLEX_REQUIRE_FE=1 (set by
 `.ci/run` once it has installed both) they fail instead.
 """
+
+import dataclasses
 
 import numpy as np
 import pytest
 from helpers import need_fe_code as _need
 
 import mechanism as mech
-from mechanism import fe
+from mechanism import fe, frame, rotation, section
+from mechanism.frame_solve import FRAME_CONFIG
 
 
 LOAD = np.array([0.0, 0.0, -27.0, 0.0, 0.0, 0.0])
@@ -51,17 +55,42 @@ def test_opensees_home_deflection():
     assert float(achieved.pose[2]) == pytest.approx(float(ours.pose[2]), rel=1e-3)
 
 
+# Table II's pure-z poses (mm), both structures.
+PURE_Z = {f"z{z:+d}": mech.pose_from_degrees([0, 0, z, 0, 0, 0]) for z in (2, -2, 1)}
+CALCULIX_CASES = [(s, "table") for s in ("a", "b")] + [(s, z) for s in ("a", "b") for z in PURE_Z]
+
+
+@pytest.fixture(scope="module")
+def calculix_spread():
+    """The largest |CalculiX / beam theory - 1| of fe.calculix_hinge_gap, per structure."""
+    spreads = {}
+
+    def spread(structure):
+        if structure not in spreads:
+            gap = fe.calculix_hinge_gap(mech.paper_design(structure))
+            spreads[structure] = max(abs(v - 1.0) for v in gap.values())
+        return spreads[structure]
+
+    return spread
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("structure", ["a", "b"])
-def test_calculix_within_its_solid_expansion_gap(structure):
+@pytest.mark.parametrize("structure, case", CALCULIX_CASES)
+def test_calculix_within_its_solid_expansion_gap(structure, case, calculix_spread):
     # CalculiX expands beams into bricks: on one hinge of this mesh its stiffnesses differ from
-    # beam theory by a few % (measured by fe.calculix_hinge_gap). At these poses (lateral and
-    # rotated) the pose error with our inputs, as a share of the rigid-IK inputs' error, stays
-    # within that gap. (Pure-z poses do not: CalculiX drifts sideways, see experiments/README.md.)
+    # beam theory by a few % (measured by fe.calculix_hinge_gap: 7.6 % at most). At Table II's
+    # poses the pose error with our inputs, as a share of the rigid-IK inputs' error, stays
+    # within that gap. The pure-z poses were once left out: CalculiX's lone beam ends drifted
+    # sideways there (mean-rotation constraints under NLGEOM, 8.5e-4 mm, experiments/README.md).
+    # Since the knot stubs of fe.calculix_deck they pass like the others (measured shares 2.6-2.9 %
+    # (a), 2.4-2.9 % (b), sideways drift 2e-10 mm), so they run as ordinary cases: an
+    # xfail(strict=True) would report them as unexpectedly passing. At a pure-z pose under a
+    # z load the structures' three-fold symmetry about z (a law, not a fit) forbids any sideways
+    # translation or tilt of the platform: CalculiX must show none (the old drift: 8.5e-4 mm).
     _need(fe.calculix_available(), "CalculiX (ccx)")
-    design, pose = mech.paper_design(structure), POSES[structure]
-    gap = fe.calculix_hinge_gap(design)
-    spread = max(abs(v - 1.0) for v in gap.values())
+    design = mech.paper_design(structure)
+    pose = POSES[structure] if case == "table" else PURE_Z[case]
+    spread = calculix_spread(structure)
     assert 1e-3 < spread < 0.1
     ours = mech.solve_inverse(design, pose, load=LOAD)
     achieved = fe.calculix_forward(design, np.asarray(ours.inputs), LOAD)
@@ -69,6 +98,10 @@ def test_calculix_within_its_solid_expansion_gap(structure):
     assert achieved.converged and rigid.converged
     ours_ratio, rigid_ratio = _error_ratio(achieved.pose, pose), _error_ratio(rigid.pose, pose)
     assert ours_ratio < spread * rigid_ratio
+    if case != "table":
+        for sol in (achieved, rigid):
+            assert np.all(np.abs(sol.pose[[0, 1]]) < 1e-6), sol.pose       # mm
+            assert np.all(np.abs(sol.pose[[3, 4]]) < 1e-8), sol.pose       # rad
 
 
 def test_opensees_script_runs_by_hand(tmp_path):
@@ -130,3 +163,111 @@ def test_calculix_strut_extensions_as_thermal_expansion():
     assert np.max(np.abs(rigid_motion - our_motion)) > 0.1 * scale      # the hinges matter
     assert np.max(np.abs(fe_motion - our_motion)) < spread * np.max(
         np.abs(rigid_motion - our_motion))
+
+
+# One element theory against OpenSees', on a large deflection: a short, shear-flexible cantilever
+# (5 mm long, 1 mm radius: Phi = 0.35 over the whole length, so shear adds Phi / 4 = 8.8 % to the
+# linear tip deflection) under a fixed tip force P = 3 EI / L^2 (the tip turns by 55 degrees).
+TIMO_E, TIMO_NU, TIMO_L, TIMO_N = 130_000.0, 0.3, 5.0, 4
+TIMO_G = TIMO_E / (2 * (1 + TIMO_NU))
+TIMO_SEC = section.circular(1.0, TIMO_NU)
+
+
+def _opensees_tip(element, load, shear_modulus=TIMO_G, transf="Corotational", steps=10):
+    """Tip (ux, uy, rz) of the OpenSees cantilever (TIMO_N elements along x, clamped at x = 0)
+    under a tip force `load` along y, N, in `steps` load steps."""
+    import openseespy.opensees as ops
+    a, i, j = (float(v) for v in (TIMO_SEC.area, TIMO_SEC.inertia_z, TIMO_SEC.torsion))
+    kappa, n = float(TIMO_SEC.shear_factor_y), TIMO_N
+    ops.wipe()
+    ops.model("basic", "-ndm", 3, "-ndf", 6)
+    for k in range(n + 1):
+        ops.node(k + 1, TIMO_L * k / n, 0.0, 0.0)
+    ops.fix(1, 1, 1, 1, 1, 1, 1)
+    ops.geomTransf(transf, 1, 0.0, 0.0, 1.0)
+    if element == "force":
+        # Force-based, elastic section with shear areas kappa A: exact Timoshenko flexibility
+        # (3 Lobatto points integrate the linear moment's M^2 and the constant shear exactly).
+        ops.section("Elastic", 1, TIMO_E, a, i, i, shear_modulus, j, kappa, kappa)
+        ops.beamIntegration("Lobatto", 1, 1, 3)
+    for k in range(n):
+        if element == "force":
+            ops.element("forceBeamColumn", k + 1, k + 1, k + 2, 1, 1)
+        elif element == "timoshenko":
+            ops.element("ElasticTimoshenkoBeam", k + 1, k + 1, k + 2, TIMO_E, shear_modulus, a,
+                        j, i, i, kappa * a, kappa * a, 1)
+        else:
+            ops.element("elasticBeamColumn", k + 1, k + 1, k + 2, a, TIMO_E, shear_modulus, j,
+                        i, i, 1)
+    ops.timeSeries("Linear", 1)
+    ops.pattern("Plain", 1, 1)
+    ops.load(n + 1, 0.0, float(load), 0.0, 0.0, 0.0, 0.0)
+    for name, args in (("constraints", ("Plain",)), ("numberer", ("RCM",)),
+                       ("system", ("BandGen",)), ("test", ("NormDispIncr", 1e-12, 50)),
+                       ("algorithm", ("Newton",)), ("integrator", ("LoadControl", 1.0 / steps)),
+                       ("analysis", ("Static",))):
+        getattr(ops, name)(*args)
+    assert ops.analyze(steps) == 0
+    return np.array(ops.nodeDisp(n + 1))[[0, 1, 5]]
+
+
+def _our_tip(load, shear_modulus=TIMO_G, model=mech.BeamModel(shear=True, bowing=False)):
+    """Tip (ux, uy, rz) of the same cantilever in solve_frame (numerics as test_frame's
+    Mattiasson cantilever: the same compiled program)."""
+    n = TIMO_N
+    nodes = np.stack([np.linspace(0, TIMO_L, n + 1), np.zeros(n + 1), np.zeros(n + 1)], 1)
+    fr = frame.make_frame(nodes, np.stack([np.arange(n), np.arange(1, n + 1)], 1), TIMO_SEC,
+                          TIMO_E, shear_modulus, model)
+    fixed = np.zeros((n + 1, 6), bool)
+    fixed[0] = True
+    forces = np.zeros((n + 1, 3))
+    forces[-1, 1] = load
+    sol = mech.solve_frame(fr, fixed, forces, np.zeros((n + 1, 3)),
+                           dataclasses.replace(FRAME_CONFIG, load_steps=10, tol=1e-9))
+    assert bool(sol.converged)
+    tip = np.asarray(sol.state.positions[-1]) - nodes[-1]
+    return np.array([tip[0], tip[1], float(rotation.log_so3(sol.state.rotations[-1])[2])])
+
+
+def test_timoshenko_corotational_against_opensees():
+    # Reference: OpenSees' corotational Timoshenko beam (geomTransf Corotational; the force-based
+    # element with an elastic shear section), the same mesh and load; ours with
+    # BeamModel(shear=True, bowing=False) (OpenSees has no bowing term: its local axial strain is
+    # the chord's, as PLAIN_COROTATIONAL's).
+    # OpenSees' ElasticTimoshenkoBeam is the same element in the linear range (checked below
+    # against F L^3/(3EI) + F L/(kappa G A)), but under geomTransf Corotational OpenSees 3.7
+    # runs it with the PDelta transformation (ElasticTimoshenkoBeam3d.cpp: "Unsupported
+    # Corotational transformation assigned. Using PDelta transformation instead."): its tip
+    # stays on the linear solution at any load, asserted below, so it is no large-deflection
+    # reference. Should a later OpenSees support it, that assertion fails and says so.
+    # Expected agreement: not round-off. OpenSees' corotated frame (CorotCrdTransf3d, Crisfield's
+    # mid-point rule e2 = r2 - (e1 + r1)(r2 . e1)/2, not re-orthonormalised) and its local
+    # rotations (asin of the skew part of e^T R) equal ours (exact frame, log map) but for terms
+    # of higher order in the angle between the chord and the mean nodal triad. In a shear-rigid
+    # element that angle is O(h^2) (the Euler-Bernoulli pair agrees to 1e-4, 2e-6, 4e-8 of the
+    # tip motion at 2, 4, 8 elements, measured); in a Timoshenko element it is the shear angle
+    # V / (kappa G A) (0.088 rad here), which no mesh removes: measured 8.2e-4 mm of uy = 3.29 mm
+    # at 4 elements (5.9e-4 at 8), 0.45 % of the shear effect, and 22 times smaller with G four
+    # times larger (the shear effect: 4 times smaller). So: within 1 % of the shear effect, and
+    # falling faster than it as G grows (a wrong shear stiffness would fall with it).
+    _need(fe.opensees_available(), "openseespy (with libblas3/liblapack3)")
+    ei = TIMO_E * float(TIMO_SEC.inertia_z)
+    small = 1e-3
+    linear = small * (TIMO_L**3 / (3 * ei) + TIMO_L / (float(TIMO_SEC.shear_factor_y) * TIMO_G *
+                                                      float(TIMO_SEC.area)))
+    for element in ("force", "timoshenko"):
+        assert _opensees_tip(element, small, transf="Linear", steps=1)[1] == pytest.approx(
+            linear, rel=1e-9)
+    load = 3 * ei / TIMO_L**2
+    assert _opensees_tip("timoshenko", load)[1] == pytest.approx(linear * load / small, rel=1e-9)
+    gaps, effects = [], []
+    for g in (TIMO_G, 4 * TIMO_G):
+        theirs = _opensees_tip("force", load, g)
+        effect = theirs - _opensees_tip("euler", load, g)       # OpenSees' own shear effect
+        ours = _our_tip(load, g)
+        assert theirs[2] > 0.8                                  # a large rotation, rad
+        gaps.append(np.abs(ours - theirs).max())
+        effects.append(np.abs(effect).max())
+        assert gaps[-1] < 0.01 * effects[-1], (g, ours, theirs, effect)
+    assert effects[0] > 0.04 * 3.0                              # 5 % of uy = 3.29 mm
+    assert gaps[1] < gaps[0] / 8 and effects[1] > effects[0] / 6, (gaps, effects)
