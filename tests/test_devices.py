@@ -1,0 +1,116 @@
+"""Several devices: batches split over a mesh of two forced host devices (`batching`).
+
+The device count is fixed when JAX's backend starts, so the two-device side runs in a fresh
+Python (XLA_FLAGS=--xla_force_host_platform_device_count=2, with the suite's TEST_XLA_FLAGS)
+and this process (one device) is the other side. Reference: how a batch is split over devices,
+padded to buckets or cut into bucket calls is bookkeeping; a pose's answer and the derivatives
+of a sum over poses do not depend on it.
+"""
+
+import json
+import os
+import pathlib
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from helpers import random_poses
+
+import mechanism as mech
+
+
+LOAD = np.array([0.0, 0.0, -27.0, 0.0, 0.0, 500.0])   # N, N*mm: the paper's 27 N and a moment
+HERE = pathlib.Path(__file__).resolve().parent
+
+
+def float_design():
+    """The paper's structure (b) with float64 array leaves (one compiled program for both sides)."""
+    return jax.tree_util.tree_map(lambda x: np.asarray(x, np.float64), mech.paper_design("b"))
+
+
+@jax.jit
+@jax.grad
+def objective_gradient(design, poses):
+    """d/d(design) of sum_k |corrected_k|^2 (mm^2) over the poses, every float design field."""
+    return jnp.sum(mech.solve_inverse(design, poses, load=LOAD).corrected ** 2)
+
+
+_TWO_DEVICES = """
+import json, sys
+import numpy as np, jax, mechanism as mech
+from mechanism import batching
+sys.path.insert(0, sys.argv[1])
+from test_devices import LOAD, float_design, objective_gradient
+assert jax.device_count() == 2 and batching.device_mesh().size == 2, jax.devices()
+data = json.loads(sys.stdin.read())
+design = float_design()
+# (a) the gradient over a batch split over both devices
+grad = objective_gradient(design, np.array(data["grad_poses"]))
+# (b) a batch larger than the largest bucket, and the same poses in batches of at most 256
+poses = np.array(data["many_poses"])
+whole = mech.solve_inverse(design, poses, load=LOAD)
+parts = [mech.solve_inverse(design, poses[k:k + 256], load=LOAD) for k in range(0, len(poses), 256)]
+fields = ("inputs", "corrected", "hinge_stress", "strut_stress", "residual", "iterations", "result")
+diff = {f: float(np.max(np.abs(np.asarray(getattr(whole, f))
+                               - np.concatenate([np.asarray(getattr(p, f)) for p in parts]))))
+        for f in fields}
+print(json.dumps({"grad": [np.asarray(g).tolist() for g in jax.tree_util.tree_leaves(grad)],
+                  "largest": batching.bucket_size(10 ** 9), "diff": diff,
+                  "converged": int(np.sum(whole.converged))}))
+"""
+
+
+@pytest.fixture(scope="module")
+def two_devices():
+    """One fresh Python on two devices for every check here; its answers as a dict."""
+    design = float_design()
+    rng = np.random.default_rng(3)
+    data = {"grad_poses": random_poses(design, 12, rng).tolist(),   # 8 on a device, 4 on the other
+            "many_poses": random_poses(design, 1030, rng, 1.0, 1.0).tolist()}
+    flags = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2"
+    # the suite's persistent caches (conftest), so that a warm run does not compile again
+    env = {**os.environ, "XLA_FLAGS": flags,
+           mech.cache.ENV: str(jax.config.jax_compilation_cache_dir)}
+    out = subprocess.run([sys.executable, "-c", _TWO_DEVICES, str(HERE)], input=json.dumps(data),
+                         capture_output=True, text=True, env=env, check=True)
+    return data, json.loads(out.stdout.splitlines()[-1])
+
+
+@pytest.mark.slow
+def test_gradient_through_a_split_batch_equals_one_devices(two_devices):
+    # 12 poses: 8 on the first device and 4 (padded with 4 copies) on the second, against this
+    # process's single device (one program, padded to 32). Every design field is compared as the
+    # derivative with respect to a relative change of the parameter (g_i * max(|x_i|, 1 unit),
+    # mm^2: one scale for mm, rad and MPa), against the largest such component. Tolerance 1e-11:
+    # the corrected inputs are mm-sized inputs minus mm-sized rigid inputs, and float64 round-off
+    # leaves this gradient reproducible to about 1e-12 on one device (the same 12 poses in one
+    # batch or as 8 + 4 differ by up to 9e-13 here, 2.9e-12 of a field's own size), so 1e-12 per
+    # field is below its floor; a device's share lost or counted twice is an O(1) change.
+    data, two = two_devices
+    design = float_design()
+    gradient = objective_gradient(design, np.array(data["grad_poses"]))
+    assert np.max(np.abs(gradient.hinge_radius)) > 0      # the load bends the hinges
+    scale = [np.maximum(np.abs(np.asarray(x)), 1.0) for x in jax.tree_util.tree_leaves(design)]
+    one = [s * np.asarray(g) for s, g in zip(scale, jax.tree_util.tree_leaves(gradient),
+                                            strict=True)]
+    split = [s * np.array(g) for s, g in zip(scale, two["grad"], strict=True)]
+    size = max(np.max(np.abs(g)) for g in one)
+    assert all(np.all(np.isfinite(g)) for g in one)
+    worst = max(np.max(np.abs(a - b)) for a, b in zip(one, split, strict=True))
+    assert worst <= 1e-11 * size, (worst, size)
+
+
+@pytest.mark.slow
+def test_a_batch_larger_than_the_largest_bucket(two_devices):
+    # 1030 poses on two devices: the largest bucket holds 8 * 2 * 64 = 1024 (batching.CHUNK,
+    # BUCKETS), so they run as two calls of 1024 (the second 6 poses and 1018 copies); the same
+    # poses in batches of 256 and one of 6 (buckets of 256 and 16, other programs) give the same
+    # answers, pose by pose.
+    data, two = two_devices
+    assert two["largest"] == 1024 and len(data["many_poses"]) > two["largest"]
+    assert two["converged"] == len(data["many_poses"])
+    for field, d in two["diff"].items():
+        assert d <= 1e-12, (field, d)
