@@ -87,15 +87,15 @@ def load_design(path) -> Design:
     """
     text = pathlib.Path(path).read_text()
     try:
-        data = json.loads(text, parse_constant=_reject_constant)
+        data = json.loads(text, parse_constant=_read_constant)
     except json.JSONDecodeError as error:
         raise ValueError(f"{path}: not JSON ({error})") from None
     if not isinstance(data, dict):
         raise ValueError(f"{path}: a design file holds a JSON object")
     version = data.get("hexaflex_design")
-    if version not in (VERSION, *_OPTIONAL_BEFORE):
-        raise ValueError(f"{path}: format version {version!r}, expected {VERSION} (or an "
-                         f"earlier {sorted(_OPTIONAL_BEFORE)})")
+    if isinstance(version, bool) or version not in (VERSION, *_OPTIONAL_BEFORE):
+        raise ValueError(f"{path}: format version {version!r} (hexaflex_design), expected "
+                         f"{VERSION} (or an earlier {sorted(_OPTIONAL_BEFORE)})")
     absent = _OPTIONAL_BEFORE.get(version, ())
     _check_keys(path, "the design", data,
                 {"hexaflex_design", *_FIELDS, *_MATERIALS} - set(absent))
@@ -106,14 +106,19 @@ def load_design(path) -> Design:
         if not isinstance(entry, dict):
             raise ValueError(f"{path}: {name} must be an object of {sorted(_MATERIAL)}")
         _check_keys(path, name, entry, set(_MATERIAL))
-        fields[name] = Material(**{key: _read(path, f"{name}.{key}", entry[key], unit, (),
-                                              allow_null=key == "yield_strength")
-                                   for key, unit in _MATERIAL.items()})
+        values = {key: _read(path, f"{name}.{key}", entry[key], unit, (),
+                             allow_null=key == "yield_strength")
+                  for key, unit in _MATERIAL.items()}
+        try:
+            fields[name] = Material(**values)
+        except ValueError as error:   # Material's message names the key, not which material
+            raise ValueError(f"{path}: {name}: {error}") from None
     return Design(**fields)
 
 
-def _reject_constant(name):
-    raise ValueError(f"non-finite number {name} in a design file")
+def _read_constant(name):
+    # NaN, Infinity, -Infinity: read as floats here, rejected by `_read`, which names the field
+    return float(name)
 
 
 def _check_keys(path, what, data, expected):
@@ -128,7 +133,7 @@ def _read(path, name, entry, unit, shape, allow_null=False):
                          f"got {entry!r}")
     value, given = entry["value"], entry["unit"]
     scale = 1.0
-    if unit == "deg" and given in _ANGLE_UNITS:
+    if unit == "deg" and isinstance(given, str) and given in _ANGLE_UNITS:
         scale = _ANGLE_UNITS[given]
     elif given != unit:
         raise ValueError(f"{path}: {name} is in {unit!r}, got unit {given!r}")
@@ -143,7 +148,12 @@ def _read(path, name, entry, unit, shape, allow_null=False):
                                        for v in array.reshape(-1)):
         wanted = "a number" if shape == () else f"{shape[0]} numbers"
         raise ValueError(f"{path}: {name} must be {wanted}, got {value!r}")
-    array = np.asarray(value, dtype=np.float64)
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except OverflowError:   # an integer beyond float64's range
+        array = np.full(shape, np.inf)
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{path}: {name} holds a non-finite number, got {value!r}")
     return float(array * scale) if shape == () else array * scale
 
 

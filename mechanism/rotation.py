@@ -90,8 +90,9 @@ def log_so3(rotation):
     w = vee(rotation)
     s2 = jnp.dot(w, w)
     c = 0.5 * (jnp.trace(rotation) - 1.0)
-    small = s2 < _SMALL
-    s = jnp.sqrt(jnp.where(small, 1.0, s2))
+    # The series only near the identity (c > 0): near pi, |w| = sin(theta) is small as well.
+    small = (s2 < _SMALL) & (c > 0)
+    s = jnp.sqrt(jnp.where(small | (s2 == 0), 1.0, s2))
     # theta / sin(theta) with sin(theta) = |w|: asin(s)/s series near identity (c > 0).
     factor = jnp.where(small, 1.0 + s2 / 6.0 + 3.0 * s2 * s2 / 40.0, jnp.arctan2(s, c) / s)
     return factor * w
