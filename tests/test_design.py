@@ -4,6 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import documented_parameters
 
 import mechanism as mech
 from mechanism import geometry
@@ -81,7 +82,11 @@ def test_design_is_a_pytree_of_float_leaves_with_static_mesh():
     d = mech.paper_design("a", elements_per_hinge=4)
     leaves, treedef = jax.tree_util.tree_flatten(d)
     assert all(jnp.asarray(x).dtype == jnp.float64 for x in leaves)
-    assert len(leaves) == 11 + 3 + 2 * 3  # scalars, per-limb vectors, two materials (E, nu, yield)
+    # One leaf per float attribute that the docstrings of Design and Material list, of the
+    # size they document ("(6,)" per limb), none for the static mesh sizes.
+    paths = jax.tree_util.tree_flatten_with_path(d)[0]
+    found = {jax.tree_util.keystr(p)[1:]: int(np.size(x)) for p, x in paths}
+    assert found == documented_parameters()
     rebuilt = jax.tree_util.tree_unflatten(treedef, leaves)
     assert rebuilt.elements_per_hinge == 4
     # A different mesh is a different static structure (a new compile), not a leaf.

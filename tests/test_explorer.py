@@ -3,6 +3,7 @@ what it computes and draws out."""
 
 import numpy as np
 import pytest
+from helpers import need_package
 
 import mechanism as mech
 from mechanism import geometry
@@ -70,8 +71,8 @@ def test_update_reports_a_bad_design_instead_of_drawing_it(explorer):
 
 
 def test_widget_sliders_call_update(explorer):
-    pytest.importorskip("ipywidgets")
-    pytest.importorskip("IPython")
+    need_package("ipywidgets")
+    need_package("IPython")
     box = explorer.widget()
     sliders = {s.description.split(" ")[0]: s for s in box.children[0].children}
     assert set(sliders) == set(ex_mod.CONTROLS)

@@ -10,6 +10,7 @@ import math
 import numpy as np
 import optax
 import pytest
+from helpers import need_package
 
 import mechanism as mech
 from optimize import objectives, pareto
@@ -38,7 +39,7 @@ def test_hypervolume_and_filter_agree_with_pymoo():
     """Our 2D hypervolume against pymoo's HV (an independent implementation), on random points
     with dominated, duplicate and out-of-reference ones; the filter keeps exactly the points no
     other dominates (checked by brute force)."""
-    hv_module = pytest.importorskip("pymoo.indicators.hv")
+    hv_module = need_package("pymoo.indicators.hv")
     rng = np.random.default_rng(3)
     points = np.c_[rng.uniform(0, 1000, 40), rng.uniform(0, 0.06, 40)]
     points = np.vstack([points, points[:3]])
@@ -189,8 +190,8 @@ def test_a_failed_solve_mid_run_is_rejected_without_a_nan():
 def test_baselines_run_on_the_shared_evaluator():
     """NSGA-II and CMA-ES (optional extra) run for a short budget on the same evaluator and
     return evaluations with objectives, constraints and times."""
-    pytest.importorskip("pymoo")
-    pytest.importorskip("cma")
+    need_package("pymoo")
+    need_package("cma")
     from optimize import baselines
 
     problem, u0, m0 = small_problem()

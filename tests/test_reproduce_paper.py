@@ -1,8 +1,10 @@
 import json
 
 import pytest
+from helpers import documented_parameters, have_fe_code
 
 from experiments import benchmark, reproduce_paper
+from mechanism import fe
 
 
 @pytest.mark.slow
@@ -44,9 +46,13 @@ def test_benchmark_small_variant(tmp_path):
         assert key in saved
     assert saved["inverse_ms_single"] > 0 and saved["compile_s"] > 0
     assert result["mesh"]["elements_per_hinge"] == 2
-    # The gradient timing ran (on its 8 poses): 35 float parameters in a Design (11 scalars,
-    # 3 x 6 per limb, two materials of 3).
-    assert saved["n_params"] == 35 and saved["grad_over_forward"] > 0 and saved["fd_speedup"] > 0
+    # The gradient timing ran (on its 8 poses), over every float parameter of a Design: as many
+    # as the docstrings of Design and Material document (`helpers.documented_parameters`).
+    assert saved["n_params"] == sum(documented_parameters().values())
+    assert saved["grad_over_forward"] > 0 and saved["fd_speedup"] > 0
     assert saved["gradient"]["fd_max_rel_diff"] < 1e-5
-    if saved["opensees_inverse_ms"] is not None:  # openseespy installed
+    # The OpenSees timing where openseespy is installed (required in CI: HEXAFLEX_REQUIRE_FE=1)
+    if have_fe_code(fe.opensees_available(), "openseespy (with libblas3/liblapack3)"):
         assert saved["opensees_all_converged"] and saved["speedup_vs_opensees"] > 0
+    else:
+        assert saved["opensees_inverse_ms"] is None
