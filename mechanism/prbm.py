@@ -261,8 +261,10 @@ def _condensed_hessian(design, sol):
 
 
 GOOD_ENOUGH = 0.01
-"""The PRBM is good enough where its extensions for a micro motion are within 1 % of the beam
-model's: over the stacks' +-16 um that is 0.16 um, below the macro stage's micrometre accuracy."""
+"""The PRBM is good enough where its extensions over a sample of micro motions are within 1 % of
+the beam model's, relative to the largest beam extension of the sample (`compare_with_beam`'s
+`extension_error`): over the sample's 32-40 um of extensions at the paper's poses that is
+0.3-0.4 um, below the macro stage's micrometre accuracy."""
 
 MICRO_TRANSLATION = 0.020
 """The micro range of the comparison with the beam model, mm: +-20 um in each direction."""
