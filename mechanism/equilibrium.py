@@ -109,9 +109,12 @@ def _balance(element_forces, load):
     return nodal[:, 1:-1], jnp.sum(nodal[:, -1], axis=0) - load
 
 
-def _newton(mode, mesh, start, load, config):
-    """The driver on the mechanism: unknown platform (forward), slider inputs (inverse) or
-    strut extensions (micro)."""
+def mesh_newton(mode, mesh, start, load, config):
+    """The Newton driver on the mechanism's limb meshes (`limb.LimbMesh`, any geometry, e.g. a
+    turned one), values only: unknown platform (forward), slider inputs (inverse) or strut
+    extensions (micro), from `start` = (limbs, inputs, centre, rotation, extensions) under the
+    wrench `load` [N, N*mm]. Returns `newton.Iterate`; the solves call it through
+    `solve_forward`, `solve_inverse` and `solve_micro`."""
     load_stiffness = condensation.moment_stiffness(load)
     exact = config.tangent == "exact"
 
@@ -217,7 +220,7 @@ def _settle_one(mode, design, known, load, config, model) -> Settled:
     (each limb's length error at the given inputs and pose)."""
     mesh = limb_mod.limb_mesh(design, model)
     start = _start(mode, design, mesh, known)
-    it = _newton(mode, mesh, start, load, config)
+    it = mesh_newton(mode, mesh, start, load, config)
     finite = jnp.isfinite(it.residual) & all_finite(it.x)
     base = jax.tree_util.tree_map(lambda a, b: jnp.where(finite, a, b), it.x, start)
     return Settled(base, it.aux[0], it.aux[1], it.converged, it.result, it.iterations,
@@ -244,7 +247,7 @@ def _start(mode, design, mesh, known):
 @functools.partial(jax.jit, static_argnames=("mode", "config", "model"))
 def _history_one(mode, design, known, load, config, model):
     mesh = limb_mod.limb_mesh(design, model)
-    it = _newton(mode, mesh, _start(mode, design, mesh, known), load, config)
+    it = mesh_newton(mode, mesh, _start(mode, design, mesh, known), load, config)
     return it.history, it.iterations, it.result
 
 

@@ -48,7 +48,7 @@ def dataclass(cls):
 
     jax.tree_util.register_pytree_with_keys(cls, flatten_with_keys, unflatten, flatten)
     _register(jax.export.register_pytree_node_serialization, cls, serialized_name=_name(cls),
-              serialize_auxdata=_dump_static, deserialize_auxdata=_load_static)
+              serialize_auxdata=dump_static, deserialize_auxdata=load_static)
     return cls
 
 
@@ -105,9 +105,11 @@ def _decode(value):
     return value
 
 
-def _dump_static(aux) -> bytes:
+def dump_static(aux) -> bytes:
+    """A pytree's static metadata as JSON bytes (the stored programs' auxdata)."""
     return json.dumps(_encode(aux)).encode()
 
 
-def _load_static(data: bytes):
+def load_static(data: bytes):
+    """The inverse of `dump_static`."""
     return _decode(json.loads(data.decode()))

@@ -310,7 +310,8 @@ def _to_host(record):
     return {k: (np.asarray(v).tolist()) for k, v in record.items()}
 
 
-def _save_checkpoint(path, carry, lam, mu, counters, history, best):
+def save_checkpoint(path, carry, lam, mu, counters, history, best):
+    """Writes a run's state to `path` (.npz arrays beside a .json of the rest), bit for bit."""
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     u, state, u_good = carry
@@ -328,7 +329,8 @@ def _save_checkpoint(path, carry, lam, mu, counters, history, best):
         os.replace(tmp, path.with_suffix(suffix))
 
 
-def _load_checkpoint(path, state_template):
+def load_checkpoint(path, state_template):
+    """The state `save_checkpoint` wrote, shaped like `state_template` (the L-BFGS state)."""
     path = pathlib.Path(path)
     meta = json.loads(path.with_suffix(".json").read_text())
     with np.load(path.with_suffix(".npz")) as data:
@@ -378,7 +380,7 @@ def optimize(problem: Problem, u0, eps=math.inf, settings: Settings | None = Non
     lam, mu, history, best = np.zeros(n_con), settings.mu, [], (None, None)
     counters = [0, 0, math.inf]                   # outer, inner step, last outer violation
     if resume and checkpoint is not None and pathlib.Path(checkpoint).with_suffix(".json").exists():
-        carry, lam, mu, counters, history, best = _load_checkpoint(checkpoint, carry[1])
+        carry, lam, mu, counters, history, best = load_checkpoint(checkpoint, carry[1])
         carry = jax.tree_util.tree_map(lambda a: _driver_put(settings.method, a)[0], carry)
     eps = np.float64(eps)
     last_state = carry[1]
@@ -387,7 +389,7 @@ def optimize(problem: Problem, u0, eps=math.inf, settings: Settings | None = Non
         while counters[1] < settings.inner_steps:
             if stop_after is not None and len(history) >= stop_after:
                 if checkpoint is not None:
-                    _save_checkpoint(checkpoint, carry, lam, mu, counters, history, best)
+                    save_checkpoint(checkpoint, carry, lam, mu, counters, history, best)
                 bar.close()
                 return _finish(carry, best, history, t0, lam, last_state)
             start = np.asarray(carry[0])
@@ -407,7 +409,7 @@ def optimize(problem: Problem, u0, eps=math.inf, settings: Settings | None = Non
             bar.set_postfix(objective=f"{record['objective']:.4g}",
                             violation=f"{record['max_violation']:.2e}")
             if checkpoint is not None and checkpoint_every and len(history) % checkpoint_every == 0:
-                _save_checkpoint(checkpoint, carry, lam, mu, counters, history, best)
+                save_checkpoint(checkpoint, carry, lam, mu, counters, history, best)
         f, g, m = problem.evaluate(carry[0], eps)
         g = np.asarray(g)
         violation = float(np.max(g))
@@ -422,7 +424,7 @@ def optimize(problem: Problem, u0, eps=math.inf, settings: Settings | None = Non
         carry = (u, opt.init(u), u_good)           # new multipliers: a fresh memory
     bar.close()
     if checkpoint is not None:
-        _save_checkpoint(checkpoint, carry, lam, mu, counters, history, best)
+        save_checkpoint(checkpoint, carry, lam, mu, counters, history, best)
     return _finish(carry, best, history, t0, lam, last_state)
 
 

@@ -79,7 +79,7 @@ def _turned_inverse(design, pose, load, angle):
     rot = r @ rotation.euler_to_matrix(pose[3:]) @ r.T
     limbs = limb_mod.bent_state(mesh, inputs, centre, rot, design.elements_per_hinge)
     load = jnp.concatenate([r @ load[:3], r @ load[3:]])
-    it = equilibrium._newton("inverse", mesh, (limbs, inputs, centre, rot, jnp.zeros(6)), load,
+    it = equilibrium.mesh_newton("inverse", mesh, (limbs, inputs, centre, rot, jnp.zeros(6)), load,
                              mech.SolverConfig())
     return it.x[1], it.converged
 

@@ -549,8 +549,8 @@ def test_optimiser_checkpoint_round_trips(size, data):
                                                       data.draw(st.floats(0.0, 1e6))]
     with _scratch() as folder:
         stem = pathlib.Path(folder) / "run" / "point_00"
-        optimizer._save_checkpoint(stem, (u, state, u_good), lam, mu, counters, history, best)
-        carry, lam2, mu2, counters2, history2, best2 = optimizer._load_checkpoint(stem, state)
+        optimizer.save_checkpoint(stem, (u, state, u_good), lam, mu, counters, history, best)
+        carry, lam2, mu2, counters2, history2, best2 = optimizer.load_checkpoint(stem, state)
     assert _bits_equal(carry, (u, state, u_good)) and _bits_equal(lam2, lam)
     assert _bits_equal(mu2, mu) and counters2 == counters
     assert json.dumps(history2) == json.dumps(history)   # NaN, inf written and read as tokens
@@ -572,7 +572,7 @@ def test_static_metadata_json_round_trips(aux):
     # Law: the static metadata of stored programs (mechanism/pytree.py, JSON, never pickled)
     # reads back equal and of the same types: tuples stay tuples, ints ints, bools bools, floats
     # floats (inf and -0.0 included), beam models beam models.
-    back = pytree._load_static(pytree._dump_static(aux))
+    back = pytree.load_static(pytree.dump_static(aux))
 
     def same(a, b):
         if isinstance(a, tuple):
