@@ -80,6 +80,7 @@ def two_devices():
 
 
 @pytest.mark.slow
+@pytest.mark.heavy
 def test_gradient_through_a_split_batch_equals_one_devices(two_devices):
     # 12 poses: 8 on the first device and 4 (padded with 4 copies) on the second, against this
     # process's single device (one program, padded to 32). Every design field is compared as the
@@ -104,6 +105,7 @@ def test_gradient_through_a_split_batch_equals_one_devices(two_devices):
 
 
 @pytest.mark.slow
+@pytest.mark.heavy
 def test_a_batch_larger_than_the_largest_bucket(two_devices):
     # 1030 poses on two devices: the largest bucket holds 8 * 2 * 64 = 1024 (batching.CHUNK,
     # BUCKETS), so they run as two calls of 1024 (the second 6 poses and 1018 copies); the same

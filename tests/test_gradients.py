@@ -70,6 +70,7 @@ def test_rigid_fk_gradient_matches_finite_differences():
 
 
 @pytest.mark.slow
+@pytest.mark.heavy
 def test_compliant_gradients_match_finite_differences():
     # experiments.check_gradients on the first 2 of its 10 random cases (one per structure, every
     # float parameter perturbed, six-component loads; the experiment runs all 10, the suite 2 to

@@ -92,6 +92,7 @@ def test_min_eigenvalue_derivative_on_a_repeated_eigenvalue():
 
 
 @pytest.mark.slow
+@pytest.mark.heavy
 def test_every_objective_and_constraint_gradient_against_finite_differences():
     """The gradients the optimiser uses, each against central differences of the values-only
     program (fourth order, step 1e-4 along a random direction in u). The augmented Lagrangian

@@ -324,6 +324,7 @@ def _readme_figures():
 
 
 @pytest.mark.slow
+@pytest.mark.heavy
 def test_committed_optimised_design_rescored_gives_the_readme_figures():
     # Reference: the figures README.md ("Headline results") and experiments/README.md
     # (optimize_layout, "Measured") print for experiments/designs/optimised.json at the fine
