@@ -130,6 +130,7 @@ def test_batch_of_1000_with_5_outside(batch_1000):
 
 
 @pytest.mark.slow
+@pytest.mark.heavy
 def test_gradient_over_the_coded_batch_is_finite(batch_1000):
     d, poses, _ = batch_1000
     objective = lambda dd: jnp.sum(mech.solve_inverse(dd, poses, load=LOAD).corrected ** 2)  # noqa: E731
