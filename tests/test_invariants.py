@@ -52,7 +52,8 @@ def test_three_fold_symmetry(layout):
     # frames or meshes imposes this; the limbs are meshed one by one in their own frames.
     d = mech.paper_design(layout)
     cases = [_turned(POSE, LOAD, k * 2 * np.pi / 3) for k in range(3)]
-    inv = mech.solve_inverse(d, np.stack([c[0] for c in cases]), load=np.stack([c[1] for c in cases]))
+    inv = mech.solve_inverse(d, np.stack([c[0] for c in cases]),
+                             load=np.stack([c[1] for c in cases]))
     assert np.all(np.asarray(inv.result) == 0), inv.result
     for k in (1, 2):
         for name, atol in (("inputs", 1e-9), ("corrected", 1e-9), ("hinge_stress", 1e-6),
