@@ -21,12 +21,11 @@ from matplotlib.figure import Figure
 import mechanism as mech
 import mechanism.plot  # noqa: F401
 from mechanism.design import N_LIMBS, attachment_angles
+from mechanism.units import DEG
 
 from . import objectives
 from .parametrization import BOUNDS
 
-
-DEG = np.pi / 180.0
 
 # control: (design field, pair member or None, factor from the control's unit to mm / rad, unit)
 CONTROLS = {

@@ -30,9 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mechanism.design import N_LIMBS, Design, attachment_angles
-
-
-DEG = math.pi / 180.0
+from mechanism.units import DEG
 
 
 @dataclasses.dataclass(frozen=True)

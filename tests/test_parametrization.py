@@ -9,7 +9,8 @@ import pytest
 
 import mechanism as mech
 from mechanism import geometry
-from optimize.parametrization import BOUNDS, DEG, Parametrization
+from mechanism.units import DEG
+from optimize.parametrization import BOUNDS, Parametrization
 
 
 def _rot120(points):

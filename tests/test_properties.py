@@ -26,8 +26,9 @@ from hypothesis import HealthCheck, Phase, assume, given, settings, strategies a
 import mechanism as mech
 from mechanism import geometry, maps, pytree, rotation
 from mechanism.design import N_LIMBS, design_margins
+from mechanism.units import DEG
 from optimize import optimizer, pareto
-from optimize.parametrization import BOUNDS, DEG, PER_LIMB, Parametrization
+from optimize.parametrization import BOUNDS, PER_LIMB, Parametrization
 
 
 def _settings(n, shrink=True):
