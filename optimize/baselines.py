@@ -122,10 +122,21 @@ def cmaes(problem: Problem, eps: float, u0, budget_s: float, target=None, sigma0
             cache[key] = (f, np.concatenate([g, [c / eps - 1.0 if c < FAILED else FAILED]]))
         return cache[key]
 
+    # no files: cma's loggers would write an `outcmaes/` folder into the working directory. The
+    # constraint handler makes its loggers (and that folder) when it is built, whatever its
+    # `logging`: it is built here, with cma's dummy logger (the switch its module names).
+    x0 = fractions(u0)
     fitness = cma.ConstrainedFitnessAL(lambda x: both(x)[0], lambda x: list(both(x)[1]),
-                                       find_feasible_first=True)
-    es = cma.CMAEvolutionStrategy(fractions(u0), sigma0, {
-        "seed": seed, "verbose": -9, "bounds": [0.0, 1.0], "tolfun": 0, "tolx": 1e-12})
+                                       dimension=len(x0), find_feasible_first=True, logging=0)
+    handler = cma.constraints_handler
+    saved, handler._Logger = handler._Logger, cma.logger.LoggerDummy
+    try:
+        fitness.al  # noqa: B018 (builds the augmented Lagrangian now)
+    finally:
+        handler._Logger = saved
+    es = cma.CMAEvolutionStrategy(x0, sigma0, {
+        "seed": seed, "verbose": -9, "verb_log": 0, "verb_disp": 0, "bounds": [0.0, 1.0],
+        "tolfun": 0, "tolx": 1e-12})
     best = math.inf
     while time.perf_counter() - t0 < budget_s and not es.stop():
         xs = es.ask()

@@ -212,3 +212,22 @@ def test_baselines_run_on_the_shared_evaluator():
     assert (best is None) == (not feasible.any())
     if best is not None:
         assert feasible[best] and f[best, 0] == f[feasible, 0].min()
+
+
+def test_cmaes_writes_no_files(tmp_path, monkeypatch):
+    """A CMA-ES run leaves its working directory empty (cma's loggers, on by default, write an
+    `outcmaes/` folder there): on a stand-in problem of the same interface, a quadratic, fast."""
+    need_package("cma")
+    from types import SimpleNamespace
+
+    from optimize import baselines
+
+    class Quadratic:
+        def evaluate(self, u, eps):
+            m = SimpleNamespace(smooth_max_correction=1e-3 * float(np.sum(u**2)), converged=True)
+            return float(np.sum((u - 1.0) ** 2)), np.array([u[0] - 0.5, 0.0]), m
+
+    monkeypatch.chdir(tmp_path)
+    record = baselines.cmaes(Quadratic(), 0.02, np.zeros(3), budget_s=0.2)
+    assert len(record.u) > 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
