@@ -17,9 +17,9 @@ Run `python -m experiments.micro_stage [--quick] [--seed N] [--out results/micro
 4. (Not in --quick.) A design optimised from (b) for the largest workspace with the micro stage
    absorbing every correction (`optimize.objectives.Estimator(micro=True)`), mapped as in 3.
 
-Writes prbm_vs_beam.json/.png, macro_micro.json, pzt_stroke_map.json/.png and summary.json; see
-experiments/README.md. Exits with status 1 where a macro-micro positioning within the strokes
-misses 1 nm or 1 urad.
+Writes prbm_vs_beam.json/.png (`plot_prbm_errors`), macro_micro.json, pzt_stroke_map.json/.png
+(`plot_stroke_maps`) and summary.json; see experiments/README.md. Exits with status 1 where a
+macro-micro positioning within the strokes misses 1 nm or 1 urad.
 """
 
 import dataclasses
@@ -27,10 +27,12 @@ import json
 import pathlib
 import time
 
+import matplotlib.colors
+import matplotlib.lines
 import numpy as np
+from matplotlib.figure import Figure
 
 import mechanism as mech
-import mechanism.plot  # noqa: F401
 from mechanism import prbm
 from mechanism.design import PZT_STROKE
 from optimize import objectives
@@ -145,6 +147,117 @@ def optimise_for_micro_stage(settings, progress=True):
                     "wall_s": float(run.wall_s), "settings": dataclasses.asdict(settings)}
 
 
+def plot_prbm_errors(study: dict):
+    """The PRBM against the beam model (prbm_vs_beam.png from `prbm_study`'s dict): the
+    share by which the PRBM's extensions for micro motions differ from the beam model's, at the
+    paper's macro poses, along the hinge length and along growing macro poses, against the
+    study's "good enough" line.
+
+    Returns:
+        The matplotlib Figure.
+    """
+    fig = Figure(figsize=(17, 4.8))
+    good = 100 * study["good_enough"]
+    ax = fig.add_subplot(1, 3, 1)
+    names = list(study["macro_poses"])
+    labels = list(next(iter(study["macro_poses"].values())))
+    width = 0.8 / len(names)
+    for k, name in enumerate(names):
+        rows = [study["macro_poses"][name][p] for p in labels]
+        x = np.arange(len(labels)) + (k - (len(names) - 1) / 2) * width
+        ax.bar(x, [100 * r["extension_error"] for r in rows], width,
+               label=f"{name}: extensions", color=f"C{k}")
+        ax.plot(x, [100 * r["stiffness_error"] for r in rows], "v", color=f"C{k}", mec="k",
+                label=f"{name}: stiffness")
+    ax.axhline(good, color="k", ls="--", lw=1, label=f"good enough ({good:g} %)")
+    ax.set(yscale="log", ylabel="PRBM error (% of the beam model's)",
+           title="at the paper's macro poses (sliders at rigid IK)")
+    ax.set_xticks(np.arange(len(labels)), labels, rotation=30, ha="right", fontsize=8)
+    ax.set_ylim(top=10 * ax.get_ylim()[1])     # room for the legend above the markers
+    ax.legend(fontsize=7, loc="upper left", ncol=2)
+    ax.grid(alpha=0.3, axis="y")
+
+    ax = fig.add_subplot(1, 3, 2)
+    rows = study["hinge_length"]
+    ax.plot([r["ratio"] for r in rows], [100 * r["extension_error"] for r in rows], "o-",
+            label="extensions")
+    ax.plot([r["ratio"] for r in rows], [100 * r["stiffness_error"] for r in rows], "s--",
+            label="stiffness (diagonal)")
+    ax.axhline(good, color="k", ls="--", lw=1, label=f"good enough ({good:g} %)")
+    ax.axvline(0.1, color="C3", ls=":", lw=1.2, label="Howell: hinge <= strut / 10")
+    ax.set(yscale="log", xlabel="hinge length / strut length l_f / l_s",
+           ylabel="PRBM error (%)", title="(b) at home, hinge length 4-24 mm")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+
+    ax = fig.add_subplot(1, 3, 3)
+    for k, (label, per_design) in enumerate(study["amplitude"].items()):
+        for style, (name, rows) in zip(("-", "--", ":"), per_design.items(), strict=False):
+            ax.plot([r["scale"] for r in rows], [100 * r["extension_error"] for r in rows],
+                    style, marker="o", ms=3, color=f"C{k}", label=f"{name}: {label}")
+    ax.axhline(good, color="k", ls="--", lw=1)
+    ax.set(yscale="log", xlabel="macro pose, share of the full pose",
+           ylabel="PRBM extension error (%)", title="along growing macro poses")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    r = study["micro_range"]
+    fig.suptitle(f"PRBM (spring joints, Howell's small-length pivot) against the beam model: "
+                 f"extensions for {r['samples']} micro motions within "
+                 f"+-{1e3 * r['translation_mm']:g} um, +-{1e3 * r['rotation_rad']:g} mrad, "
+                 "27 N load")
+    fig.tight_layout()
+    return fig
+
+
+def plot_stroke_maps(maps: dict, allowable=None):
+    """The PZT stroke the micro stage needs over workspace sections (pzt_stroke_map.png from
+    pzt_stroke_map.json's maps): one row per design, one column per section; colour the largest
+    |e - e_mid| over the struts as a share of half the stroke (1: the stroke's end, drawn as a
+    black line), the kinematic section's boundary, and the hinge stress limit where given.
+
+    Args:
+        maps: {label: {plane: map}} with each map's "axis_mm", "stroke_share" (n, n; NaN outside
+            the kinematic workspace), "hinge_stress_mpa" and "boundary_mm".
+        allowable: Allowable hinge stress (MPa) to draw, or None.
+
+    Returns:
+        The matplotlib Figure.
+    """
+    planes = list(next(iter(maps.values())))
+    fig = Figure(figsize=(5.6 * len(planes), 4.6 * len(maps)))
+    norm = matplotlib.colors.Normalize(0.0, 2.0)    # the stroke's end mid-scale
+    for row, (label, per_plane) in enumerate(maps.items()):
+        for col, plane in enumerate(planes):
+            m = per_plane[plane]
+            ax = fig.add_subplot(len(maps), len(planes), row * len(planes) + col + 1)
+            axis = np.asarray(m["axis_mm"])
+            share = np.asarray(m["stroke_share"], float)
+            mesh = ax.pcolormesh(axis, axis, share, norm=norm, cmap="viridis", shading="auto")
+            if np.nanmax(share) >= 1.0:
+                ax.contour(axis, axis, share, levels=[1.0], colors="k", linewidths=1.5)
+            stress = np.asarray(m["hinge_stress_mpa"], float)
+            if allowable is not None and np.nanmax(stress) >= allowable:
+                ax.contour(axis, axis, stress, levels=[allowable], colors="C3",
+                           linestyles="--", linewidths=1.2)
+            boundary = np.asarray(m["boundary_mm"])
+            ax.plot(*boundary.T, color="0.4", lw=1)
+            absorbed = np.mean(share[np.isfinite(share)] <= 1.0)
+            ax.set(aspect="equal", xlabel=f"{plane[0]} (mm)", ylabel=f"{plane[1]} (mm)",
+                   title=f"{label}, section {'z' if plane == 'xy' else 'y'} = 0: stroke enough "
+                         f"at {100 * absorbed:.0f} %,\nneeds up to {np.nanmax(share):.2f} x")
+            fig.colorbar(mesh, ax=ax, extend="max",
+                         label="needed extension / half the PZT stroke")
+    handles = [matplotlib.lines.Line2D([], [], color="k", lw=1.5, label="stroke's end"),
+               matplotlib.lines.Line2D([], [], color="0.4", lw=1, label="kinematic workspace")]
+    if allowable is not None:
+        handles.append(matplotlib.lines.Line2D([], [], color="C3", ls="--",
+                                               label=f"hinge stress {allowable:.0f} MPa"))
+    fig.legend(handles=handles, loc="lower center", ncol=len(handles))
+    fig.suptitle("PZT stroke the micro stage needs with the sliders at rigid IK (27 N load)")
+    fig.tight_layout(rect=(0, 0.03, 1, 0.98))
+    return fig
+
+
 def main(argv=None):
     parser = cli.parser(__doc__, "results/micro_stage",
                         "fewer samples, coarser maps, no optimisation")
@@ -163,7 +276,7 @@ def main(argv=None):
 
     study = prbm_study(designs, plan, load, args.seed, not args.no_progress)
     (out / "prbm_vs_beam.json").write_text(json.dumps(study, indent=1))
-    mech.plot.plot_prbm_errors(study).savefig(out / "prbm_vs_beam.png", dpi=120)
+    plot_prbm_errors(study).savefig(out / "prbm_vs_beam.png", dpi=120)
 
     rows = macro_micro_rows(designs, load)
     (out / "macro_micro.json").write_text(json.dumps(rows, indent=1))
@@ -190,7 +303,7 @@ def main(argv=None):
             for name, d in map_designs.items()}
     (out / "pzt_stroke_map.json").write_text(json.dumps(
         {"pzt_stroke_mm": PZT_STROKE, "allowable_mpa": allowable, "maps": maps}))
-    mech.plot.plot_stroke_maps(maps, allowable).savefig(out / "pzt_stroke_map.png", dpi=120)
+    plot_stroke_maps(maps, allowable).savefig(out / "pzt_stroke_map.png", dpi=120)
     map_summary = {name: [_summary_of_map(m, allowable) for m in planes.values()]
                    for name, planes in maps.items()}
     for name, s in map_summary.items():

@@ -41,7 +41,7 @@ import numpy as np  # noqa: E402
 import mechanism as mech  # noqa: E402
 import mechanism.plot  # noqa: E402, F401
 from mechanism import fe  # noqa: E402
-from optimize import baselines, objectives, pareto  # noqa: E402
+from optimize import baselines, objectives, pareto, plot as optimize_plot  # noqa: E402
 from optimize.optimizer import Problem, Settings, optimize  # noqa: E402
 from optimize.parametrization import Parametrization  # noqa: E402
 
@@ -316,7 +316,7 @@ _METHODS = {"gradient": "gradient (epsilon sweep)", "nsga2": "NSGA-II", "cmaes":
 
 
 def _plot_front(points, fronts, fine_a, fine_b, path):
-    fig = mech.plot.plot_front(
+    fig = optimize_plot.plot_front(
         {_METHODS[m]: rows for m, rows in points.items()},
         {"paper (a)": fine_a, "paper (b)": fine_b},
         {_METHODS["gradient"]: fronts.get("gradient")},

@@ -5,8 +5,8 @@ Run `python -m experiments.verify_fe [--quick] [--out results/verify_fe]` (deter
 (our inverse inputs and rigid-IK inputs applied in each code), `deflection.json` (home deflection
 versus load), `fe_inverse.json` (our corrected values beside an OpenSees-driven inverse),
 `calculix_gap.json` (CalculiX's expanded beams against beam theory on one hinge), `timing.json`,
-`summary.json` and `verify_fe.png`; prints the tables. A code that is not installed is left out
-and said so.
+`summary.json` and `verify_fe.png` (`plot_fe_check`); prints the tables. A code that is not
+installed is left out and said so.
 
 Max error ratio of a pose: max over components of |achieved - target| / max over components of
 |target|, rotations (rad) multiplied by the platform radius r (mm) so that all six are lengths.
@@ -22,15 +22,16 @@ import time
 
 import jax
 import numpy as np
+from matplotlib.figure import Figure
 
 import mechanism as mech
-import mechanism.plot  # noqa: F401
 from mechanism import fe, reference
+from optimize import objectives
 
 from . import cli
 
 
-LOAD_DIRECTION = np.array([0.0, 0.0, -1.0, 0.0, 0.0, 0.0])
+LOAD_DIRECTION = np.asarray(objectives.load_wrench(1.0))  # the paper's load per N (N, N mm)
 QUICK_POSES = {"a": [0, 2, 0, 0, 0, 1], "b": [0, 0, 0, 3, 3, 3]}  # mm, deg (Table II)
 
 # Which of our element theories each code is compared with: OpenSees has the same one
@@ -56,9 +57,9 @@ def _codes(wanted):
 
 def _cases(quick):
     if quick:
-        return [(s, p, 27.0) for s, p in QUICK_POSES.items()]
+        return [(s, p, objectives.LOAD_N) for s, p in QUICK_POSES.items()]
     poses = [row["pose"] for row in reference.table2_rows() if row["structure"] == "a"]
-    return [(s, p, load) for s in ("a", "b") for p in poses for load in (0.0, 27.0)]
+    return [(s, p, load) for s in ("a", "b") for p in poses for load in (0.0, objectives.LOAD_N)]
 
 
 def table3(designs, cases, codes, progress=True):
@@ -177,8 +178,63 @@ def _shares(rows, code):
     return max(ratios) if ratios else None
 
 
+def plot_fe_check(defl: list, rows: list):
+    """The FE check's figure (verify_fe.png): the home deflection against the load in each code
+    beside ours (the paper's Fig. 6 analogue, one panel per structure) and the error ratio of
+    each case (its Table III analogue, log scale).
+
+    Args:
+        defl: deflection.json's entries (per structure: "load_N", curves in mm).
+        rows: table3.json's rows ("structure", "pose", "load_N", "code",
+            "inputs_kind", "max_error_ratio").
+
+    Returns:
+        The matplotlib Figure.
+    """
+    fig = Figure(figsize=(15, 4.2))
+    axes = [fig.add_subplot(1, 3, k + 1) for k in range(3)]
+    styles = {"ours": ("k-", "hexaflex (Timoshenko)"), "ours_eb": ("k--", "hexaflex (E-B, plain)"),
+              "opensees": ("o", "OpenSees"), "calculix": ("s", "CalculiX")}
+    for ax, entry in zip(axes[:2], defl, strict=True):
+        for key, (style, label) in styles.items():
+            if key in entry:
+                ax.plot(entry["load_N"], 1e3 * np.asarray(entry[key]), style, label=label,
+                        mfc="none")
+        diffs = [f"{c}: {100 * entry[f'{c}_max_rel_diff']:.3f} %" for c in ("opensees", "calculix")
+                 if entry.get(f"{c}_max_rel_diff") is not None]
+        ax.text(0.03, 0.05, "max relative difference\n" + "\n".join(diffs),
+                transform=ax.transAxes, fontsize=8)
+        ax.set(xlabel="load along -z (N)", ylabel="home z-deflection (um)",
+               title=f"structure ({entry['structure']}): Fig. 6 analogue")
+        ax.legend()
+    ax = axes[2]
+    labels = list(dict.fromkeys((r["structure"], tuple(r["pose"]), r["load_N"]) for r in rows))
+    for j, (code, kind) in enumerate([(c, k) for c in ("opensees", "calculix")
+                                      for k in ("hexaflex", "rigid")]):
+        values = []
+        for lab in labels:
+            match = [r for r in rows if (r["structure"], tuple(r["pose"]), r["load_N"]) == lab
+                     and r["code"] == code and r["inputs_kind"] == kind]
+            values.append(100 * match[0]["max_error_ratio"] if match and
+                          match[0]["max_error_ratio"] is not None else np.nan)
+        if not np.all(np.isnan(values)):
+            ax.plot(range(len(labels)), values, "os^v"[j] + "-", label=f"{code}, {kind} inputs",
+                    mfc="none")
+    ax.set_yscale("log")
+    ax.axhline(0.1, color="grey", lw=0.8)
+    ax.set(xlabel="case: structure, Table II pose (1-6), load (N)", ylabel="max error ratio (%)",
+           title="Table III analogue (line: 0.1 %)")
+    poses = list(dict.fromkeys(p for _, p, _ in labels))
+    ax.set_xticks(range(len(labels)))
+    ax.set_xticklabels([f"{s} {poses.index(p) + 1} {load:.0f}" for s, p, load in labels],
+                       fontsize=6, rotation=90)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
 def _plot(defl, rows, path):
-    mech.plot.plot_fe_check(defl, rows).savefig(path, dpi=120)
+    plot_fe_check(defl, rows).savefig(path, dpi=120)
 
 
 def _print_table3(rows):
@@ -213,7 +269,8 @@ def main(argv=None):
     cases = _cases(args.quick)
 
     rows = table3(designs, cases, codes, not args.no_progress)
-    loads = np.array([0.0, 27.0]) if args.quick else np.linspace(0.0, 27.0, 7)
+    loads = (np.array([0.0, objectives.LOAD_N]) if args.quick
+             else np.linspace(0.0, objectives.LOAD_N, 7))
     defl = deflection(designs, loads, codes)
     inverse_rows = fe_driven_inverse(designs, cases) if "opensees" in codes else []
     gap = {s: fe.calculix_hinge_gap(d) for s, d in designs.items()} if "calculix" in codes else {}

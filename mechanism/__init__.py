@@ -36,7 +36,8 @@ Module map (module: the concept it holds):
     cache          the persistent caches: compiled and traced programs
                    (`enable_compilation_cache`)
     fe             the mechanism in OpenSees and CalculiX (independent checks)
-    plot           figures shared by experiments and notebooks (workspaces, design drawings)
+    plot           the library's figures: designs, the deformed mechanism, workspaces and
+                   sections, section maps, home deflection, Newton's convergence
 """
 
 import os

@@ -1,27 +1,28 @@
-"""Figures shared by experiments and notebooks (matplotlib; no pyplot state is left behind).
+"""The library's figures (matplotlib; no pyplot state is left behind): designs, the deformed
+mechanism, workspaces and their sections, section maps, the home deflection and Newton's
+convergence, shared by experiments, notebooks and `optimize.explorer`.
 
 Each function returns a matplotlib `Figure` (shown inline in Jupyter, saved by the experiments
-with `savefig`); those that draw one panel take an optional `ax` to draw into instead. Positions
-are in mm, stresses in MPa, corrections in um on the axes.
+with `savefig`); those that draw one panel take an optional `ax` to draw into instead
+(`figure_and_axes`). Positions are in mm, stresses in MPa, corrections in um on the axes.
 
+    figure_and_axes        a new figure with one axes, or the given axes' figure
     plot_designs           designs drawn at home (top and side view)
     plot_mechanism         the deformed mechanism in 3D, hinges' bending magnified, coloured
                            by stress
     plot_workspaces        the paper's Fig. 5: 3D boundaries and sections of the workspace
     plot_sections          workspace boundaries of several designs in one section
     plot_section_map       a correction, hinge-stress or PZT-stroke map over a section
-    plot_stroke_maps       PZT-stroke maps of several designs and sections
     plot_deflection        the paper's Fig. 6: home deflection against the load
     plot_newton_history    Newton's residual per iteration (convergence histories)
-    plot_history           an optimisation run's history (objective, violation, measures)
-    plot_front             workspace against correction: Pareto fronts and reference designs
-    plot_prbm_errors       the PRBM against the beam model
-    plot_fe_check          our model against OpenSees and CalculiX (deflection, error ratios)
+
+The optimiser's figures (history, fronts) are in `optimize.plot`; those of one experiment are in
+its module (`experiments.micro_stage`: PRBM errors, PZT-stroke maps; `experiments.verify_fe`: the
+FE check).
 """
 
 import matplotlib
 import matplotlib.colors
-import matplotlib.lines
 import matplotlib.ticker
 import numpy as np
 from matplotlib.figure import Figure
@@ -30,7 +31,7 @@ from .units import rad_to_deg
 from .workspace import workspace_boundary, workspace_section
 
 
-def _figure_and_axes(ax, figsize, **subplot):
+def figure_and_axes(ax, figsize, **subplot):
     """A new figure with one axes, or the given axes' figure."""
     if ax is not None:
         return ax.figure, ax
@@ -147,117 +148,6 @@ def plot_designs(designs: dict, notes: dict | None = None):
     return fig
 
 
-def plot_prbm_errors(study: dict):
-    """The PRBM against the beam model (`experiments.micro_stage`'s prbm_vs_beam.json): the
-    share by which the PRBM's extensions for micro motions differ from the beam model's, at the
-    paper's macro poses, along the hinge length and along growing macro poses, against the
-    study's "good enough" line.
-
-    Returns:
-        The matplotlib Figure.
-    """
-    fig = Figure(figsize=(17, 4.8))
-    good = 100 * study["good_enough"]
-    ax = fig.add_subplot(1, 3, 1)
-    names = list(study["macro_poses"])
-    labels = list(next(iter(study["macro_poses"].values())))
-    width = 0.8 / len(names)
-    for k, name in enumerate(names):
-        rows = [study["macro_poses"][name][p] for p in labels]
-        x = np.arange(len(labels)) + (k - (len(names) - 1) / 2) * width
-        ax.bar(x, [100 * r["extension_error"] for r in rows], width,
-               label=f"{name}: extensions", color=f"C{k}")
-        ax.plot(x, [100 * r["stiffness_error"] for r in rows], "v", color=f"C{k}", mec="k",
-                label=f"{name}: stiffness")
-    ax.axhline(good, color="k", ls="--", lw=1, label=f"good enough ({good:g} %)")
-    ax.set(yscale="log", ylabel="PRBM error (% of the beam model's)",
-           title="at the paper's macro poses (sliders at rigid IK)")
-    ax.set_xticks(np.arange(len(labels)), labels, rotation=30, ha="right", fontsize=8)
-    ax.set_ylim(top=10 * ax.get_ylim()[1])     # room for the legend above the markers
-    ax.legend(fontsize=7, loc="upper left", ncol=2)
-    ax.grid(alpha=0.3, axis="y")
-
-    ax = fig.add_subplot(1, 3, 2)
-    rows = study["hinge_length"]
-    ax.plot([r["ratio"] for r in rows], [100 * r["extension_error"] for r in rows], "o-",
-            label="extensions")
-    ax.plot([r["ratio"] for r in rows], [100 * r["stiffness_error"] for r in rows], "s--",
-            label="stiffness (diagonal)")
-    ax.axhline(good, color="k", ls="--", lw=1, label=f"good enough ({good:g} %)")
-    ax.axvline(0.1, color="C3", ls=":", lw=1.2, label="Howell: hinge <= strut / 10")
-    ax.set(yscale="log", xlabel="hinge length / strut length l_f / l_s",
-           ylabel="PRBM error (%)", title="(b) at home, hinge length 4-24 mm")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-
-    ax = fig.add_subplot(1, 3, 3)
-    for k, (label, per_design) in enumerate(study["amplitude"].items()):
-        for style, (name, rows) in zip(("-", "--", ":"), per_design.items(), strict=False):
-            ax.plot([r["scale"] for r in rows], [100 * r["extension_error"] for r in rows],
-                    style, marker="o", ms=3, color=f"C{k}", label=f"{name}: {label}")
-    ax.axhline(good, color="k", ls="--", lw=1)
-    ax.set(yscale="log", xlabel="macro pose, share of the full pose",
-           ylabel="PRBM extension error (%)", title="along growing macro poses")
-    ax.legend(fontsize=7)
-    ax.grid(alpha=0.3)
-    r = study["micro_range"]
-    fig.suptitle(f"PRBM (spring joints, Howell's small-length pivot) against the beam model: "
-                 f"extensions for {r['samples']} micro motions within "
-                 f"+-{1e3 * r['translation_mm']:g} um, +-{1e3 * r['rotation_rad']:g} mrad, "
-                 "27 N load")
-    fig.tight_layout()
-    return fig
-
-
-def plot_stroke_maps(maps: dict, allowable=None):
-    """The PZT stroke the micro stage needs over workspace sections (`experiments.micro_stage`'s
-    pzt_stroke_map.json): one row per design, one column per section; colour the largest
-    |e - e_mid| over the struts as a share of half the stroke (1: the stroke's end, drawn as a
-    black line), the kinematic section's boundary, and the hinge stress limit where given.
-
-    Args:
-        maps: {label: {plane: map}} with each map's "axis_mm", "stroke_share" (n, n; NaN outside
-            the kinematic workspace), "hinge_stress_mpa" and "boundary_mm".
-        allowable: Allowable hinge stress (MPa) to draw, or None.
-
-    Returns:
-        The matplotlib Figure.
-    """
-    planes = list(next(iter(maps.values())))
-    fig = Figure(figsize=(5.6 * len(planes), 4.6 * len(maps)))
-    norm = matplotlib.colors.Normalize(0.0, 2.0)    # the stroke's end mid-scale
-    for row, (label, per_plane) in enumerate(maps.items()):
-        for col, plane in enumerate(planes):
-            m = per_plane[plane]
-            ax = fig.add_subplot(len(maps), len(planes), row * len(planes) + col + 1)
-            axis = np.asarray(m["axis_mm"])
-            share = np.asarray(m["stroke_share"], float)
-            mesh = ax.pcolormesh(axis, axis, share, norm=norm, cmap="viridis", shading="auto")
-            if np.nanmax(share) >= 1.0:
-                ax.contour(axis, axis, share, levels=[1.0], colors="k", linewidths=1.5)
-            stress = np.asarray(m["hinge_stress_mpa"], float)
-            if allowable is not None and np.nanmax(stress) >= allowable:
-                ax.contour(axis, axis, stress, levels=[allowable], colors="C3",
-                           linestyles="--", linewidths=1.2)
-            boundary = np.asarray(m["boundary_mm"])
-            ax.plot(*boundary.T, color="0.4", lw=1)
-            absorbed = np.mean(share[np.isfinite(share)] <= 1.0)
-            ax.set(aspect="equal", xlabel=f"{plane[0]} (mm)", ylabel=f"{plane[1]} (mm)",
-                   title=f"{label}, section {'z' if plane == 'xy' else 'y'} = 0: stroke enough "
-                         f"at {100 * absorbed:.0f} %,\nneeds up to {np.nanmax(share):.2f} x")
-            fig.colorbar(mesh, ax=ax, extend="max",
-                         label="needed extension / half the PZT stroke")
-    handles = [matplotlib.lines.Line2D([], [], color="k", lw=1.5, label="stroke's end"),
-               matplotlib.lines.Line2D([], [], color="0.4", lw=1, label="kinematic workspace")]
-    if allowable is not None:
-        handles.append(matplotlib.lines.Line2D([], [], color="C3", ls="--",
-                                               label=f"hinge stress {allowable:.0f} MPa"))
-    fig.legend(handles=handles, loc="lower center", ncol=len(handles))
-    fig.suptitle("PZT stroke the micro stage needs with the sliders at rigid IK (27 N load)")
-    fig.tight_layout(rect=(0, 0.03, 1, 0.98))
-    return fig
-
-
 def plot_mechanism(design, eq, magnify: float = 10.0, ax=None, title: str | None = None,
                    vmax: float | None = None):
     """The deformed mechanism of a solved equilibrium in 3D, each element coloured by its peak
@@ -295,7 +185,7 @@ def plot_mechanism(design, eq, magnify: float = 10.0, ax=None, title: str | None
     drawn = straight + magnify * (nodes - straight)
     segments = np.stack([drawn[:, :-1], drawn[:, 1:]], axis=2).reshape(-1, 2, 3)
     stress = shapes.element_stress.reshape(-1)
-    fig, ax = _figure_and_axes(ax, (7, 6), projection="3d")
+    fig, ax = figure_and_axes(ax, (7, 6), projection="3d")
     norm = matplotlib.colors.Normalize(0.0, vmax or max(float(stress.max()), 1e-9))
     lines = Line3DCollection(segments, cmap="plasma", norm=norm, linewidths=3)
     lines.set_array(stress)
@@ -341,7 +231,7 @@ def plot_sections(designs: dict, plane: str = "xy", orientation=(0.0, 0.0, 0.0),
     Returns:
         The matplotlib Figure.
     """
-    fig, ax = _figure_and_axes(ax, (5.5, 5))
+    fig, ax = figure_and_axes(ax, (5.5, 5))
     for k, (label, d) in enumerate(designs.items()):
         boundary = workspace_section(d, plane, orientation)
         ax.fill(*boundary.T, alpha=0.15, color=f"C{k}")
@@ -384,7 +274,7 @@ def plot_section_map(m, quantity: str = "correction", ax=None, allowable: float 
     values = scale * np.asarray(getattr(m, quantity), float)
     if not np.isfinite(values).any():
         raise ValueError(f"the map holds no {quantity} (see maps.correction_map, stroke_map)")
-    fig, ax = _figure_and_axes(ax, (5.8, 4.8))
+    fig, ax = figure_and_axes(ax, (5.8, 4.8))
     mesh = ax.pcolormesh(m.axis, m.axis, values, cmap=cmap, shading="auto")
     fig.colorbar(mesh, ax=ax, label=label)
     ax.plot(*np.asarray(m.boundary).T, color="0.4", lw=1, label="kinematic workspace")
@@ -417,7 +307,7 @@ def plot_deflection(loads, curves: dict, ax=None):
     Returns:
         The matplotlib Figure.
     """
-    fig, ax = _figure_and_axes(ax, (6.5, 4.2))
+    fig, ax = figure_and_axes(ax, (6.5, 4.2))
     for k, (label, deflection) in enumerate(curves.items()):
         style = "--" if "linear" in label else "o-"
         ax.plot(loads, 1e3 * np.asarray(deflection), style, color=f"C{k // 2}", label=label)
@@ -440,7 +330,7 @@ def plot_newton_history(histories: dict, tol: float | None = None, ax=None):
     Returns:
         The matplotlib Figure.
     """
-    fig, ax = _figure_and_axes(ax, (6, 4))
+    fig, ax = figure_and_axes(ax, (6, 4))
     for label, h in histories.items():
         h = np.asarray(h, float)
         ax.semilogy(np.arange(h.shape[0]), np.maximum(h, 1e-300), "o-", label=label)
@@ -451,133 +341,5 @@ def plot_newton_history(histories: dict, tol: float | None = None, ax=None):
     ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    return fig
-
-
-def plot_history(history: list, title: str = "Optimisation history"):
-    """An optimisation run's history (`optimize.optimizer.optimize`'s `Run.history`): the
-    objective, the largest constraint violation, the workspace (mm^3) and the smooth max
-    correction (um) per step, outer iterations marked.
-
-    Returns:
-        The matplotlib Figure.
-    """
-    if not history:
-        raise ValueError("the history is empty")
-    step = np.asarray([r["step"] for r in history])
-    get = lambda key: np.asarray([float(r[key]) for r in history])  # noqa: E731
-    fig = Figure(figsize=(11, 6.5))
-    panels = (("objective", 1.0, "objective (augmented Lagrangian, scaled)", "linear"),
-              ("max_violation", 1.0, "largest constraint violation (<= 0: feasible)", "linear"),
-              ("workspace_mm3", 1.0, "workspace (mm$^3$)", "linear"),
-              ("smooth_max_correction_mm", 1e3, "smooth max correction (um)", "linear"))
-    outer = np.asarray([r["outer"] for r in history])
-    starts = step[np.r_[True, np.diff(outer) != 0]]
-    for k, (key, scale, label, yscale) in enumerate(panels):
-        ax = fig.add_subplot(2, 2, k + 1)
-        ax.plot(step, scale * get(key), ".-", color=f"C{k}")
-        for s in starts[1:]:
-            ax.axvline(s, color="0.7", lw=0.8, ls="--")
-        if key == "max_violation":
-            ax.axhline(0.0, color="k", lw=0.8)
-        ax.set(xlabel="step", ylabel=label, yscale=yscale)
-        ax.grid(alpha=0.3)
-    fig.suptitle(f"{title} (dashed: a new outer iteration)")
-    fig.tight_layout()
-    return fig
-
-
-def plot_front(points: dict, references: dict | None = None, fronts: dict | None = None,
-               ax=None, title: str = "Workspace versus correction magnitude, 27 N"):
-    """Workspace against max correction: each method's designs (filled: feasible, open: not),
-    its front as a line, and reference designs as stars.
-
-    Args:
-        points: {method label: [row with "workspace_mm3", "max_correction_mm", "feasible"]}.
-        references: {label: such a row} drawn as stars (the paper's designs).
-        fronts: {method label: [rows of its non-dominated front]} drawn as lines.
-        ax: Axes to draw into, or None for a new figure.
-
-    Returns:
-        The matplotlib Figure.
-    """
-    fig, ax = _figure_and_axes(ax, (8, 5.5))
-    markers = "o^sDv"
-    for k, (label, rows) in enumerate(points.items()):
-        for feasible in (True, False):
-            sel = [r for r in rows if bool(r["feasible"]) == feasible]
-            if sel:
-                ax.plot([r["workspace_mm3"] for r in sel],
-                        [1e3 * r["max_correction_mm"] for r in sel], markers[k % 5],
-                        color=f"C{k}", mfc=None if feasible else "none", alpha=0.8,
-                        label=label if feasible else f"{label}, infeasible")
-        front = (fronts or {}).get(label)
-        if front:
-            ax.plot([r["workspace_mm3"] for r in front],
-                    [1e3 * r["max_correction_mm"] for r in front], "-", color=f"C{k}", lw=1)
-    for k, (label, row) in enumerate((references or {}).items()):
-        ax.plot(row["workspace_mm3"], 1e3 * row["max_correction_mm"], "*", ms=14,
-                color=("k", "C3", "C5", "C6")[k % 4],
-                label=label + ("" if row.get("feasible", True) else " (violates a constraint)"))
-    ax.set(xlabel="stress-limited workspace (mm$^3$)",
-           ylabel="max |correction| at the checking poses (um)", title=title)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    return fig
-
-
-def plot_fe_check(defl: list, rows: list):
-    """The FE check (`experiments.verify_fe`): the home deflection against the load in each code
-    beside ours (the paper's Fig. 6 analogue, one panel per structure) and the error ratio of
-    each case (its Table III analogue, log scale).
-
-    Args:
-        defl: verify_fe's deflection.json entries (per structure: "load_N", curves in mm).
-        rows: verify_fe's table3.json rows ("structure", "pose", "load_N", "code",
-            "inputs_kind", "max_error_ratio").
-
-    Returns:
-        The matplotlib Figure.
-    """
-    fig = Figure(figsize=(15, 4.2))
-    axes = [fig.add_subplot(1, 3, k + 1) for k in range(3)]
-    styles = {"ours": ("k-", "hexaflex (Timoshenko)"), "ours_eb": ("k--", "hexaflex (E-B, plain)"),
-              "opensees": ("o", "OpenSees"), "calculix": ("s", "CalculiX")}
-    for ax, entry in zip(axes[:2], defl, strict=True):
-        for key, (style, label) in styles.items():
-            if key in entry:
-                ax.plot(entry["load_N"], 1e3 * np.asarray(entry[key]), style, label=label,
-                        mfc="none")
-        diffs = [f"{c}: {100 * entry[f'{c}_max_rel_diff']:.3f} %" for c in ("opensees", "calculix")
-                 if entry.get(f"{c}_max_rel_diff") is not None]
-        ax.text(0.03, 0.05, "max relative difference\n" + "\n".join(diffs),
-                transform=ax.transAxes, fontsize=8)
-        ax.set(xlabel="load along -z (N)", ylabel="home z-deflection (um)",
-               title=f"structure ({entry['structure']}): Fig. 6 analogue")
-        ax.legend()
-    ax = axes[2]
-    labels = list(dict.fromkeys((r["structure"], tuple(r["pose"]), r["load_N"]) for r in rows))
-    for j, (code, kind) in enumerate([(c, k) for c in ("opensees", "calculix")
-                                      for k in ("hexaflex", "rigid")]):
-        values = []
-        for lab in labels:
-            match = [r for r in rows if (r["structure"], tuple(r["pose"]), r["load_N"]) == lab
-                     and r["code"] == code and r["inputs_kind"] == kind]
-            values.append(100 * match[0]["max_error_ratio"] if match and
-                          match[0]["max_error_ratio"] is not None else np.nan)
-        if not np.all(np.isnan(values)):
-            ax.plot(range(len(labels)), values, "os^v"[j] + "-", label=f"{code}, {kind} inputs",
-                    mfc="none")
-    ax.set_yscale("log")
-    ax.axhline(0.1, color="grey", lw=0.8)
-    ax.set(xlabel="case: structure, Table II pose (1-6), load (N)", ylabel="max error ratio (%)",
-           title="Table III analogue (line: 0.1 %)")
-    poses = list(dict.fromkeys(p for _, p, _ in labels))
-    ax.set_xticks(range(len(labels)))
-    ax.set_xticklabels([f"{s} {poses.index(p) + 1} {load:.0f}" for s, p, load in labels],
-                       fontsize=6, rotation=90)
-    ax.legend(fontsize=7)
     fig.tight_layout()
     return fig

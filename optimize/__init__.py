@@ -1,6 +1,8 @@
-"""hexaflex design optimisation (optax loops over `mechanism` measures); computes no physics.
+"""hexaflex design optimisation (optax loops over `mechanism` measures), its figures and an
+interactive design explorer. No model of its own: every solve, stress and workspace is
+`mechanism`'s; this package builds objectives, loops, figures and the widget on them.
 
-Modules:
+Module map (module: the concept it holds):
     parametrization   unconstrained vectors <-> designs within stated bounds (`Parametrization`)
     objectives        a design's measures: stress-limited workspace, correction magnitude, the
                       constraints (stress, stiffness, deflection, conditioning, clearances,
@@ -9,6 +11,9 @@ Modules:
                       history, checkpoints and resume, failed solves rejected
     pareto            the epsilon-constraint sweep, the non-dominated filter, the hypervolume
     baselines         NSGA-II (pymoo) and CMA-ES (cma) on the same evaluator (optional extra)
+    plot              the optimiser's figures: a run's history, workspace-correction fronts
+    explorer          the design explorer widget: controls -> redrawn mechanism, section,
+                      correction map, hinge stresses (`widget()`: ipywidgets, the notebooks extra)
 """
 
 import jax

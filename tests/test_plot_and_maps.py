@@ -1,5 +1,5 @@
-"""The plotting module, the section maps and the Newton history: what is drawn and mapped is what
-the solves give, at the right places, with units on the axes."""
+"""The plotting modules (mechanism.plot, optimize.plot), the section maps and the Newton history:
+what is drawn and mapped is what the solves give, at the right places, with units on the axes."""
 
 import matplotlib.path
 import numpy as np
@@ -7,6 +7,7 @@ import pytest
 
 import mechanism as mech
 import mechanism.plot as plot
+import optimize.plot as optimize_plot
 from mechanism import geometry, kinematics, maps
 
 
@@ -132,14 +133,15 @@ def test_newton_history_converges_quadratically(design):
 def test_history_front_deflection_and_sections_are_labelled(design):
     history = [{"step": k, "outer": k // 3, "objective": 1.0 / (k + 1), "max_violation": 0.1 - k,
                 "workspace_mm3": 100.0 + k, "smooth_max_correction_mm": 0.02} for k in range(6)]
-    fig = plot.plot_history(history)
+    fig = optimize_plot.plot_history(history)
     assert len(fig.axes) == 4 and all(ax.get_xlabel() == "step" for ax in fig.axes)
     assert any("(um)" in ax.get_ylabel() for ax in fig.axes)
     with pytest.raises(ValueError, match="empty"):
-        plot.plot_history([])
+        optimize_plot.plot_history([])
     rows = [{"workspace_mm3": 200.0, "max_correction_mm": 0.02, "feasible": True},
             {"workspace_mm3": 300.0, "max_correction_mm": 0.05, "feasible": False}]
-    fig = plot.plot_front({"gradient": rows}, {"paper (b)": rows[0]}, {"gradient": rows[:1]})
+    fig = optimize_plot.plot_front({"gradient": rows}, {"paper (b)": rows[0]},
+                                   {"gradient": rows[:1]})
     ax = fig.axes[0]
     assert "(mm$^3$)" in ax.get_xlabel() and "(um)" in ax.get_ylabel()
     assert {t.get_text() for t in ax.get_legend().get_texts()} >= {"gradient", "paper (b)",
