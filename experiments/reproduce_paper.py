@@ -13,18 +13,19 @@ import numpy as np
 import mechanism as mech
 import mechanism.plot  # noqa: F401
 from mechanism import reference, workspace as ws_mod
+from optimize import objectives
 
 from . import cli
 
 
 STRUCTURES = ("a", "b")
-LOAD_N = 27.0                       # the paper's load, along -z (Section IV)
+LOAD_N = objectives.LOAD_N          # the paper's load, N, along -z (Section IV)
 MESHES = (1, 2, 4, 8, 16, 32)       # elements per hinge in the convergence study
 DEFLECTION_LOADS = np.linspace(0.0, LOAD_N, 10)
 
 
 def _wrench(load_n):
-    return np.array([0.0, 0.0, -load_n, 0.0, 0.0, 0.0])
+    return np.asarray(objectives.load_wrench(load_n))
 
 
 def rigid_table(designs):

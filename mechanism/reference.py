@@ -9,6 +9,8 @@ import functools
 import json
 from importlib import resources
 
+import numpy as np
+
 
 @functools.cache
 def _load():
@@ -19,6 +21,19 @@ def _load():
 def paper_tables() -> dict:
     """The transcribed tables as a dict (a fresh deep copy on every call)."""
     return json.loads(json.dumps(_load()))
+
+
+def paper_load() -> np.ndarray:
+    """The paper's platform load (Section IV: 27 N along -z at the platform centre), from the
+    transcribed `load_N` and `load_direction`.
+
+    Returns:
+        numpy float64 array of shape `(6,)`, a fresh copy on every call: the wrench at the
+        platform centre [fx, fy, fz in N, mx, my, mz in N mm], [0, 0, -27, 0, 0, 0].
+    """
+    tables = _load()
+    force = float(tables["load_N"]) * np.asarray(tables["load_direction"], np.float64)
+    return np.concatenate([force, np.zeros(3)])
 
 
 def table2_rows() -> list[dict]:

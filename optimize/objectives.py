@@ -35,8 +35,11 @@ from mechanism.linear_model import linear_system
 from mechanism.workspace import stress_limited_workspace
 
 
-LOAD_N = 27.0
-"""The paper's platform load, N, along -z (Section IV)."""
+LOAD_N = float(np.linalg.norm(mech.reference.paper_load()[:3]))
+"""The paper's platform load's magnitude, N (27 N along -z, `mechanism.reference.paper_load`)."""
+
+_LOAD_DIRECTION = mech.reference.paper_load() / LOAD_N
+"""The paper's load per newton of `load_n`: the wrench [0, 0, -1, 0, 0, 0] (N, N mm)."""
 
 SAFETY_FACTOR = 1.5
 """Allowable hinge stress = yield strength / 1.5. The load is known (27 N, static), the yield is
@@ -60,8 +63,9 @@ about 10-30 for the paper's designs (their values are reported beside it)."""
 
 
 def load_wrench(load_n=LOAD_N):
-    """The platform wrench [0, 0, -load_n N, 0, 0, 0] (jnp, traceable)."""
-    return jnp.zeros(6).at[2].set(-jnp.asarray(load_n, jnp.float64))
+    """The paper's load scaled to `load_n` N: the platform wrench [0, 0, -load_n N, 0, 0, 0]
+    (N, N mm; jnp, traceable); `load_wrench()` is `mechanism.reference.paper_load()`."""
+    return jnp.asarray(load_n, jnp.float64) * jnp.asarray(_LOAD_DIRECTION)
 
 
 @dataclasses.dataclass(frozen=True)
