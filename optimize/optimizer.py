@@ -8,18 +8,24 @@ argument of the compiled step, so a sweep compiles once.
 Constraints enter through the Powell-Hestenes-Rockafellar augmented Lagrangian
     L(u; lam, mu) = f(u) + sum_i (max(0, lam_i + mu (g_i(u) + margin))^2 - lam_i^2) / (2 mu),
 plus a quadratic penalty on |u| above `U_CAP` (the parametrisation's sigmoid is flat near
-its bounds), minimised over u by `inner_steps` steps of optax (L-BFGS with its zoom line
-search, or Adam) in one jitted update per step, then lam_i <- max(0, lam_i + mu (g_i +
+its bounds), minimised over u by `inner_steps` steps of L-BFGS (optax's `scale_by_lbfgs`
+direction, a weak Wolfe `line_search`) or Adam, then lam_i <- max(0, lam_i + mu (g_i +
 margin)) and mu grows tenfold (to `mu_max`) while the largest violation falls by less than a
 quarter. Penalties alone would end infeasible by an amount that shrinks only as mu grows; the
 multipliers converge to the KKT ones with a bounded mu.
 The run returns the best design whose loop-estimator constraints all hold (`Run.feasible`),
 among every design it measured (each step's start and each outer iteration's end).
 
+The loop runs on the host: each evaluation is one call of the problem's compiled value-and-
+gradient program (whose solves split over every device, `mechanism.batching`), each update one
+call of optax's small jitted update, and the line search is Python between them. No program
+calls another back, so a process with any number of devices runs it.
+
 A trial design on which a compliant solve fails has L = inf and a zero gradient: the line search
-rejects it. A step whose start, update or accepted point is not finite is undone (the last
-finite design again, the optimiser state fresh, so the L-BFGS memory never holds a non-finite
-pair); the history records it (`rejected`) with the solvers' result bits.
+takes it for too long a step. A step whose start or update is not finite, or whose line search
+finds no decrease, is undone (the last finite design again, the optimiser state fresh, so the
+L-BFGS memory never holds a non-finite pair); the history records it (`rejected`) with the
+solvers' result bits.
 
 Checkpoints (`checkpoint_every`): the whole state (design, optimiser state, multipliers, step
 counters, history) as `<path>.npz` plus `<path>.json`, each written to a temporary file and
@@ -27,20 +33,20 @@ renamed; `resume=True` continues from them and ends with the same design, bit fo
 """
 
 import dataclasses
+import functools
 import json
 import math
 import os
 import pathlib
 import tempfile
 import time
+import typing
 from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
-
-from mechanism import batching
 
 from . import objectives
 from .objectives import Estimator, Limits
@@ -70,12 +76,12 @@ class Problem:
     fault: Callable | None = None
 
     def __post_init__(self):
-        self._compiled = {}
+        self._programs = {"evaluate": jax.jit(self.terms), "objective": _objective_program(self)}
 
     def with_fault(self, fault) -> "Problem":
         """A copy with the `fault` hook, sharing this problem's compiled programs."""
         twin = dataclasses.replace(self, fault=fault)
-        twin._compiled = self._compiled
+        twin._programs = self._programs
         return twin
 
     def terms(self, u, eps):
@@ -99,22 +105,20 @@ class Problem:
     def evaluate(self, u, eps):
         """(f, g, measures) compiled, values only (the loop's multiplier updates, the baselines'
         evaluations)."""
-        if "evaluate" not in self._compiled:
-            self._compiled["evaluate"] = jax.jit(self.terms)
-        f, g, m = self._compiled["evaluate"](np.asarray(u, np.float64), np.asarray(eps, np.float64))
+        f, g, m = self._programs["evaluate"](np.asarray(u, np.float64), np.asarray(eps, np.float64))
         if self._faulty(u):
             return np.float64(np.inf), g, self._failed(m)
         return f, g, m
 
     def objective(self, u, lam, mu, eps, margin):
         """The augmented Lagrangian at u (module docstring): (value, gradient, (f, g,
-        measures)), compiled once; value inf and gradient zero where a solve failed."""
-        if "program" not in self._compiled:
-            self._compiled["program"] = _objective_program(self)
-        value, grad, (f, g, m) = self._compiled["program"](*_host(u, lam, mu, eps, margin))
+        measures)), compiled once, called from the host (any number of devices); value inf and
+        gradient zero where a solve failed."""
+        value, grad, (f, g, m) = self._programs["objective"](
+            *(np.asarray(a, np.float64) for a in (u, lam, mu, eps, margin)))
         if self._faulty(u):
-            return np.float64(np.inf), np.zeros_like(grad), (f, g, self._failed(m))
-        return value, grad, (f, g, m)
+            return np.float64(np.inf), np.zeros(np.shape(grad)), (f, g, self._failed(m))
+        return np.float64(value), np.asarray(grad), (f, g, m)
 
 
 U_CAP = 4.0
@@ -132,19 +136,22 @@ def _augmented(problem: Problem, u, lam, mu, eps, margin):
     return jnp.where(ok, value, jnp.inf), (f, g, m)
 
 
-def _finite(tree):
-    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in jax.tree_util.tree_leaves(tree)
-                              if jnp.issubdtype(a.dtype, jnp.floating)]))
-
-
 def make_optimizer(method: str, learning_rate: float = 0.05, memory_size: int = 10):
-    """optax L-BFGS (zoom line search, 20 steps at most) or Adam."""
+    """optax's L-BFGS direction (`scale_by_lbfgs`: its step length comes from `line_search`,
+    on the host) or Adam (fixed steps of `learning_rate`, in u)."""
     if method == "lbfgs":
-        return optax.lbfgs(memory_size=memory_size, linesearch=optax.scale_by_zoom_linesearch(
-            max_linesearch_steps=20, initial_guess_strategy="one"))
+        return optax.scale_by_lbfgs(memory_size)
     if method == "adam":
         return optax.adam(learning_rate)
     raise ValueError(f"method must be 'lbfgs' or 'adam', got {method!r}")
+
+
+@functools.cache
+def _optimizer(method: str, learning_rate: float):
+    """(init, update) of `make_optimizer`'s transformation, jitted: a small program of optax's
+    arithmetic alone, shared by every problem."""
+    opt = make_optimizer(method, learning_rate)
+    return jax.jit(opt.init), jax.jit(opt.update)
 
 
 def _objective_program(problem: Problem):
@@ -158,98 +165,97 @@ def _objective_program(problem: Problem):
     return jax.jit(program)
 
 
-def _host_value_fn(objective, lam, mu, eps, margin):
-    """value_fn(u) for optax's line search: its value and gradient computed by `program` (its own
-    compiled executable, called back from the update's), so that the update's program holds
-    optax's arithmetic only and compiles in a second, not a copy of the objective's."""
-    shapes = (jax.ShapeDtypeStruct((), jnp.float64), None)
+class Point(typing.NamedTuple):
+    """A design the loop evaluated: u, the augmented Lagrangian's value and gradient there (inf
+    and zero where a solve failed), and its terms (f, g, measures)."""
 
-    def call(u):
-        out = (shapes[0], jax.ShapeDtypeStruct(u.shape, jnp.float64))
-        return jax.pure_callback(
-            lambda *a: tuple(np.asarray(y) for y in objective(*a)[:2]), out,
-            u, lam, mu, eps, margin)
+    u: np.ndarray
+    value: float
+    grad: np.ndarray
+    terms: tuple
 
-    @jax.custom_vjp
-    def value_fn(u):
-        return call(u)[0]
-
-    def forward(u):
-        value, grad = call(u)
-        return value, grad
-
-    def backward(grad, cotangent):
-        return (cotangent * grad,)
-
-    value_fn.defvjp(forward, backward)
-    return value_fn
+    @property
+    def finite(self) -> bool:
+        return bool(np.isfinite(self.value) and np.all(np.isfinite(self.grad)))
 
 
-def _update_function(objective, method: str, opt):
-    """One optimiser update, jitted: (grad, value) at u -> the next u and state, or the last
-    finite design again with a fresh state where anything is not finite."""
-    def update(u, state, u_good, value, grad, lam, mu, eps, margin):
-        start_ok = jnp.isfinite(value) & _finite(grad)
-        grad = jnp.where(start_ok, grad, 0.0)
-        if method == "lbfgs":
-            value_fn = _host_value_fn(objective, lam, mu, eps, margin)
-            updates, new_state = opt.update(grad, state, u, value=value, grad=grad,
-                                            value_fn=value_fn)
-            accepted_ok = jnp.isfinite(optax.tree.get(new_state, "value"))
+ARMIJO = 1e-4
+"""Sufficient decrease of `line_search`: value <= value0 + ARMIJO t slope0."""
+CURVATURE = 0.9
+"""Weak Wolfe curvature of `line_search`: slope(t) >= CURVATURE slope0, which keeps every pair
+the L-BFGS memory stores of positive curvature (the usual 0.9 for quasi-Newton directions;
+Nocedal and Wright, Numerical Optimization, 2006, sec. 3.1)."""
+LINE_SEARCH_STEPS = 20
+"""Evaluations `line_search` spends at most on one step."""
+
+
+def line_search(evaluate, start: Point, direction, max_steps: int = LINE_SEARCH_STEPS):
+    """A weak Wolfe step along u - t direction by bisection and doubling from t = 1 (Lewis and
+    Overton, "Nonsmooth optimization via quasi-Newton methods", Math. Program. 2013, sec. 4.2;
+    an L-BFGS direction is scaled so that t = 1 is usually accepted at once). A trial whose
+    value is not finite (a failed solve) counts as too long a step.
+
+    Args:
+        evaluate: u -> Point.
+        start: The evaluated start (finite, with grad . direction > 0).
+        direction: The step's direction (u moves along minus it).
+        max_steps: Evaluations at most.
+
+    Returns:
+        (the accepted Point, or the last one of sufficient decrease where none met the curvature
+        condition, or None where none decreased enough; evaluations spent).
+    """
+    slope = -float(np.dot(start.grad, direction))
+    lo, hi, t, best = 0.0, math.inf, 1.0, None
+    for k in range(1, max_steps + 1):
+        trial = evaluate(start.u - t * direction)
+        if not (trial.finite and trial.value <= start.value + ARMIJO * t * slope):
+            hi = t
+        elif -float(np.dot(trial.grad, direction)) < CURVATURE * slope:
+            lo, best = t, trial
         else:
-            updates, new_state = opt.update(grad, state, u)
-            accepted_ok = True
-        u_new = u + updates
-        good = start_ok & _finite(updates) & _finite(new_state) & accepted_ok
-        back = jnp.where(start_ok, u, u_good)              # where the next step starts if not good
-        fresh = opt.init(back)
-        out_state = jax.tree_util.tree_map(lambda a, b: jnp.where(good, a, b), new_state, fresh)
-        return jnp.where(good, u_new, back), out_state, back, ~good
-
-    return jax.jit(update)
+            return trial, k
+        t = 0.5 * (lo + hi) if math.isfinite(hi) else 2.0 * lo
+    return best, max_steps
 
 
-def _host(*arrays):
-    """numpy copies: the compiled objective places its inputs on its own device mesh."""
-    return tuple(np.asarray(a) for a in arrays)
+def _lbfgs_step(evaluate, start: Point, state, method_programs):
+    """An L-BFGS step from a finite start: (the next Point or None where the line search found
+    no decrease, the next state, evaluations)."""
+    init, update = method_programs
+    direction, new_state = update(start.grad, state, start.u)
+    direction = np.asarray(direction)
+    if not (np.all(np.isfinite(direction)) and np.dot(start.grad, direction) > 0):
+        direction, new_state = update(start.grad, init(start.u), start.u)   # memory dropped
+        direction = np.asarray(direction)
+    point, evaluations = line_search(evaluate, start, direction)
+    if point is None:
+        return None, init(start.u), evaluations
+    if np.dot(point.u - start.u, point.grad - start.grad) <= 0.0:   # no curvature pair to keep
+        new_state = init(point.u)
+    return point, new_state, evaluations
 
 
-def _driver_put(method, *arrays):
-    """The arrays on the device that runs the optimiser's update (see
-    `mechanism.batching.RESERVED_ENV`): the reserved one, or the only one."""
-    device = batching.driver_device()
-    if device is None:
-        if method == "lbfgs" and batching.device_mesh().size > 1:
-            raise RuntimeError(
-                "the L-BFGS update calls the objective back from its own program, which then "
-                "holds a device the solves are split over: reserve one device for it "
-                f"({batching.RESERVED_ENV}=1 and XLA_FLAGS=--xla_force_host_platform_device_"
-                "count=<cores + 1>, as experiments.optimize_layout sets), or run on one device")
-        device = jax.devices()[0]
-    return tuple(jax.device_put(a, device) for a in arrays)
+def _adam_step(start: Point, state, method_programs):
+    """An Adam step: (the next u, or None where the update is not finite; the next state)."""
+    _, update = method_programs
+    updates, new_state = update(start.grad, state, start.u)
+    u = start.u + np.asarray(updates)
+    ok = np.all(np.isfinite(u)) and all(
+        np.all(np.isfinite(np.asarray(a))) for a in jax.tree_util.tree_leaves(new_state))
+    return (u, new_state) if ok else (None, state)
 
 
-def _step(problem, method, opt, carry, lam, mu, eps, margin):
-    """One step: the objective at u (value, gradient, terms for the history), then the update."""
-    key = ("update", method, id(opt))
-    if key not in problem._compiled:
-        # the update calls back whichever problem is current (a `with_fault` copy shares it)
-        problem._compiled[key] = _update_function(
-            lambda *a: problem._compiled["current"].objective(*a), method, opt)
-    problem._compiled["current"] = problem
-    update = problem._compiled[key]
-    u, state, u_good = carry
-    mu = np.float64(mu)
-    margin = np.float64(margin)
-    value, grad, (f, g, m) = problem.objective(u, lam, mu, eps, margin)
-    u, state, u_good, rejected = update(u, state, u_good,
-                                        *_driver_put(method, value, grad, lam, mu, eps, margin))
-    record = {"value": value, "objective": f, "constraints": g, "max_violation": jnp.max(g),
-              "grad_norm": jnp.linalg.norm(grad), "converged": m.converged, "result": m.result,
-              "rejected": rejected, "workspace_mm3": m.workspace,
-              "smooth_max_correction_mm": m.smooth_max_correction,
-              "max_hinge_stress_MPa": m.max_hinge_stress}
-    return (u, state, u_good), record
+def _record(point: Point, rejected: bool, evaluations: int) -> dict:
+    """The history's entry of a step, measured at its start."""
+    f, g, m = point.terms
+    g = np.asarray(g)
+    return _to_host({
+        "value": point.value, "objective": f, "constraints": g, "max_violation": np.max(g),
+        "grad_norm": np.linalg.norm(point.grad), "converged": m.converged, "result": m.result,
+        "rejected": rejected, "workspace_mm3": m.workspace,
+        "smooth_max_correction_mm": m.smooth_max_correction,
+        "max_hinge_stress_MPa": m.max_hinge_stress, "evaluations": evaluations})
 
 
 @dataclasses.dataclass
@@ -287,8 +293,10 @@ class Run:
         u: The best feasible design's parameters (the last design's where none was feasible).
         feasible: Whether `u` satisfies every loop constraint.
         objective: f at u (-workspace / scale).
-        history: One dict per step (see `_step_function`'s record), plus "outer" and "step".
-        evaluations: Objective evaluations (each with its gradient) used, line search included.
+        history: One dict per step (`_record`: measured at the step's start), plus "outer",
+            "step", "mu" and "seconds".
+        evaluations: Objective evaluations (each with its gradient) used, line search included
+            (each record's "evaluations": those of its step).
         wall_s: Wall time, s (compile included).
         last_u: The last design's parameters.
         multipliers: The final lam.
@@ -370,39 +378,35 @@ def optimize(problem: Problem, u0, eps=math.inf, settings: Settings | None = Non
     """
     t0 = time.perf_counter()
     settings = settings or Settings()
-    key = ("optimizer", settings.method, settings.learning_rate)
-    if key not in problem._compiled:
-        problem._compiled[key] = make_optimizer(settings.method, settings.learning_rate)
-    opt = problem._compiled[key]
-    (u0,) = _driver_put(settings.method, jnp.asarray(u0, jnp.float64))
-    n_con = len(problem.constraint_names)
-    carry = (u0, opt.init(u0), u0)
-    lam, mu, history, best = np.zeros(n_con), settings.mu, [], (None, None)
+    programs = _optimizer(settings.method, settings.learning_rate)
+    init = programs[0]
+    u0 = np.asarray(u0, np.float64)
+    carry = (u0, init(u0), u0)
+    lam, mu, history, best = np.zeros(len(problem.constraint_names)), settings.mu, [], (None, None)
     counters = [0, 0, math.inf]                   # outer, inner step, last outer violation
     if resume and checkpoint is not None and pathlib.Path(checkpoint).with_suffix(".json").exists():
         carry, lam, mu, counters, history, best = load_checkpoint(checkpoint, carry[1])
-        carry = jax.tree_util.tree_map(lambda a: _driver_put(settings.method, a)[0], carry)
     eps = np.float64(eps)
-    last_state = carry[1]
+    point = None                                  # the evaluated design at carry's u, if any
     bar = _progress(settings.outer * settings.inner_steps, len(history), progress, label)
     while counters[0] < settings.outer:
+        def evaluate(u, lam=lam, mu=mu):
+            value, grad, terms = problem.objective(u, lam, mu, eps, settings.margin)
+            return Point(np.asarray(u, np.float64), value, grad, terms)
+
         while counters[1] < settings.inner_steps:
             if stop_after is not None and len(history) >= stop_after:
                 if checkpoint is not None:
                     save_checkpoint(checkpoint, carry, lam, mu, counters, history, best)
                 bar.close()
-                return _finish(carry, best, history, t0, lam, last_state)
-            start = np.asarray(carry[0])
-            carry, record = _step(problem, settings.method, opt, carry, lam, mu, eps,
-                                  settings.margin)
-            last_state = carry[1]
-            record = _to_host(record)
+                return _finish(carry, best, history, t0, lam)
+            point, carry, record = _step(evaluate, point, carry, settings.method, programs)
+            start = record.pop("_u")
             if (record["converged"] and record["max_violation"] <= settings.feasibility_tol
                     and (best[0] is None or record["objective"] < best[1])):
                 best = (start, record["objective"])    # the step's start, where it was measured
             record.update(outer=counters[0], step=len(history), mu=mu,
-                          seconds=time.perf_counter() - t0,
-                          evaluations=1 + _linesearch_count(carry[1], settings.method))
+                          seconds=time.perf_counter() - t0)
             history.append(record)
             counters[1] += 1
             bar.update(1)
@@ -410,7 +414,7 @@ def optimize(problem: Problem, u0, eps=math.inf, settings: Settings | None = Non
                             violation=f"{record['max_violation']:.2e}")
             if checkpoint is not None and checkpoint_every and len(history) % checkpoint_every == 0:
                 save_checkpoint(checkpoint, carry, lam, mu, counters, history, best)
-        f, g, m = problem.evaluate(carry[0], eps)
+        f, g, m = point.terms if point is not None else problem.evaluate(carry[0], eps)
         g = np.asarray(g)
         violation = float(np.max(g))
         if bool(m.converged) and violation <= settings.feasibility_tol and (
@@ -421,18 +425,40 @@ def optimize(problem: Problem, u0, eps=math.inf, settings: Settings | None = Non
             mu = min(10.0 * mu, settings.mu_max)
         counters = [counters[0] + 1, 0, max(violation, 0.0)]
         u, _, u_good = carry
-        carry = (u, opt.init(u), u_good)           # new multipliers: a fresh memory
+        carry = (u, init(u), u_good)               # new multipliers: a fresh memory
+        point = None                               # and a new value and gradient at u
     bar.close()
     if checkpoint is not None:
         save_checkpoint(checkpoint, carry, lam, mu, counters, history, best)
-    return _finish(carry, best, history, t0, lam, last_state)
+    return _finish(carry, best, history, t0, lam)
 
 
-def _linesearch_count(state, method):
-    """Evaluations (value and gradient) of the last step's zoom line search."""
-    if method != "lbfgs":
-        return 0
-    return int(optax.tree.get(state, "num_linesearch_steps"))
+def _step(evaluate, point, carry, method, programs):
+    """One step from carry = (u, optimiser state, last finite u): the start evaluated (unless
+    the last step's line search did), then the update. Returns (the evaluated point at the new
+    u or None, the new carry, the history record measured at the start)."""
+    u, state, u_good = carry
+    evaluations = 0
+    if point is None:
+        point, evaluations = evaluate(u), 1
+    init = programs[0]
+    rejected = not point.finite
+    if rejected:                                  # undone: the last finite design, state fresh
+        nxt, carry = None, (u_good, init(u_good), u_good)
+    elif method == "lbfgs":
+        nxt, state, spent = _lbfgs_step(evaluate, point, state, programs)
+        evaluations += spent
+        rejected = nxt is None
+        carry = (point.u if rejected else nxt.u, state, point.u)
+        nxt = point if rejected else nxt
+    else:
+        u_new, state = _adam_step(point, state, programs)
+        rejected = u_new is None
+        carry = (point.u, init(point.u), point.u) if rejected else (u_new, state, point.u)
+        nxt = None
+    record = _record(point, rejected, evaluations)
+    record["_u"] = point.u
+    return nxt, carry, record
 
 
 def _progress(total, done, enabled, label):
@@ -455,11 +481,11 @@ def _progress(total, done, enabled, label):
     return tqdm(total=total, initial=done, desc=label, leave=False)
 
 
-def _finish(carry, best, history, t0, lam, state):
+def _finish(carry, best, history, t0, lam):
     last = np.asarray(carry[0])
     feasible = best[0] is not None
     u = best[0] if feasible else last
     objective = best[1] if feasible else (history[-1]["objective"] if history else math.nan)
     evaluations = sum(r["evaluations"] for r in history)
     return Run(np.asarray(u), feasible, objective, history, evaluations,
-               time.perf_counter() - t0, last, np.asarray(lam), state)
+               time.perf_counter() - t0, last, np.asarray(lam), carry[1])
