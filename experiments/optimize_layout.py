@@ -20,32 +20,22 @@ experiments/README.md. Exits with status 1 where the quick run does not beat (b)
 objectives.
 """
 
-import os
+import json
+import math
+import pathlib
 import sys
+import time
 
+import numpy as np
 
-if __name__ == "__main__" and "device_count" not in os.environ.get("XLA_FLAGS", ""):
-    # One device per core for the solves, and one more for the optimiser's update
-    # (mechanism.batching.RESERVED_ENV); before JAX starts.
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
-                               + f" --xla_force_host_platform_device_count={os.cpu_count() + 1}")
-    os.environ.setdefault("HEXAFLEX_RESERVED_DEVICES", "1")
+import mechanism as mech
+import mechanism.plot  # noqa: F401
+from mechanism import fe
+from optimize import baselines, objectives, pareto, plot as optimize_plot
+from optimize.optimizer import Problem, Settings, optimize
+from optimize.parametrization import Parametrization
 
-import json  # noqa: E402
-import math  # noqa: E402
-import pathlib  # noqa: E402
-import time  # noqa: E402
-
-import numpy as np  # noqa: E402
-
-import mechanism as mech  # noqa: E402
-import mechanism.plot  # noqa: E402, F401
-from mechanism import fe  # noqa: E402
-from optimize import baselines, objectives, pareto, plot as optimize_plot  # noqa: E402
-from optimize.optimizer import Problem, Settings, optimize  # noqa: E402
-from optimize.parametrization import Parametrization  # noqa: E402
-
-from . import cli  # noqa: E402
+from . import cli
 
 
 FULL = {"points": 12, "settings": Settings(outer=4, inner_steps=10), "cma_cap_s": None,
@@ -124,6 +114,7 @@ def fidelity(design, label):
 def main(argv=None):
     parser = cli.parser(__doc__, "results/optimize_layout", "3 front points, short baselines")
     args = parser.parse_args(argv)
+    mech.batching.use_cpu_cores()   # one device per core, where the CPU backend has not started
     mech.enable_compilation_cache()   # on by default in experiments (HEXAFLEX_CACHE_DIR)
     out = pathlib.Path(args.out)
     (out / "designs").mkdir(parents=True, exist_ok=True)

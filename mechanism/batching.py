@@ -15,9 +15,9 @@ A solve of one pose, `one(design, x, load, *static)`, becomes a solve of a batch
 Traced and concrete calls run the same program. With the caches on (`cache`), a call on concrete
 arrays runs the program stored by `jax.export` (traced once, in an earlier process if one
 stored it): a warm process skips tracing, which is most of what is left once the compiled
-executable comes from disk. On a multi-core CPU, start Python with
-`XLA_FLAGS=--xla_force_host_platform_device_count=<cores>` to make one device per core (measured
-2.1x faster on 2 cores: one device keeps about 1.2 cores busy). On several GPUs nothing changes;
+executable comes from disk. On a multi-core CPU, call `use_cpu_cores()` before the first solve to
+make one device per core (measured 2.1x faster on 2 cores: one device keeps about 1.2 cores
+busy). On several GPUs nothing changes;
 on several hosts, call `jax.distributed.initialize()` first in every process: the mesh then
 spans every host's devices (see the README).
 
@@ -116,31 +116,37 @@ def unbatch(tree, lead):
     return jax.tree_util.tree_map(lambda a: a.reshape(lead + a.shape[1:]), tree)
 
 
-RESERVED_ENV = "HEXAFLEX_RESERVED_DEVICES"
-"""Environment variable: how many devices (the last ones) the solves leave to a driver program
-(default 0). The optimiser's jitted L-BFGS update calls the compiled objective back from inside
-its own program; on a CPU that program holds its device until the call returns, so a solve
-split over that device too would wait for it forever. `experiments.optimize_layout` starts
-Python with one device more than the cores and reserves it."""
+def use_cpu_cores(n: int | None = None) -> bool:
+    """Makes `n` CPU devices (default: one per core) for the solves to split their batches over,
+    where JAX's CPU backend has not started yet (call it before the first computation; importing
+    `mechanism` starts nothing). One device keeps about 1.2 cores busy: a batched inverse ran
+    2.1x faster on 2 devices than on one, on 2 cores. A no-op on GPUs (the CPU backend is not
+    theirs), where the devices were made already, and, for the default n, where `XLA_FLAGS`
+    sets a device count of its own (returns False).
+
+    Args:
+        n: CPU devices to make, >= 1 (None: `os.cpu_count()`).
+
+    Returns:
+        True where the setting took effect.
+    """
+    if n is None and "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", ""):
+        return False
+    n = (os.cpu_count() or 1) if n is None else int(n)
+    if n < 1:
+        raise ValueError(f"use_cpu_cores needs n >= 1, got {n}")
+    try:
+        jax.config.update("jax_num_cpu_devices", n)
+    except RuntimeError:   # the backend already started: its devices stay
+        return False
+    return True
 
 
 @functools.cache
 def device_mesh():
-    """The 1D mesh (axis "batch") that batches are split over: every device but the reserved ones
-    (`RESERVED_ENV`)."""
-    devices = jax.devices()
-    reserved = int(os.environ.get(RESERVED_ENV, "0") or 0)
-    if not 0 <= reserved < len(devices):
-        raise ValueError(f"{RESERVED_ENV}={reserved} leaves none of the {len(devices)} devices "
-                         "to solve on")
-    devices = devices[:len(devices) - reserved]
-    return jax.make_mesh((len(devices),), ("batch",), devices=devices,
+    """The 1D mesh (axis "batch") over every device that batches are split over."""
+    return jax.make_mesh((jax.device_count(),), ("batch",),
                          axis_types=(jax.sharding.AxisType.Auto,))
-
-
-def driver_device():
-    """The first reserved device (`RESERVED_ENV`), or None where none is reserved."""
-    return jax.devices()[device_mesh().size] if device_mesh().size < jax.device_count() else None
 
 
 def bucket_size(n: int, chunk: int = CHUNK) -> int:

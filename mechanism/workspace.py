@@ -21,7 +21,8 @@ import numpy as np
 
 from . import batching, implicit
 from .design import Design
-from .kinematics import ik_one
+from .kinematics import ik_one, rigid_ik, within_stroke
+from .units import DEG
 
 
 class Workspace(NamedTuple):
@@ -208,6 +209,42 @@ def workspace_volume_monte_carlo(design: Design, orientation=(0.0, 0.0, 0.0), *,
     box_volume = float(np.prod(upper - lower))
     p = hits / done
     return p * box_volume, box_volume * np.sqrt(p * (1 - p) / done), np.stack([lower, upper], -1)
+
+
+def random_poses(design: Design, n: int, rng, max_translation=2.0, max_rotation=2.0 * DEG,
+                 batch: int | None = None) -> np.ndarray:
+    """n random reachable poses: uniform in a box about home, kept where every limb's rigid IK is
+    real and every slider input lies within the strokes (rejection).
+
+    Candidates are drawn `batch` at a time (the batch's translations, then its rotations) and the
+    accepted ones kept in the order drawn, so a seed gives the same poses on every machine.
+
+    Args:
+        design: The mechanism (its strokes, mm).
+        n: Number of poses.
+        rng: A `numpy.random.Generator` (advanced in place) or an integer seed.
+        max_translation: x, y, z uniform in +-max_translation, mm from home.
+        max_rotation: rx, ry, rz uniform in +-max_rotation, rad.
+        batch: Candidates per draw (default 4 n).
+
+    Returns:
+        numpy array of shape `(n, 6)`: [x, y, z in mm from home, rx, ry, rz in rad].
+    """
+    rng = np.random.default_rng(rng)   # a Generator is returned unchanged
+    batch = 4 * n if batch is None else batch
+    found, count, drawn = [], 0, 0
+    while count < n:
+        if drawn >= 1000 * max(n, batch):
+            raise ValueError(f"{count} of {drawn} candidate poses reachable: the box (+-"
+                             f"{max_translation} mm, +-{max_rotation} rad) misses the workspace")
+        poses = np.concatenate([rng.uniform(-max_translation, max_translation, (batch, 3)),
+                                rng.uniform(-max_rotation, max_rotation, (batch, 3))], axis=1)
+        inputs, real = rigid_ik(design, poses)
+        ok = np.all(np.asarray(real) & np.asarray(within_stroke(design, inputs)), axis=1)
+        found.append(poses[ok])
+        count += int(ok.sum())
+        drawn += batch
+    return np.concatenate(found)[:n]
 
 
 def workspace_section(design: Design, plane: str = "xy", orientation=(0.0, 0.0, 0.0), *,
