@@ -12,12 +12,12 @@ A solve of one pose, `one(design, x, load, *static)`, becomes a solve of a batch
   builds tangents too large for the caches; chunks of 8 measured fastest per pose on 2 CPU cores
   (4: +28 %, 16: +5 %, 32: +18 %).
 
-Traced and concrete calls run the same program. With the caches on (`cache`), a call on concrete
-arrays runs the program stored by `jax.export` (traced once, in an earlier process if one
-stored it): a warm process skips tracing, which is most of what is left once the compiled
-executable comes from disk. On a multi-core CPU, call `use_cpu_cores()` before the first solve to
-make one device per core (measured 2.1x faster on 2 cores: one device keeps about 1.2 cores
-busy). On several GPUs nothing changes;
+Traced and concrete calls run the same program. With the caches on, a call on concrete arrays
+runs the program stored by `jax.export` under the name its caller gives (`cache.stored`: traced
+once, in an earlier process if one stored it): a warm process skips tracing, which is most of
+what is left once the compiled executable comes from disk. On a multi-core CPU, call
+`use_cpu_cores()` before the first solve to make one device per core (measured 2.1x faster on 2
+cores: one device keeps about 1.2 cores busy). On several GPUs nothing changes;
 on several hosts, call `jax.distributed.initialize()` first in every process: the mesh then
 spans every host's devices (see the README).
 
@@ -25,20 +25,14 @@ Also here: the checks and reshapes that turn a user's (..., 6) array into a flat
 """
 
 import functools
-import hashlib
-import importlib.metadata
 import os
-import pathlib
-import tempfile
-import threading
-import warnings
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.sharding import PartitionSpec as P
 
-from . import cache, pytree
+from . import cache
 
 
 CHUNK = 8
@@ -187,22 +181,23 @@ def _pad(a, size):
     return xnp.concatenate([a, xnp.broadcast_to(a[:1], (size - n,) + a.shape[1:])])
 
 
-def batched(one, chunk: int = CHUNK, name: str | None = None):
+def batched(one, name: str, chunk: int = CHUNK):
     """one(design, *xs, *static) for one pose -> run(design, xs, static=(), lead=None) over a
     batch: `xs` a tuple of arrays (or pytrees of them) with a common leading axis n, `static` a
     tuple of hashable arguments (solver config, beam model); the outputs get the leading shape
     `lead` (default (n,)) (see the module docstring). The design is replicated on every device.
-    `name` (default `one`'s module and name; required for a lambda) keys the stored programs."""
-    return _runner(bucket_program(one, chunk, name), chunk)
+    `name`, unique in the package ("kinematics.rigid_ik"), keys the stored programs
+    (`cache.stored`)."""
+    return _runner(bucket_program(one, name, chunk), chunk)
 
 
-def batched_pair(first, second, chunk: int = CHUNK):
+def batched_pair(first, second, names: tuple[str, str], chunk: int = CHUNK):
     """Two programs per bucket: first(design, *xs, *static) on values only (design and xs
     without derivatives), then second(design, *xs, first's output, *static); run as `batched`'s.
     Under `jax.grad` the first runs on concrete values, as its own program: a solve's Newton
     iterations are compiled once for values and gradients alike, and the reverse pass is built
-    for the second alone."""
-    settle, finish = bucket_program(first, chunk), bucket_program(second, chunk)
+    for the second alone. `names`: the two programs' names, as `batched`'s."""
+    settle, finish = bucket_program(first, names[0], chunk), bucket_program(second, names[1], chunk)
 
     def call(design, xs, static):
         fixed = jax.tree_util.tree_map(
@@ -212,12 +207,11 @@ def batched_pair(first, second, chunk: int = CHUNK):
     return _runner(call, chunk)
 
 
-def bucket_program(one, chunk: int = CHUNK, name: str | None = None):
+def bucket_program(one, name: str, chunk: int = CHUNK):
     """The program of `batched` for one bucket: call(design, xs, static) on xs padded to a
-    bucket size, outputs padded alike (see the module docstring)."""
-    name = name or f"{one.__module__}.{one.__qualname__}"
-    if "<lambda>" in name:
-        raise ValueError(f"a batched lambda needs a name, got {name!r}")
+    bucket size, outputs padded alike (see the module docstring); `name` as `batched`'s."""
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"a batched program needs a name, got {name!r}")
 
     def program(design, xs, static):
         def vone(design, xs):
@@ -238,11 +232,11 @@ def bucket_program(one, chunk: int = CHUNK, name: str | None = None):
     exportable = jax.jit(program, static_argnums=2)
 
     def call(design, xs, static):
-        if (cache.program_folder() is None or not pytree.export_registry_current()
-                or jax.config.jax_default_device is not None
-                or any(is_traced(x) for x in jax.tree_util.tree_leaves((design, xs)))):
+        if not cache.storing() or any(is_traced(x) for x in jax.tree_util.tree_leaves((design,
+                                                                                        xs))):
             return traced(design, xs, static)
-        return _stored(f"{name}/{chunk}", exportable, design, xs, static)
+        return cache.stored(f"{name}/{chunk}", exportable, design, xs, static,
+                            mesh=device_mesh(), jit=jit, compiler_options=COMPILER_OPTIONS)
 
     return call
 
@@ -258,69 +252,3 @@ def _runner(call, chunk):
         return _assemble(parts, (n,) if lead is None else tuple(lead))
 
     return run
-
-
-_STORED = {}
-_STORING = threading.Lock()
-
-
-def _digest_of_sources():
-    package = pathlib.Path(__file__).parent
-    digest = hashlib.sha256()
-    for path in sorted(package.glob("*.py")):
-        digest.update(path.name.encode() + path.read_bytes())
-    return digest.hexdigest()
-
-
-_SOURCE_DIGEST = _digest_of_sources()
-"""The package's source as imported (read once, at import: a file edited later does not change
-the keys of the programs this process traces from the code it holds)."""
-
-
-def _stored(name, exportable, design, xs, static):
-    """exportable(design, xs, static) through its `jax.export` artifact in the program folder,
-    read (or traced and written) once per process and signature; later calls cost a dictionary
-    lookup and the compiled call."""
-    leaves, tree = jax.tree_util.tree_flatten((design, xs))
-    signature = (name, static, tree, tuple(
-        (a.shape, a.dtype) if hasattr(a, "dtype") else (np.shape(a), np.result_type(type(a)))
-        for a in leaves))
-    run = _STORED.get(signature)
-    if run is None:
-        with _STORING:   # threads of one process trace and write a program once
-            run = _STORED.get(signature)
-            if run is None:
-                run = _STORED[signature] = _load_or_export(signature, exportable, design, xs,
-                                                           static)
-    return run(design, xs)
-
-
-def _load_or_export(signature, exportable, design, xs, static):
-    name, static, tree, avals = signature
-    key = hashlib.sha256(repr((
-        name, static, str(tree), [(shape, np.dtype(dtype).str) for shape, dtype in avals],
-        jax.__version__, importlib.metadata.version("jaxlib"), np.__version__,
-        jax.default_backend(), device_mesh().size, jax.process_count(),
-        sorted(COMPILER_OPTIONS.items()), _SOURCE_DIGEST)).encode()).hexdigest()[:40]
-    path = cache.program_folder() / f"{key}.jaxexport"
-    try:
-        exported = jax.export.deserialize(bytearray(path.read_bytes()))
-    except Exception:  # noqa: BLE001 - missing or unreadable: trace it again
-        exported = jax.export.export(exportable)(design, xs, static)
-        part = None
-        try:   # a unique temporary file renamed into place: other processes read whole files
-            handle, part = tempfile.mkstemp(suffix=".part", dir=path.parent)
-            with os.fdopen(handle, "wb") as file:
-                file.write(exported.serialize())
-            os.chmod(part, 0o644)
-            os.replace(part, path)
-        except OSError as error:   # a full or read-only folder: solve on, unstored
-            if part is not None and os.path.exists(part):
-                os.unlink(part)
-            warnings.warn(f"hexaflex could not store a traced program in {path.parent}: {error}",
-                          RuntimeWarning, stacklevel=4)
-    shardings = {}
-    if exported.nr_devices > 1:   # a mesh program runs on the mesh: design replicated, xs split
-        shardings = {"in_shardings": (jax.sharding.NamedSharding(device_mesh(), P()),
-                                      jax.sharding.NamedSharding(device_mesh(), P("batch")))}
-    return jit(exported.call, **shardings)

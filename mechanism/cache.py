@@ -1,20 +1,31 @@
-"""The persistent caches, offered to users as one call (off unless asked for).
+"""The persistent caches, offered to users as one call (off unless asked for), and the stored
+programs.
 
 A fresh Python spends its first solve tracing and compiling. With the caches on, a later process
-loads both from disk instead (measured in `experiments.benchmark`, key `first_call`): JAX's
-persistent compilation cache holds the compiled executables, and `programs/` beside it the
-solves' traced programs (`jax.export` artifacts, written and read by `batching` for calls on
-concrete arrays; keyed by the toolkit's source, JAX's version, the devices, the shapes and the
-static arguments, so an edit or an upgrade writes new ones). A library does not write to the
-disk unasked: importing `mechanism` turns the caches on only where the environment variable
+loads both from disk instead (measured in `experiments.benchmark`, key `first_call`; a warm
+process of the notebooks' first cell took 5.0-5.6 s with the stored programs, 15.2-15.6 s without):
+JAX's persistent compilation cache holds the compiled executables, and `programs/` beside it the
+solves' traced programs (`jax.export` artifacts, run by `stored` for calls on concrete arrays;
+keyed by the name the caller gives, the toolkit's source, JAX's version, the devices, the shapes
+and the static arguments, so an edit or an upgrade writes new ones). A library does not write to
+the disk unasked: importing `mechanism` turns the caches on only where the environment variable
 HEXAFLEX_CACHE_DIR names a folder; experiments, notebooks and the test suite call
 `enable_compilation_cache()`.
 """
 
+import hashlib
+import importlib.metadata
 import os
 import pathlib
+import tempfile
+import threading
+import warnings
 
 import jax
+import numpy as np
+from jax.sharding import NamedSharding, PartitionSpec as P
+
+from . import pytree
 
 
 ENV = "HEXAFLEX_CACHE_DIR"
@@ -40,3 +51,94 @@ def enable_compilation_cache(path=None) -> pathlib.Path:
 def program_folder():
     """The folder of the stored traced programs, or None while the caches are off."""
     return _programs
+
+
+def storing() -> bool:
+    """True where a call on concrete arrays may run a stored program: the caches are on, no
+    package module was reloaded (`pytree.export_registry_current`) and no default device is
+    set (a stored mesh program runs on the mesh)."""
+    return (_programs is not None and pytree.export_registry_current()
+            and jax.config.jax_default_device is None)
+
+
+_STORED = {}
+_STORING = threading.Lock()
+
+
+def _digest_of_sources():
+    package = pathlib.Path(__file__).parent
+    digest = hashlib.sha256()
+    for path in sorted(package.glob("*.py")):
+        digest.update(path.name.encode() + path.read_bytes())
+    return digest.hexdigest()
+
+
+_SOURCE_DIGEST = _digest_of_sources()
+"""The package's source as imported (read once, at import: a file edited later does not change
+the keys of the programs this process traces from the code it holds)."""
+
+
+def stored(name: str, exportable, design, xs, static, *, mesh, jit, compiler_options):
+    """exportable(design, xs, static) through its `jax.export` artifact in the program folder,
+    read (or traced and written) once per process and signature; later calls cost a dictionary
+    lookup and the compiled call.
+
+    Args:
+        name: The program's name, unique in the package (with its chunk size, say): part of the
+            key, beside the static arguments, the shapes, the source and the versions.
+        exportable: A `jax.jit` of the program, static argument 2 (`static`).
+        design, xs: The concrete arguments; on a mesh program, the design is replicated and xs
+            split along the mesh's axis "batch".
+        static: Hashable static arguments.
+        mesh: The device mesh the program runs on.
+        jit: The jit that compiles the loaded program (the toolkit's, with its options).
+        compiler_options: The options that `jit` compiles with (part of the key).
+    """
+    leaves, tree = jax.tree_util.tree_flatten((design, xs))
+    signature = (name, static, tree, tuple(
+        (a.shape, a.dtype) if hasattr(a, "dtype") else (np.shape(a), np.result_type(type(a)))
+        for a in leaves))
+    run = _STORED.get(signature)
+    if run is None:
+        with _STORING:   # threads of one process trace and write a program once
+            run = _STORED.get(signature)
+            if run is None:
+                key = _key(signature, mesh, compiler_options)
+                exported = _load_or_export(key, exportable, design, xs, static)
+                shardings = {}
+                if exported.nr_devices > 1:   # design replicated, xs split
+                    shardings = {"in_shardings": (NamedSharding(mesh, P()),
+                                                  NamedSharding(mesh, P("batch")))}
+                run = _STORED[signature] = jit(exported.call, **shardings)
+    return run(design, xs)
+
+
+def _key(signature, mesh, compiler_options):
+    name, static, tree, avals = signature
+    return hashlib.sha256(repr((
+        name, static, str(tree), [(shape, np.dtype(dtype).str) for shape, dtype in avals],
+        jax.__version__, importlib.metadata.version("jaxlib"), np.__version__,
+        jax.default_backend(), mesh.size, jax.process_count(),
+        sorted(compiler_options.items()), _SOURCE_DIGEST)).encode()).hexdigest()[:40]
+
+
+def _load_or_export(key, exportable, design, xs, static):
+    path = _programs / f"{key}.jaxexport"
+    try:
+        return jax.export.deserialize(bytearray(path.read_bytes()))
+    except Exception:  # noqa: BLE001 - missing or unreadable: trace it again
+        pass
+    exported = jax.export.export(exportable)(design, xs, static)
+    part = None
+    try:   # a unique temporary file renamed into place: other processes read whole files
+        handle, part = tempfile.mkstemp(suffix=".part", dir=path.parent)
+        with os.fdopen(handle, "wb") as file:
+            file.write(exported.serialize())
+        os.chmod(part, 0o644)
+        os.replace(part, path)
+    except OSError as error:   # a full or read-only folder: solve on, unstored
+        if part is not None and os.path.exists(part):
+            os.unlink(part)
+        warnings.warn(f"hexaflex could not store a traced program in {path.parent}: {error}",
+                      RuntimeWarning, stacklevel=4)
+    return exported

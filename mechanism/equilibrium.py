@@ -315,35 +315,10 @@ def _finish(design, mesh, state, force, natural, it, model):
                        inputs - rigid, hinge, strut, actuator, limbs, centre, rotation, model)
 
 
-# One pair of programs per mode, each a module-level function: the stored programs are keyed
-# by the function's name.
-def _settle_forward(design, inputs, extensions, load, config, model):
-    return _settle_one("forward", design, (inputs, extensions), load, config, model)
-
-
-def _settle_inverse(design, pose, extensions, load, config, model):
-    return _settle_one("inverse", design, (pose, extensions), load, config, model)
-
-
-def _settle_micro(design, pose, inputs, load, config, model):
-    return _settle_one("micro", design, (pose, inputs), load, config, model)
-
-
-def _forward_equilibrium(design, inputs, extensions, load, settled, config, model):
-    return _equilibrium_one("forward", design, (inputs, extensions), load, settled, config, model)
-
-
-def _inverse_equilibrium(design, pose, extensions, load, settled, config, model):
-    return _equilibrium_one("inverse", design, (pose, extensions), load, settled, config, model)
-
-
-def _micro_equilibrium(design, pose, inputs, load, settled, config, model):
-    return _equilibrium_one("micro", design, (pose, inputs), load, settled, config, model)
-
-
-_SOLVES = {"forward": batching.batched_pair(_settle_forward, _forward_equilibrium),
-           "inverse": batching.batched_pair(_settle_inverse, _inverse_equilibrium),
-           "micro": batching.batched_pair(_settle_micro, _micro_equilibrium)}
+_SOLVES = {mode: batching.batched_pair(
+    functools.partial(_settle_one, mode), functools.partial(_equilibrium_one, mode),
+    (f"equilibrium.settle_{mode}", f"equilibrium.{mode}")) for mode in ("forward", "inverse",
+                                                                       "micro")}
 
 
 def batch_with_load(name: str, x, load):
@@ -392,7 +367,7 @@ def solve_forward(design: Design, inputs, load=None, extensions=None,
         the state returned is the starting one.
     """
     flat, load, lead = batch_with_load("inputs", inputs, load)
-    return _SOLVES["forward"](design, (flat, extensions_batch(extensions, lead), load),
+    return _SOLVES["forward"](design, ((flat, extensions_batch(extensions, lead)), load),
                               (config, model), lead)
 
 
@@ -414,7 +389,7 @@ def solve_inverse(design: Design, pose, load=None, extensions=None,
         differentiable as in `solve_forward`.
     """
     flat, load, lead = batch_with_load("pose", pose, load)
-    return _SOLVES["inverse"](design, (flat, extensions_batch(extensions, lead), load),
+    return _SOLVES["inverse"](design, ((flat, extensions_batch(extensions, lead)), load),
                               (config, model), lead)
 
 
@@ -439,7 +414,7 @@ def solve_micro(design: Design, pose, inputs, load=None, config: SolverConfig = 
     """
     flat, load, lead = batch_with_load("pose", pose, load)
     inputs = batching.broadcast_batch("inputs", inputs, lead)
-    return _SOLVES["micro"](design, (flat, inputs, load), (config, model), lead)
+    return _SOLVES["micro"](design, ((flat, inputs), load), (config, model), lead)
 
 
 class LimbShapes(NamedTuple):

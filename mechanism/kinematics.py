@@ -111,10 +111,10 @@ def condition_one(design: Design, pose, length_scale):
     return jnp.where(sv[-1] > 0, sv[0] / jnp.where(sv[-1] > 0, sv[-1], 1.0), jnp.inf)
 
 
-_ik_batch = batching.batched(lambda d, p: ik_one(d, p)[:2], CHUNK, "kinematics.rigid_ik")
-_fk_batch = batching.batched(fk_one, CHUNK)
-_jacobian_batch = batching.batched(jacobian_one, CHUNK)
-_condition_batch = batching.batched(condition_one, CHUNK)
+_ik_batch = batching.batched(ik_one, "kinematics.rigid_ik", CHUNK)
+_fk_batch = batching.batched(fk_one, "kinematics.rigid_fk", CHUNK)
+_jacobian_batch = batching.batched(jacobian_one, "kinematics.jacobian", CHUNK)
+_condition_batch = batching.batched(condition_one, "kinematics.condition_number", CHUNK)
 
 
 def rigid_ik(design: Design, pose):
@@ -135,7 +135,8 @@ def rigid_ik(design: Design, pose):
         ValueError: for a pose of the wrong shape or with non-finite values.
     """
     poses, lead = batching.as_batch("pose", pose)
-    return _ik_batch(design, (poses,), lead=lead)
+    inputs, real, _ = _ik_batch(design, (poses,), lead=lead)
+    return inputs, real
 
 
 def rigid_fk(design: Design, inputs, initial_pose=None, config: SolverConfig = FK_CONFIG):

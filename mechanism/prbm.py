@@ -26,6 +26,7 @@ platform centre: the force dead, the moment doing the work M . log(R) (exact for
 which is what the micro stage sees).
 """
 
+import functools
 from typing import NamedTuple
 
 import jax
@@ -206,16 +207,8 @@ def _with_known(mode, base, target, given, design):
     return target[:3] + home, euler_to_matrix(target[3:]), twists, extensions
 
 
-def _forward_one(design, inputs, extensions, load, config):
-    return _solve_one("forward", design, inputs, extensions, load, config)
-
-
-def _micro_one(design, pose, inputs, load, config):
-    return _solve_one("micro", design, pose, inputs, load, config)
-
-
-_FORWARD = batching.batched(_forward_one)
-_MICRO = batching.batched(_micro_one)
+_FORWARD = batching.batched(functools.partial(_solve_one, "forward"), "prbm.forward")
+_MICRO = batching.batched(functools.partial(_solve_one, "micro"), "prbm.micro")
 
 
 def prbm_forward(design: Design, inputs, extensions=None, load=None,

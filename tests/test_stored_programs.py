@@ -1,6 +1,7 @@
-"""The stored programs (`batching`, `cache`): jax.export artifacts under `<cache dir>/programs/`,
-keyed by the toolkit's source, the JAX version, the devices, the shapes, the static arguments and
-the chunk size. A key that changes must never run a program stored under the old one.
+"""The stored programs (`cache.stored`, run by `batching`): jax.export artifacts under
+`<cache dir>/programs/`, keyed by the program's name, the toolkit's source, the JAX version, the
+devices, the shapes, the static arguments and the chunk size. A key that changes must never run
+a program stored under the old one.
 
 How the tests see which program ran: an artifact is planted under the old key that answers
 wrongly (the stored program itself, re-exported with every output shifted), and a call that
@@ -43,13 +44,13 @@ def folder(tmp_path, monkeypatch):
     programs = tmp_path / "programs"
     programs.mkdir()
     monkeypatch.setattr(cache, "_programs", programs)
-    monkeypatch.setattr(batching, "_STORED", {})
+    monkeypatch.setattr(cache, "_STORED", {})
     return programs
 
 
 def _forget(monkeypatch):
     """A new process's empty table of loaded programs (the folder stays)."""
-    monkeypatch.setattr(batching, "_STORED", {})
+    monkeypatch.setattr(cache, "_STORED", {})
 
 
 def _traced(monkeypatch, call):
@@ -97,8 +98,8 @@ def _fk(config):
 def _ik_in_chunks_of_16():
     # the library's rigid IK (same one-pose function, same name) in chunks of 16: 20 poses pad
     # to 64 either way (16 * 4 = 64 * 1), so the arguments' shapes match and only the chunk differs
-    run = batching.batched(lambda d, p: ik_one(d, p)[:2], 16, "kinematics.rigid_ik")
-    return run(DESIGN, (POSES,))
+    run = batching.batched(ik_one, "kinematics.rigid_ik", 16)
+    return run(DESIGN, (POSES,))[:2]
 
 
 # Each case: the first call, the change (applied with monkeypatch), and the call after it. The
@@ -107,7 +108,7 @@ def _ik_in_chunks_of_16():
 # SolverConfig (the same shapes, another program); the chunk size is the library's rigid IK
 # batched in chunks of 16 instead of 64.
 CASES = {
-    "source": (_ik, lambda m: m.setattr(batching, "_SOURCE_DIGEST", "an edited source"), _ik),
+    "source": (_ik, lambda m: m.setattr(cache, "_SOURCE_DIGEST", "an edited source"), _ik),
     "jax_version": (_ik, lambda m: m.setattr(jax, "__version__", jax.__version__ + ".post1"),
                     _ik),
     "static_argument": (_fk(FK_CONFIG), lambda m: None,
@@ -137,7 +138,8 @@ def test_a_changed_key_never_runs_the_old_program(case, folder, monkeypatch):
 
 
 # The edit: rigid IK's one-pose function in kinematics.py made to answer 1 mm more on every input.
-EDIT = ("lambda d, p: ik_one(d, p)[:2]", "lambda d, p: (ik_one(d, p)[0] + 1.0, ik_one(d, p)[1])")
+EDIT = ("return jnp.where(real, small, -b), real, disc",
+        "return jnp.where(real, small, -b) + 1.0, real, disc")
 _RIGID_IK = """
 import json, sys, numpy as np, mechanism as mech
 inputs, real = mech.rigid_ik(mech.paper_design("b"), np.array(json.loads(sys.argv[1])))
