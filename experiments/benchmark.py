@@ -17,36 +17,22 @@ import time
 
 
 if __name__ == "__main__" and "device_count" not in os.environ.get("XLA_FLAGS", ""):
-    # One single-threaded CPU device per core, so that batched solves use them all
-    # (mechanism.equilibrium spreads a batch over the devices); must be set before JAX starts.
-    # Single-threaded devices measured 7 % faster than devices sharing Eigen's thread pool.
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
-                               f" --xla_force_host_platform_device_count={os.cpu_count()}"
-                               " --xla_cpu_multi_thread_eigen=false")
+    # Single-threaded CPU devices, one per core (`main` calls batching.use_cpu_cores), measured
+    # 7 % faster than devices sharing Eigen's thread pool; an XLA flag, set before JAX starts.
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
+                               + " --xla_cpu_multi_thread_eigen=false")
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 import mechanism as mech  # noqa: E402
 from mechanism import fe  # noqa: E402
+from mechanism.progress import progress_bar
 
 from . import cli  # noqa: E402
 
 
-LOAD = np.array([0.0, 0.0, -27.0, 0.0, 0.0, 0.0])  # N, the paper's load
-
-
-def workspace_poses(design, n, seed=0):
-    """n random poses with real rigid IK within the strokes (translations +-2 mm, angles +-2 deg)."""
-    rng = np.random.default_rng(seed)
-    found = []
-    while sum(len(f) for f in found) < n:
-        poses = np.concatenate([rng.uniform(-2, 2, (2 * n, 3)),
-                                np.deg2rad(rng.uniform(-2, 2, (2 * n, 3)))], axis=1)
-        inputs, real = mech.rigid_ik(design, poses)
-        ok = np.all(np.asarray(real) & np.asarray(mech.within_stroke(design, inputs)), axis=1)
-        found.append(poses[ok])
-    return np.concatenate(found)[:n]
+LOAD = mech.reference.paper_load()   # N, N*mm: the paper's 27 N along -z
 
 
 def _median_ms(fn, args_list, repeats=1):
@@ -127,7 +113,7 @@ def first_call_seconds(what, env):
     code = ("import time; t0 = time.perf_counter()\n"
             "import jax, numpy as np, mechanism as mech\n"
             "design = mech.paper_design('b'); pose = mech.pose_from_degrees([0, 2, 0, 0, 0, 1])\n"
-            "load = np.array([0.0, 0.0, -27.0, 0.0, 0.0, 0.0])\n"
+            "load = mech.reference.paper_load()\n"
             "t1 = time.perf_counter()\n"
             f"jax.block_until_ready({_FIRST_CALL[what]})\n"
             "t2 = time.perf_counter()\n"
@@ -153,7 +139,8 @@ def first_call_latency():
     return out
 
 
-def main(argv=None):
+def arguments(argv=None):
+    """The command line, the quick run's sizes filled in where not given."""
     parser = cli.parser(__doc__, "results/benchmark",
                         "64 poses, 20 singles, 8 gradient poses, 1 OpenSees pose, no first_call")
     parser.add_argument("--batch", type=int, default=None,
@@ -175,116 +162,137 @@ def main(argv=None):
         if getattr(args, name) is None:
             setattr(args, name, quick if args.quick else full)
     args.no_first_call = args.no_first_call or args.quick
+    return args
+
+
+def inverse_timing(design, poses, singles, batch):
+    """The first inverse's compile, single and batched inverse solves (ms per pose, medians) and
+    the batch's Newton iterations."""
+    inverse = lambda p: mech.solve_inverse(design, p, load=LOAD).inputs  # noqa: E731
+    jax.clear_caches()  # a compile even where this process has solved before (the tests)
+    t0 = time.perf_counter()
+    jax.block_until_ready(mech.solve_inverse(design, poses[0], load=LOAD).inputs)
+    first_s = time.perf_counter() - t0
+    single = _median_ms(inverse, [(p,) for p in poses[1:singles]])
+    print(f"inverse: compile {first_s - single / 1e3:.1f} s, single {single:.2f} ms (median of "
+          f"{singles - 1})")
+    result = mech.solve_inverse(design, poses[:batch], load=LOAD)
+    iterations = np.asarray(result.iterations)
+    if not bool(np.all(result.converged)):
+        print(f"warning: {int(np.sum(~np.asarray(result.converged)))} poses did not converge")
+    print(f"inverse: Newton iterations median {np.median(iterations):.0f}, max {iterations.max()}")
+    batched = _median_ms(inverse, [(poses[:batch],)], repeats=3) / batch
+    print(f"inverse: batched {batched:.3f} ms per pose ({batch} poses)")
+    return np.asarray(result.inputs), {
+        "inverse_ms_single": single, "inverse_ms_batched": batched,
+        "compile_s": first_s - single / 1e3,
+        "inverse_iterations_median": float(np.median(iterations)),
+        "inverse_iterations_max": int(iterations.max()),
+        "inverse_all_converged": bool(np.all(result.converged))}
+
+
+def forward_timing(design, inputs, singles, batch):
+    """Single and batched forward solves at the inverse's inputs, ms per pose (medians)."""
+    forward = lambda s: mech.solve_forward(design, s, load=LOAD).pose  # noqa: E731
+    jax.block_until_ready(forward(inputs[0]))
+    single = _median_ms(forward, [(s,) for s in inputs[1:singles]])
+    jax.block_until_ready(forward(inputs[:batch]))
+    batched = _median_ms(forward, [(inputs[:batch],)], repeats=3) / batch
+    print(f"forward: single {single:.2f} ms, batched {batched:.3f} ms per pose")
+    return {"forward_ms_single": single, "forward_ms_batched": batched}
+
+
+OPENSEES_NOTE = (
+    "same poses, mesh and load; OpenSees elasticBeamColumn + Corotational (Euler-Bernoulli, "
+    "linear local strain), platform as stiff corotational spokes, slider motions by Lagrange "
+    "multipliers, 1 load step per FE solve (4, 16 where it fails) with Newton to a 1e-10 "
+    "displacement-increment norm, each FE solve from the unloaded mesh (mechanism.fe), inverse "
+    "by Broyden iteration on the inputs to 1e-9 mm/rad of the target (fe.fe_inverse); "
+    "max_input_diff against our solve with the same element theory (mech.PLAIN_COROTATIONAL)")
+
+
+def opensees_timing(design, poses, inverse_batched_ms, progress):
+    """The same inverse solves in OpenSees (`fe.fe_inverse`): ms per pose against ours batched,
+    and the inputs' difference; a note alone where openseespy is not installed."""
+    if not fe.opensees_available():
+        note = ("openseespy not installed (or its BLAS/LAPACK libraries are missing): no "
+                "OpenSees timing in this run")
+        print(note)
+        return {"opensees_note": note}
+    if not len(poses):
+        return {}
+    solves = [fe.fe_inverse(fe.opensees_forward, design, p, load=LOAD)
+              for p in progress_bar(poses, progress, desc="OpenSees inverse solves")]
+    fe_ms = statistics.median(1e3 * f.seconds for f in solves)
+    ours = np.asarray(mech.solve_inverse(design, poses, load=LOAD,
+                                         model=mech.PLAIN_COROTATIONAL).inputs)
+    diff = float(np.max(np.abs(np.stack([f.inputs for f in solves]) - ours)))
+    print(f"OpenSees inverse: {fe_ms:.0f} ms per pose (median of {len(poses)}), speed-up over "
+          f"our batched solve {fe_ms / inverse_batched_ms:.0f}x; inputs differ from ours (same "
+          f"element theory) by {diff:.1e} mm")
+    return {"opensees_inverse_ms": fe_ms, "speedup_vs_opensees": fe_ms / inverse_batched_ms,
+            "opensees_poses": len(poses),
+            "opensees_all_converged": all(f.converged for f in solves),
+            "opensees_outer_iterations": [f.iterations for f in solves],
+            "opensees_max_input_diff_mm": diff, "opensees_note": OPENSEES_NOTE}
+
+
+def summary_table(result):
+    """The run's headline figures, printed as a table."""
+    r, grads = result, result["gradient"]
+    table = [("inverse, single pose (median)", f"{r['inverse_ms_single']:.2f} ms"),
+             (f"inverse, batched ({r['batch']} poses)",
+              f"{r['inverse_ms_batched']:.3f} ms per pose"),
+             ("forward, single / batched",
+              f"{r['forward_ms_single']:.2f} / {r['forward_ms_batched']:.3f} ms"),
+             ("compile (first inverse)", f"{r['compile_s']:.1f} s"),
+             ("Newton iterations (median, max)",
+              f"{r['inverse_iterations_median']:.0f}, {r['inverse_iterations_max']}"),
+             ("design gradient / objective time", f"{grads['grad_over_forward']:.2f}"),
+             ("gradient against central differences: speed-up", f"{grads['fd_speedup']:.1f} x"),
+             ("OpenSees inverse / ours (batched)",
+              f"{r['speedup_vs_opensees']:.0f} x" if r["speedup_vs_opensees"] else "not run")]
+    table += [(f"first call in a fresh Python: {k}", f"{v:.1f} s")
+              for k, v in r.get("first_call", {}).items()]
+    cli.summary_table(f"Summary: solve speed ({r['devices']} {r['device']} device(s))", table)
+
+
+def main(argv=None):
+    args = arguments(argv)
+    mech.batching.use_cpu_cores()   # one device per core, where the CPU backend has not started
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-
     design = mech.paper_design("a", args.hinge_elements, args.strut_elements)
     config = mech.SolverConfig()
     mesh = {"elements_per_hinge": args.hinge_elements, "elements_per_strut": args.strut_elements,
             "shear": True, "tangent": config.tangent, "refresh": config.refresh, "tol": config.tol}
     print(f"mesh {mesh}, structure (a), load 27 N along -z, {jax.local_device_count()} "
           f"{jax.devices()[0].platform} device(s) (batches spread over them)")
-    poses = workspace_poses(design, max(args.batch, args.singles), args.seed)
-    inverse = lambda p: mech.solve_inverse(design, p, load=LOAD).inputs  # noqa: E731
+    poses = mech.workspace.random_poses(design, max(args.batch, args.singles), args.seed)
 
-    jax.clear_caches()  # a compile even where this process has solved before (the tests)
-    t0 = time.perf_counter()
-    first = mech.solve_inverse(design, poses[0], load=LOAD)
-    jax.block_until_ready(first.inputs)
-    first_s = time.perf_counter() - t0
-    inverse_single = _median_ms(inverse, [(p,) for p in poses[1:args.singles]])
-    compile_s = first_s - inverse_single / 1e3
-    print(f"inverse: compile {compile_s:.1f} s, single {inverse_single:.2f} ms (median of "
-          f"{args.singles - 1})")
-
-    batch_result = mech.solve_inverse(design, poses[:args.batch], load=LOAD)
-    inputs = np.asarray(batch_result.inputs)
-    iterations = np.asarray(batch_result.iterations)
-    if not bool(np.all(batch_result.converged)):
-        print(f"warning: {int(np.sum(~np.asarray(batch_result.converged)))} poses did not converge")
-    print(f"inverse: Newton iterations median {np.median(iterations):.0f}, max {iterations.max()}")
-    batch_ms = _median_ms(inverse, [(poses[:args.batch],)], repeats=3)
-    inverse_batched = batch_ms / args.batch
-    print(f"inverse: batched {inverse_batched:.3f} ms per pose ({args.batch} poses)")
-
-    forward = lambda s: mech.solve_forward(design, s, load=LOAD).pose  # noqa: E731
-    jax.block_until_ready(forward(inputs[0]))
-    forward_single = _median_ms(forward, [(s,) for s in inputs[1:args.singles]])
-    jax.block_until_ready(forward(inputs[:args.batch]))
-    forward_batched = _median_ms(forward, [(inputs[:args.batch],)], repeats=3) / args.batch
-    print(f"forward: single {forward_single:.2f} ms, batched {forward_batched:.3f} ms per pose")
-
+    inputs, inverse = inverse_timing(design, poses, args.singles, args.batch)
+    forward = forward_timing(design, inputs, args.singles, args.batch)
     grads = gradient_timing(design, poses[:args.grad_poses])
     print(f"gradient of sum(corrected^2) over {args.grad_poses} poses, {grads['n_params']} "
           f"design parameters: {grads['grad_ms']:.0f} ms against {grads['objective_ms']:.0f} ms "
           f"for the objective (ratio {grads['grad_over_forward']:.2f}); central differences "
           f"{grads['fd_ms']:.0f} ms, speed-up {grads['fd_speedup']:.1f}x "
           f"(max rel. difference {grads['fd_max_rel_diff']:.1e})")
-
     result = {
         "mesh": mesh, "batch": args.batch, "device": jax.devices()[0].platform,
         "devices": jax.local_device_count(), "xla_flags": os.environ.get("XLA_FLAGS", ""),
-        "forward_ms_single": forward_single, "forward_ms_batched": forward_batched,
-        "inverse_ms_single": inverse_single, "inverse_ms_batched": inverse_batched,
-        "compile_s": compile_s,
-        "inverse_iterations_median": float(np.median(iterations)),
-        "inverse_iterations_max": int(iterations.max()),
-        "inverse_all_converged": bool(np.all(batch_result.converged)),
-        "opensees_inverse_ms": None, "speedup_vs_opensees": None,
+        **forward, **inverse, "opensees_inverse_ms": None, "speedup_vs_opensees": None,
         "grad_over_forward": grads["grad_over_forward"], "fd_speedup": grads["fd_speedup"],
         "n_params": grads["n_params"], "gradient": grads,
-    }
-    if not fe.opensees_available():
-        result["opensees_note"] = ("openseespy not installed (or its BLAS/LAPACK libraries are "
-                                   "missing): no OpenSees timing in this run")
-        print(result["opensees_note"])
-    elif args.opensees_poses > 0:
-        solves = [fe.fe_inverse(fe.opensees_forward, design, p, load=LOAD)
-                  for p in cli.progress(poses[:args.opensees_poses], not args.no_progress,
-                                        desc="OpenSees inverse solves")]
-        fe_ms = statistics.median(1e3 * f.seconds for f in solves)
-        ours = np.asarray(mech.solve_inverse(design, poses[:args.opensees_poses], load=LOAD,
-                                             model=mech.PLAIN_COROTATIONAL).inputs)
-        diff = float(np.max(np.abs(np.stack([f.inputs for f in solves]) - ours)))
-        result.update({
-            "opensees_inverse_ms": fe_ms, "speedup_vs_opensees": fe_ms / inverse_batched,
-            "opensees_poses": args.opensees_poses,
-            "opensees_all_converged": all(f.converged for f in solves),
-            "opensees_outer_iterations": [f.iterations for f in solves],
-            "opensees_max_input_diff_mm": diff,
-            "opensees_note": (
-                "same poses, mesh and load; OpenSees elasticBeamColumn + Corotational "
-                "(Euler-Bernoulli, linear local strain), platform as stiff corotational spokes, "
-                "slider motions by Lagrange multipliers, 1 load step per FE solve (4, 16 where "
-                "it fails) with Newton to a 1e-10 displacement-increment norm, each FE solve "
-                "from the unloaded mesh (mechanism.fe), inverse by Broyden iteration on the "
-                "inputs to 1e-9 mm/rad of the target (fe.fe_inverse); max_input_diff against "
-                "our solve with the same element theory (mech.PLAIN_COROTATIONAL)"),
-        })
-        print(f"OpenSees inverse: {fe_ms:.0f} ms per pose (median of {args.opensees_poses}), "
-              f"speed-up over our batched solve {result['speedup_vs_opensees']:.0f}x; "
-              f"inputs differ from ours (same element theory) by {diff:.1e} mm")
+        **opensees_timing(design, poses[:args.opensees_poses], inverse["inverse_ms_batched"],
+                          not args.no_progress)}
     if not args.no_first_call:
         result["first_call"] = first_call_latency()
         print("first call in a fresh Python (s): " + ", ".join(
             f"{k} {v:.1f}" for k, v in result["first_call"].items()))
     (out / "benchmark.json").write_text(json.dumps(result, indent=1))
     print(f"wrote {out / 'benchmark.json'}")
-    table = [("inverse, single pose (median)", f"{inverse_single:.2f} ms"),
-             (f"inverse, batched ({args.batch} poses)", f"{inverse_batched:.3f} ms per pose"),
-             ("forward, single / batched", f"{forward_single:.2f} / {forward_batched:.3f} ms"),
-             ("compile (first inverse)", f"{compile_s:.1f} s"),
-             ("Newton iterations (median, max)",
-              f"{np.median(iterations):.0f}, {iterations.max()}"),
-             ("design gradient / objective time", f"{grads['grad_over_forward']:.2f}"),
-             ("gradient against central differences: speed-up", f"{grads['fd_speedup']:.1f} x"),
-             ("OpenSees inverse / ours (batched)",
-              f"{result['speedup_vs_opensees']:.0f} x" if result["speedup_vs_opensees"]
-              else "not run")]
-    table += [(f"first call in a fresh Python: {k}", f"{v:.1f} s")
-              for k, v in result.get("first_call", {}).items()]
-    cli.summary_table(f"Summary: solve speed ({jax.local_device_count()} "
-                      f"{jax.devices()[0].platform} device(s))", table)
+    summary_table(result)
     return result
 
 

@@ -1,4 +1,4 @@
-"""Implicit derivatives against central finite differences on random designs (issue: gradients).
+"""Implicit derivatives against central finite differences on random designs.
 
 Run `python -m experiments.check_gradients [--cases 10] [--quick] [--seed N]
 [--out results/gradients]`.
@@ -20,13 +20,15 @@ import numpy as np
 
 import mechanism as mech
 from mechanism import gradcheck
+from mechanism.units import DEG
+from mechanism.progress import progress_bar
 
 from . import cli
 
 
 TOL = mech.SolverConfig(tol=1e-8)   # tighter than the default 1e-7 N: less FD noise
-LOAD = np.array([0.0, 0.0, -27.0, 0.0, 0.0, 0.0])
-BAR = 1e-6                           # the issue's bar on the relative error
+LOAD = mech.reference.paper_load()   # N, N*mm
+BAR = 1e-6                           # the bar on the relative error
 FLOOR = 1e-4                         # errors relative to >= 1e-4 of the output's largest derivative
 QUANTITIES = ("forward_pose", "corrected", "peak_hinge_stress", "stiffness")
 
@@ -51,15 +53,6 @@ def random_design(rng, layout):
                                      d.strut_material.yield_strength))
 
 
-def random_pose(rng, design):
-    """A pose (+-1.5 mm, +-1 deg) with real rigid IK within the strokes."""
-    while True:
-        pose = np.concatenate([rng.uniform(-1.5, 1.5, 3), rng.uniform(-1, 1, 3) * np.pi / 180])
-        inputs, real = mech.rigid_ik(design, pose)
-        if np.all(real) and np.all(mech.within_stroke(design, inputs)):
-            return pose
-
-
 def cases(n, seed=0):
     """n random (design, pose, load) cases, alternating structures (a) and (b); loads 27 N down
     plus up to 3 N and 30 N mm in every component."""
@@ -67,7 +60,7 @@ def cases(n, seed=0):
     out = []
     for i in range(n):
         design = random_design(rng, "ab"[i % 2])
-        pose = random_pose(rng, design)
+        pose = mech.workspace.random_poses(design, 1, rng, 1.5, 1.0 * DEG, batch=1)[0]
         load = LOAD + np.concatenate([rng.uniform(-3, 3, 3), rng.uniform(-30, 30, 3)])
         out.append((design, pose, load))
     return out
@@ -110,7 +103,7 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     worst = {}
     t0 = time.perf_counter()
-    for i, case in enumerate(cli.progress(cases(n, args.seed), not args.no_progress,
+    for i, case in enumerate(progress_bar(cases(n, args.seed), not args.no_progress,
                                           total=n, desc="gradient cases")):
         reports = {"mechanism": check_mechanism(case), "workspace": check_workspace(case[0])}
         for report in reports.values():

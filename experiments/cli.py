@@ -1,5 +1,5 @@
-"""The experiments' one command-line convention: `--out`, `--quick`, `--seed`, `--no-progress`,
-tqdm bars on long loops and a summary table at the end of every run."""
+"""The experiments' one command-line convention: `--out`, `--quick`, `--seed`, `--no-progress`
+(tqdm bars on long loops: `mechanism.progress`) and a summary table at the end of every run."""
 
 import argparse
 
@@ -19,17 +19,6 @@ def parser(doc: str, out: str, quick: str) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the random draws")
     p.add_argument("--no-progress", action="store_true", help="no tqdm progress bars")
     return p
-
-
-def progress(iterable, enabled: bool = True, **options):
-    """`iterable` under a tqdm bar (where tqdm is installed and `enabled`), else as it is."""
-    if enabled:
-        try:
-            from tqdm.auto import tqdm
-        except ImportError:
-            return iterable
-        return tqdm(iterable, **options)
-    return iterable
 
 
 def summary_table(title: str, rows, header=("quantity", "value")) -> str:

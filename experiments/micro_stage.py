@@ -35,16 +35,15 @@ from matplotlib.figure import Figure
 import mechanism as mech
 from mechanism import prbm
 from mechanism.design import PZT_STROKE
+from mechanism.progress import progress_bar
 from optimize import objectives
+from optimize.study import committed_study
 from optimize.optimizer import Problem, Settings, optimize
 from optimize.parametrization import Parametrization
 
 from . import cli
 
 
-DESIGN_FILE = pathlib.Path(__file__).with_name("designs") / "optimised.json"
-"""The optimised design: `gradient_03` of `experiments.optimize_layout`'s full run (the largest
-stress-limited workspace with a max correction no larger than (b)'s)."""
 
 TARGET_NM, TARGET_URAD = 1.0, 1.0
 FULL = {"micro_samples": 32, "grid": 41, "hinge_lengths": np.linspace(4.0, 24.0, 11),
@@ -69,7 +68,7 @@ def prbm_study(designs, plan, load, seed=0, progress=True):
               f"over {len(macro)} macro poses")
     b = designs["(b)"]
     hinge = []
-    for length in cli.progress(plan["hinge_lengths"], progress, desc="PRBM along the hinge length",
+    for length in progress_bar(plan["hinge_lengths"], progress, desc="PRBM along the hinge length",
                                leave=False):
         d = dataclasses.replace(b, hinge_length=float(length))
         row = prbm.compare_with_beam(d, np.zeros(6), offsets, load)
@@ -261,8 +260,9 @@ def plot_stroke_maps(maps: dict, allowable=None):
 def main(argv=None):
     parser = cli.parser(__doc__, "results/micro_stage",
                         "fewer samples, coarser maps, no optimisation")
-    parser.add_argument("--design", default=str(DESIGN_FILE),
-                        help="the optimised design (a design JSON file)")
+    parser.add_argument("--design", default=None,
+                        help="the optimised design (a design JSON file; default: the full "
+                             "study's, optimize.study.committed_study)")
     args = parser.parse_args(argv)
     mech.enable_compilation_cache()
     out = pathlib.Path(args.out)
@@ -271,7 +271,8 @@ def main(argv=None):
     t0 = time.perf_counter()
     load = np.asarray(objectives.load_wrench())
     designs = {"(a)": mech.paper_design("a"), "(b)": mech.paper_design("b"),
-               "optimised": mech.load_design(args.design)}
+               "optimised": mech.load_design(args.design) if args.design
+               else committed_study().design}
     allowable = float(objectives.allowable_stress(designs["(b)"]))
 
     study = prbm_study(designs, plan, load, args.seed, not args.no_progress)

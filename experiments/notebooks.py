@@ -15,6 +15,8 @@ import pathlib
 import sys
 import time
 
+from mechanism.progress import progress_bar
+
 from . import cli
 
 
@@ -36,8 +38,10 @@ def run_notebook(path: pathlib.Path, out: pathlib.Path, quick: bool, timeout_s: 
     env = dict(os.environ)
     if quick:
         env["HEXAFLEX_QUICK"] = "1"
+    # the kernel starts in `out`, not beside the notebook: a notebook that reads a file by a path
+    # relative to its own folder fails here, as it would for a user who runs it from elsewhere
     client = NotebookClient(nb, timeout=timeout_s, kernel_name="python3",
-                            resources={"metadata": {"path": str(path.parent)}})
+                            resources={"metadata": {"path": str(out.resolve())}})
     t0 = time.perf_counter()
     error = None
     saved = os.environ.copy()
@@ -82,7 +86,7 @@ def main(argv=None):
         return 1
     rows = []
     t0 = time.perf_counter()
-    for path in cli.progress(paths, not args.no_progress, desc="notebooks"):
+    for path in progress_bar(paths, not args.no_progress, desc="notebooks"):
         row = run_notebook(path, out, args.quick)
         rows.append(row)
         print(f"{row['notebook']}: {'ok' if row['ok'] else 'FAILED: ' + row['error']} in "

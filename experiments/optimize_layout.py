@@ -25,12 +25,14 @@ import math
 import pathlib
 import sys
 import time
+from typing import NamedTuple
 
 import numpy as np
 
 import mechanism as mech
 import mechanism.plot  # noqa: F401
 from mechanism import fe
+from mechanism.progress import progress_bar
 from optimize import baselines, objectives, pareto, plot as optimize_plot
 from optimize.optimizer import Problem, Settings, optimize
 from optimize.parametrization import Parametrization
@@ -111,6 +113,117 @@ def fidelity(design, label):
             "within_1e-3": worst is not None and worst <= 1e-3}
 
 
+class Setting(NamedTuple):
+    """The study's starting point: the paper's designs, the problem from (b), its correction."""
+
+    a: object
+    b: object
+    par: Parametrization
+    limits: objectives.Limits
+    problem: Problem
+    c_ref: float          # (b)'s smooth max correction at the loop estimator, mm
+    u_b: np.ndarray
+
+
+def setting() -> Setting:
+    """The problem of step 1, from (b) at the loop estimator."""
+    b, a = mech.paper_design("b"), mech.paper_design("a")
+    par = Parametrization(b)
+    limits = objectives.reference_limits()
+    loop_b = objectives.evaluate(b)
+    c_ref = float(loop_b.smooth_max_correction)
+    print(f"(b), loop estimator ({objectives.LOOP.rays} rays): workspace "
+          f"{float(loop_b.workspace):.1f} mm^3, smooth max correction {1e3 * c_ref:.2f} um; "
+          f"limits {limits}")
+    return Setting(a, b, par, limits, Problem(par, limits, float(loop_b.workspace)), c_ref,
+                   par.from_design(b))
+
+
+def gradient_front(s: Setting, plan, progress, out):
+    """Step 1: the epsilon-constraint sweep from (b); (eps, the sweep)."""
+    eps = pareto.default_eps(s.c_ref, plan["points"])
+    sweep = pareto.epsilon_sweep(s.problem, s.u_b, eps, plan["settings"], progress=progress,
+                                 checkpoint_folder=out / "checkpoints")
+    print(f"gradient sweep: {len(eps)} points, {sweep.evaluations} evaluations, "
+          f"{sweep.wall_s:.1f} s")
+    return eps, sweep
+
+
+def equal_time_baselines(s: Setting, sweep, plan, progress, seed):
+    """Step 2: the gradient run at eps = (b)'s correction, then NSGA-II for the sweep's time and
+    CMA-ES on that scalar problem; (the single run, its wall time, NSGA-II's, CMA-ES's)."""
+    t0 = time.perf_counter()
+    single = optimize(s.problem, s.u_b, s.c_ref, plan["settings"], progress=progress,
+                      label="gradient at eps = (b)")
+    single_wall = time.perf_counter() - t0
+    cma_budget = 10 * single_wall if plan["cma_cap_s"] is None else min(
+        10 * single_wall, plan["cma_cap_s"])
+    # quick: the budgets leave out the gradient's compile (its first step), which would be most
+    # of them; the full run gives NSGA-II the sweep's whole wall time, compile included
+    first_step = sweep.runs[0].history[0]["seconds"] if sweep.runs[0].history else 0.0
+    nsga_budget = sweep.wall_s if plan["compile_in_budget"] else sweep.wall_s - first_step
+    nsga = baselines.nsga2(s.problem, budget_s=nsga_budget, u0=s.u_b, seed=seed + 1)
+    cma = baselines.cmaes(s.problem, s.c_ref, s.u_b, budget_s=cma_budget,
+                          target=single.objective, seed=seed + 1)
+    print(f"NSGA-II: {len(nsga.u)} evaluations in {nsga_budget:.0f} s; CMA-ES: {len(cma.u)} "
+          f"evaluations in at most {cma_budget:.0f} s")
+    return single, single_wall, nsga, cma
+
+
+def fine_rescoring(s: Setting, eps, sweep, nsga, cma, plan, progress, out):
+    """Step 3: every final design at the fine estimator, saved under designs/; the rows by
+    method ("gradient", "nsga2", "cmaes")."""
+    points = {"gradient": [], "nsga2": [], "cmaes": []}
+    for k, run in enumerate(progress_bar(sweep.runs, progress, desc="fine re-scoring (sweep)")):
+        d = s.par.to_design(run.u)
+        points["gradient"].append({"design_file": _save(d, out / "designs", f"gradient_{k:02d}"),
+                                   "eps_mm": float(eps[k]), "loop_feasible": run.feasible,
+                                   **fine_report(d, s.limits)})
+    nu, nf, ng, nok, _ = nsga.arrays()
+    good = nok & np.all(ng <= 0, axis=1) if len(nu) else np.zeros(0, bool)
+    candidates = np.flatnonzero(good)
+    if len(candidates):
+        loop_points = np.c_[-nf[candidates, 0], nf[candidates, 1]]
+        keep = pareto.non_dominated(loop_points)
+        candidates = candidates[keep[np.linspace(0, len(keep) - 1, min(len(keep), plan[
+            "nsga_rescored"])).round().astype(int)]]
+    for j, i in enumerate(progress_bar(candidates, progress, desc="fine re-scoring (NSGA-II)")):
+        d = s.par.to_design(nu[i])
+        points["nsga2"].append({"design_file": _save(d, out / "designs", f"nsga2_{j:02d}"),
+                                **fine_report(d, s.limits)})
+    best = baselines.feasible_best(cma, s.c_ref)
+    if best is not None:
+        d = s.par.to_design(cma.u[best])
+        points["cmaes"].append({"design_file": _save(d, out / "designs", "cmaes"),
+                                **fine_report(d, s.limits)})
+    return points
+
+
+def fronts_and_hypervolumes(points, reference_correction):
+    """The feasible non-dominated rows of each method and their hypervolumes (mm^3 mm)."""
+    fronts, hv = {}, {}
+    for method, rows in points.items():
+        ok = [r for r in rows if r["feasible"]]
+        xy = np.array([[r["workspace_mm3"], r["max_correction_mm"]] for r in ok]).reshape(-1, 2)
+        keep = pareto.non_dominated(xy) if len(xy) else []
+        fronts[method] = [ok[i] for i in keep]
+        hv[method] = pareto.hypervolume(xy, reference_correction)
+    return fronts, hv
+
+
+def chosen_designs(front, fine_b, out):
+    """Step 4: the two chosen designs of the gradient front and their OpenSees check."""
+    wide = [r for r in front if r["max_correction_mm"] <= fine_b["max_correction_mm"]]
+    precise = [r for r in front if r["workspace_mm3"] >= fine_b["workspace_mm3"]]
+    chosen = {"largest workspace, correction <= (b)":
+              max(wide, key=lambda r: r["workspace_mm3"]) if wide else None,
+              "least correction, workspace >= (b)":
+              min(precise, key=lambda r: r["max_correction_mm"]) if precise else None}
+    checks = {name: fidelity(mech.load_design(out / row["design_file"]), name)
+              for name, row in chosen.items() if row is not None}
+    return chosen, checks
+
+
 def main(argv=None):
     parser = cli.parser(__doc__, "results/optimize_layout", "3 front points, short baselines")
     args = parser.parse_args(argv)
@@ -122,99 +235,37 @@ def main(argv=None):
     progress = not args.no_progress
     t_start = time.perf_counter()
 
-    b, a = mech.paper_design("b"), mech.paper_design("a")
-    par = Parametrization(b)
-    limits = objectives.reference_limits()
-    loop_b = objectives.evaluate(b)
-    problem = Problem(par, limits, float(loop_b.workspace))
-    c_ref = float(loop_b.smooth_max_correction)
-    u_b = par.from_design(b)
-    print(f"(b), loop estimator ({objectives.LOOP.rays} rays): workspace "
-          f"{float(loop_b.workspace):.1f} mm^3, smooth max correction {1e3 * c_ref:.2f} um; "
-          f"limits {limits}")
-
-    # 1. the gradient front
-    eps = pareto.default_eps(c_ref, plan["points"])
-    sweep = pareto.epsilon_sweep(problem, u_b, eps, plan["settings"], progress=progress,
-                                 checkpoint_folder=out / "checkpoints")
-    print(f"gradient sweep: {len(eps)} points, {sweep.evaluations} evaluations, "
-          f"{sweep.wall_s:.1f} s")
-
-    # 2. baselines at equal wall time
-    t0 = time.perf_counter()
-    single = optimize(problem, u_b, c_ref, plan["settings"], progress=progress,
-                      label="gradient at eps = (b)")
-    single_wall = time.perf_counter() - t0
-    cma_budget = 10 * single_wall if plan["cma_cap_s"] is None else min(
-        10 * single_wall, plan["cma_cap_s"])
-    # quick: the budgets leave out the gradient's compile (its first step), which would be most
-    # of them; the full run gives NSGA-II the sweep's whole wall time, compile included
-    first_step = sweep.runs[0].history[0]["seconds"] if sweep.runs[0].history else 0.0
-    nsga_budget = sweep.wall_s if plan["compile_in_budget"] else sweep.wall_s - first_step
-    nsga = baselines.nsga2(problem, budget_s=nsga_budget, u0=u_b, seed=args.seed + 1)
-    cma = baselines.cmaes(problem, c_ref, u_b, budget_s=cma_budget, target=single.objective,
-                          seed=args.seed + 1)
-    print(f"NSGA-II: {len(nsga.u)} evaluations in {nsga_budget:.0f} s; CMA-ES: {len(cma.u)} "
-          f"evaluations in at most {cma_budget:.0f} s")
-
-    # 3. fine re-evaluation, feasible non-dominated points, hypervolume
-    fine_b, fine_a = fine_report(b, limits), fine_report(a, limits)
+    s = setting()
+    eps, sweep = gradient_front(s, plan, progress, out)
+    single, single_wall, nsga, cma = equal_time_baselines(s, sweep, plan, progress, args.seed)
+    points = fine_rescoring(s, eps, sweep, nsga, cma, plan, progress, out)
+    fine_b, fine_a = fine_report(s.b, s.limits), fine_report(s.a, s.limits)
     reference_correction = 2.0 * fine_b["max_correction_mm"]
-    points = {"gradient": [], "nsga2": [], "cmaes": []}
-    for k, run in enumerate(cli.progress(sweep.runs, progress, desc="fine re-scoring (sweep)")):
-        d = par.to_design(run.u)
-        points["gradient"].append({"design_file": _save(d, out / "designs", f"gradient_{k:02d}"),
-                                   "eps_mm": float(eps[k]), "loop_feasible": run.feasible,
-                                   **fine_report(d, limits)})
-    nu, nf, ng, nok, _ = nsga.arrays()
-    good = nok & np.all(ng <= 0, axis=1) if len(nu) else np.zeros(0, bool)
-    candidates = np.flatnonzero(good)
-    if len(candidates):
-        loop_points = np.c_[-nf[candidates, 0], nf[candidates, 1]]
-        keep = pareto.non_dominated(loop_points)
-        candidates = candidates[keep[np.linspace(0, len(keep) - 1, min(len(keep), plan[
-            "nsga_rescored"])).round().astype(int)]]
-    for j, i in enumerate(cli.progress(candidates, progress, desc="fine re-scoring (NSGA-II)")):
-        d = par.to_design(nu[i])
-        points["nsga2"].append({"design_file": _save(d, out / "designs", f"nsga2_{j:02d}"),
-                                **fine_report(d, limits)})
-    best = baselines.feasible_best(cma, c_ref)
-    if best is not None:
-        d = par.to_design(cma.u[best])
-        points["cmaes"].append({"design_file": _save(d, out / "designs", "cmaes"),
-                                **fine_report(d, limits)})
-    fronts, hv = {}, {}
-    for method, rows in points.items():
-        ok = [r for r in rows if r["feasible"]]
-        xy = np.array([[r["workspace_mm3"], r["max_correction_mm"]] for r in ok]).reshape(-1, 2)
-        keep = pareto.non_dominated(xy) if len(xy) else []
-        fronts[method] = [ok[i] for i in keep]
-        hv[method] = pareto.hypervolume(xy, reference_correction)
+    fronts, hv = fronts_and_hypervolumes(points, reference_correction)
+    chosen, fidelity_rows = chosen_designs(fronts["gradient"], fine_b, out)
 
-    # 4. the chosen designs
-    front = fronts["gradient"]
-    wide = [r for r in front if r["max_correction_mm"] <= fine_b["max_correction_mm"]]
-    precise = [r for r in front if r["workspace_mm3"] >= fine_b["workspace_mm3"]]
-    chosen = {"largest workspace, correction <= (b)":
-              max(wide, key=lambda r: r["workspace_mm3"]) if wide else None,
-              "least correction, workspace >= (b)":
-              min(precise, key=lambda r: r["max_correction_mm"]) if precise else None}
-    fidelity_rows = {}
-    for name, row in chosen.items():
-        if row is not None:
-            fidelity_rows[name] = fidelity(mech.load_design(out / row["design_file"]), name)
+    summary, main_row = summarise(s, args, sweep, single, single_wall, nsga, cma, points, fronts,
+                                  hv, chosen, fidelity_rows, fine_a, fine_b, out, t_start)
+    write_outputs(out, summary, points, fronts, eps, sweep, fine_a, fine_b, s.b, main_row)
+    _summary_table(summary, fine_b)
+    if args.quick and not summary["goals"]["beats_b_on_both"]:
+        print("the quick run did not beat (b) on both objectives", file=sys.stderr)
+        return 1
+    return 0
 
-    pareto_rows = [{**{k: r[k] for k in ("design_file", "workspace_mm3", "max_correction_mm",
-                                          "rms_correction_mm", "max_hinge_stress_MPa",
-                                          "min_stiffness", "feasible")}, "method": method}
-                   for method, rows in points.items() for r in rows]
-    (out / "pareto.json").write_text(json.dumps(pareto_rows, indent=1))
-    main_row = chosen["largest workspace, correction <= (b)"] or (front[-1] if front else None)
+
+def summarise(s: Setting, args, sweep, single, single_wall, nsga, cma, points, fronts, hv,
+              chosen, fidelity_rows, fine_a, fine_b, out, t_start):
+    """summary.json's dict (experiments/README.md) and the row of the design it reports."""
+    main_row = chosen["largest workspace, correction <= (b)"] or (
+        fronts["gradient"][-1] if fronts["gradient"] else None)
     keys = ("workspace_mm3", "max_correction_mm", "rms_correction_mm", "max_hinge_stress_MPa")
+    best = baselines.feasible_best(cma, s.c_ref)
+    reference_correction = 2.0 * fine_b["max_correction_mm"]
     summary = {
         "design_file": main_row["design_file"] if main_row else None,
         **{k: (main_row[k] if main_row else None) for k in keys},
-        "allowable_stress_MPa": limits.allowable,
+        "allowable_stress_MPa": s.limits.allowable,
         "baselines": {"a": {k: fine_a[k] for k in keys}, "b": {k: fine_b[k] for k in keys}},
         "hypervolume": hv, "hypervolume_reference": [0.0, reference_correction],
         "wall_s": {"gradient": sweep.wall_s, "nsga2": float(nsga.seconds[-1]) if nsga.seconds
@@ -223,12 +274,12 @@ def main(argv=None):
         "evaluations": {"gradient": sweep.evaluations, "nsga2": len(nsga.u),
                         "cmaes": len(cma.u), "gradient_single_eps": single.evaluations},
         "cmaes_vs_gradient": {
-            "eps_mm": c_ref, "gradient_objective": single.objective,
+            "eps_mm": s.c_ref, "gradient_objective": single.objective,
             "gradient_feasible": single.feasible,
             "cmaes_best_objective": (float(cma.objectives[best][0]) if best is not None
                                      else None),
             "cmaes_time_to_gradient_optimum_s": baselines.time_to_reach(
-                cma, single.objective, c_ref)},
+                cma, single.objective, s.c_ref)},
         "chosen": chosen, "fidelity": fidelity_rows,
         "estimator_agreement": estimator_agreement(
             [r for rows in points.values() for r in rows] + [fine_a, fine_b]),
@@ -236,10 +287,20 @@ def main(argv=None):
         "quick": args.quick, "loop_estimator": objectives.LOOP.__dict__,
         "fine_estimator": objectives.FINE.__dict__,
         "paper_poses_max_correction_mm": {
-            "b": float(objectives.paper_pose_corrections(b)[0].max()),
+            "b": float(objectives.paper_pose_corrections(s.b)[0].max()),
             **({"chosen": float(objectives.paper_pose_corrections(mech.load_design(
                 out / main_row["design_file"]))[0].max())} if main_row else {})},
     }
+    return summary, main_row
+
+
+def write_outputs(out, summary, points, fronts, eps, sweep, fine_a, fine_b, b, main_row):
+    """pareto.json, summary.json, history.json, pareto.png and designs.png in `out`."""
+    pareto_rows = [{**{k: r[k] for k in ("design_file", "workspace_mm3", "max_correction_mm",
+                                          "rms_correction_mm", "max_hinge_stress_MPa",
+                                          "min_stiffness", "feasible")}, "method": method}
+                   for method, rows in points.items() for r in rows]
+    (out / "pareto.json").write_text(json.dumps(pareto_rows, indent=1))
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=_json))
     (out / "history.json").write_text(json.dumps(
         [{"eps_mm": float(e), "history": r.history} for e, r in zip(eps, sweep.runs,
@@ -248,15 +309,9 @@ def main(argv=None):
     _plot_front(points, fronts, fine_a, fine_b, out / "pareto.png")
     if main_row:
         best_design = mech.load_design(out / main_row["design_file"])
-        fig = mech.plot.plot_designs({
-            "(b)": b, "chosen": best_design},
-            {"(b)": _note(fine_b), "chosen": _note(main_row)})
+        fig = mech.plot.plot_designs({"(b)": b, "chosen": best_design},
+                                     {"(b)": _note(fine_b), "chosen": _note(main_row)})
         fig.savefig(out / "designs.png", dpi=110)
-    _summary_table(summary, fine_b)
-    if args.quick and not summary["goals"]["beats_b_on_both"]:
-        print("the quick run did not beat (b) on both objectives", file=sys.stderr)
-        return 1
-    return 0
 
 
 def _summary_table(summary, fine_b):
@@ -276,7 +331,8 @@ def _summary_table(summary, fine_b):
 
 
 def goals(chosen, fine_b):
-    """The issue's goals, measured at the fine estimator."""
+    """The optimiser's goals against (b) (a larger workspace at no more correction, less
+    correction at no less workspace), measured at the fine estimator."""
     wide = chosen["largest workspace, correction <= (b)"]
     precise = chosen["least correction, workspace >= (b)"]
     return {

@@ -13,6 +13,7 @@ import numpy as np
 import mechanism as mech
 import mechanism.plot  # noqa: F401
 from mechanism import reference, workspace as ws_mod
+from mechanism.progress import progress_bar
 from optimize import objectives
 
 from . import cli
@@ -120,7 +121,7 @@ def mesh_convergence(designs, progress=True):
         poses = mech.pose_from_degrees([r["pose"] for r in reference.table2_rows()
                                         if r["structure"] == s])
         runs = []
-        for n in cli.progress(MESHES, progress, desc=f"mesh study ({s})", leave=False):
+        for n in progress_bar(MESHES, progress, desc=f"mesh study ({s})", leave=False):
             t0 = time.perf_counter()
             eq = mech.solve_inverse(mech.paper_design(s, n, 1), poses, load=_wrench(LOAD_N))
             runs.append({"corrected": np.asarray(eq.corrected).tolist(),

@@ -10,7 +10,8 @@ installed is left out and said so.
 
 Max error ratio of a pose: max over components of |achieved - target| / max over components of
 |target|, rotations (rad) multiplied by the platform radius r (mm) so that all six are lengths.
-Exits with status 1 where a bar of the verification issue is missed (see `BARS`).
+Exits with status 1 where a bar is missed (`BARS`: error ratio <= 1e-3; fe_inverse within 1 % or
+2e-5 mm of our corrected values).
 """
 
 import dataclasses
@@ -26,6 +27,7 @@ from matplotlib.figure import Figure
 
 import mechanism as mech
 from mechanism import fe, reference
+from mechanism.progress import progress_bar
 from optimize import objectives
 
 from . import cli
@@ -41,7 +43,7 @@ FORWARD = {"opensees": fe.opensees_forward, "calculix": fe.calculix_forward}
 
 
 BARS = {"opensees_error_ratio": 1e-3, "opensees_deflection": 1e-3}  # and fe_inverse within
-# 1 % or 2e-5 mm of our corrected values; from the verification issue
+# 1 % or 2e-5 mm of our corrected values
 
 
 def _codes(wanted):
@@ -65,7 +67,7 @@ def _cases(quick):
 def table3(designs, cases, codes, progress=True):
     """Our inverse inputs and rigid-IK inputs applied in each code: rows of Table III's analogue."""
     rows = []
-    for structure, pose_deg, load_n in cli.progress(cases, progress, desc="Table III cases"):
+    for structure, pose_deg, load_n in progress_bar(cases, progress, desc="Table III cases"):
         design = designs[structure]
         pose = np.asarray(mech.pose_from_degrees(pose_deg))
         load = load_n * LOAD_DIRECTION

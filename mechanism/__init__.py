@@ -30,11 +30,12 @@ Module map (module: the concept it holds):
     solution       result codes (`Result`, `describe`) and the statistics every result carries
     implicit       implicit differentiation of converged solves (the one rule)
     batching       the one batching path: buckets, shard_map over a device mesh, chunks;
-                   the traced programs stored by jax.export
+                   one CPU device per core (`use_cpu_cores`)
     linalg         small unrolled linear solves (Gauss-Jordan, block chains)
     gradcheck      automatic derivatives against finite differences
-    cache          the persistent caches: compiled and traced programs
-                   (`enable_compilation_cache`)
+    progress       progress bars on long loops (tqdm, where installed)
+    cache          the persistent caches: compiled programs (`enable_compilation_cache`)
+                   and traced ones, stored by jax.export under their names (`stored`)
     fe             the mechanism in OpenSees and CalculiX (independent checks)
     plot           the library's figures: designs, the deformed mechanism, workspaces and
                    sections, section maps, home deflection, Newton's convergence
@@ -67,6 +68,7 @@ from . import (  # noqa: E402, F401
     maps,
     newton,
     prbm,
+    progress,
     reference,
     rotation,
     section,

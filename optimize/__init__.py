@@ -7,11 +7,13 @@ Module map (module: the concept it holds):
     objectives        a design's measures: stress-limited workspace, correction magnitude, the
                       constraints (stress, stiffness, deflection, conditioning, clearances,
                       margins), the loop and fine estimators
-    optimizer         the augmented Lagrangian around optax L-BFGS / Adam: jitted updates,
-                      history, checkpoints and resume, failed solves rejected
+    optimizer         the augmented Lagrangian driven from the host: optax L-BFGS (weak Wolfe
+                      line search) / Adam, history, checkpoints and resume, failed solves
+                      rejected
     pareto            the epsilon-constraint sweep, the non-dominated filter, the hypervolume
     baselines         NSGA-II (pymoo) and CMA-ES (cma) on the same evaluator (optional extra)
     plot              the optimiser's figures: a run's history, workspace-correction fronts
+    study             the full study's committed design and front (`committed_study`)
     explorer          the design explorer widget: controls -> redrawn mechanism, section,
                       correction map, hinge stresses (`widget()`: ipywidgets, the notebooks extra)
 """

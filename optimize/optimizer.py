@@ -48,6 +48,8 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from mechanism.progress import progress_bar
+
 from . import objectives
 from .objectives import Estimator, Limits
 from .parametrization import Parametrization
@@ -388,7 +390,8 @@ def optimize(problem: Problem, u0, eps=math.inf, settings: Settings | None = Non
         carry, lam, mu, counters, history, best = load_checkpoint(checkpoint, carry[1])
     eps = np.float64(eps)
     point = None                                  # the evaluated design at carry's u, if any
-    bar = _progress(settings.outer * settings.inner_steps, len(history), progress, label)
+    bar = progress_bar(None, progress, total=settings.outer * settings.inner_steps,
+                       initial=len(history), desc=label, leave=False)
     while counters[0] < settings.outer:
         def evaluate(u, lam=lam, mu=mu):
             value, grad, terms = problem.objective(u, lam, mu, eps, settings.margin)
@@ -459,26 +462,6 @@ def _step(evaluate, point, carry, method, programs):
     record = _record(point, rejected, evaluations)
     record["_u"] = point.u
     return nxt, carry, record
-
-
-def _progress(total, done, enabled, label):
-    try:
-        from tqdm.auto import tqdm
-    except ImportError:  # tqdm is optional: no bar
-        enabled = False
-    if not enabled:
-        class _Silent:
-            def update(self, n):
-                pass
-
-            def set_postfix(self, **kw):
-                pass
-
-            def close(self):
-                pass
-
-        return _Silent()
-    return tqdm(total=total, initial=done, desc=label, leave=False)
 
 
 def _finish(carry, best, history, t0, lam):

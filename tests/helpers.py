@@ -1,4 +1,5 @@
-"""Shared test helpers: reference designs, random poses, finite differences."""
+"""Shared test helpers: reference designs, finite differences, optional packages and FE codes
+(random poses: `mechanism.workspace.random_poses`)."""
 
 import numpy as np
 
@@ -8,20 +9,6 @@ import mechanism as mech
 def reference_design(layout="a"):
     """The paper's structure (a) or (b) (Table I), as decoded in mechanism/geometry.py."""
     return mech.paper_design(layout)
-
-
-def random_poses(design, n, rng, max_translation=2.0, max_angle_deg=2.0):
-    """n random poses (mm, rad) whose rigid IK is real and within the strokes (rejection)."""
-    found = []
-    while sum(len(f) for f in found) < n:
-        poses = np.concatenate([
-            rng.uniform(-max_translation, max_translation, (4 * n, 3)),
-            np.deg2rad(rng.uniform(-max_angle_deg, max_angle_deg, (4 * n, 3))),
-        ], axis=1)
-        inputs, real = mech.rigid_ik(design, poses)
-        ok = np.all(np.asarray(real) & np.asarray(mech.within_stroke(design, inputs)), axis=1)
-        found.append(poses[ok])
-    return np.concatenate(found)[:n]
 
 
 def finite_difference_jvp(fn, x, dx, step=1e-6):

@@ -1,8 +1,10 @@
-"""Several devices: batches split over a mesh of two forced host devices (`batching`).
+"""Several devices: batches split over a mesh of two forced host devices (`batching`), and the
+optimiser on one and two devices.
 
 The device count is fixed when JAX's backend starts, so the two-device side runs in a fresh
-Python (XLA_FLAGS=--xla_force_host_platform_device_count=2, with the suite's TEST_XLA_FLAGS)
-and this process (one device) is the other side. Reference: how a batch is split over devices,
+Python (XLA_FLAGS=--xla_force_host_platform_device_count=2, with the suite's TEST_XLA_FLAGS; the
+optimiser's script makes its devices with `batching.use_cpu_cores`) and this process (one
+device) or another fresh one is the other side. Reference: how a batch is split over devices,
 padded to buckets or cut into bucket calls is bookkeeping; a pose's answer and the derivatives
 of a sum over poses do not depend on it.
 """
@@ -17,9 +19,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import random_poses
 
 import mechanism as mech
+from mechanism.units import DEG
+from mechanism.workspace import random_poses
 
 
 LOAD = np.array([0.0, 0.0, -27.0, 0.0, 0.0, 500.0])   # N, N*mm: the paper's 27 N and a moment
@@ -69,7 +72,7 @@ def two_devices():
     design = float_design()
     rng = np.random.default_rng(3)
     data = {"grad_poses": random_poses(design, 12, rng).tolist(),   # 8 on a device, 4 on the other
-            "many_poses": random_poses(design, 1030, rng, 1.0, 1.0).tolist()}
+            "many_poses": random_poses(design, 1030, rng, 1.0, 1.0 * DEG).tolist()}
     flags = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2"
     # the suite's persistent caches (conftest), so that a warm run does not compile again
     env = {**os.environ, "XLA_FLAGS": flags,
@@ -116,3 +119,61 @@ def test_a_batch_larger_than_the_largest_bucket(two_devices):
     assert two["converged"] == len(data["many_poses"])
     for field, d in two["diff"].items():
         assert d <= 1e-12, (field, d)
+
+
+# A user's script or notebook cell: no XLA or hexaflex environment variables (the suite's
+# optimisation-off XLA flags stay: they set no devices), the devices made by the library's own
+# call, the suite's cache passed as an argument.
+_OPTIMISE = """
+import json, sys
+import mechanism as mech
+assert mech.batching.use_cpu_cores(int(sys.argv[1]))
+mech.enable_compilation_cache(sys.argv[2])
+import jax
+from optimize import objectives
+from optimize.optimizer import Problem, Settings, optimize
+from optimize.parametrization import Parametrization
+b = mech.paper_design("b")
+par = Parametrization(b)
+m = objectives.evaluate(b)
+problem = Problem(par, objectives.reference_limits(), float(m.workspace))
+out = {"devices": jax.device_count(), "mesh": mech.batching.device_mesh().size,
+       "u0": par.from_design(b).tolist()}
+for method in ("lbfgs", "adam"):
+    run = optimize(problem, par.from_design(b), float(m.smooth_max_correction),
+                   Settings(method=method, outer=1, inner_steps=3), progress=False)
+    out[method] = {"u": run.u.tolist(), "objective": run.objective,
+                   "evaluations": run.evaluations, "rejected": [r["rejected"] for r in run.history]}
+print(json.dumps(out))
+"""
+
+
+def _optimise_on(devices):
+    env = {k: v for k, v in os.environ.items()
+           if not k.startswith("HEXAFLEX_") or k.startswith("HEXAFLEX_REQUIRE")}
+    env["XLA_FLAGS"] = " ".join(f for f in env.get("XLA_FLAGS", "").split()
+                                if "device_count" not in f)
+    out = subprocess.run([sys.executable, "-c", _OPTIMISE, str(devices),
+                          str(jax.config.jax_compilation_cache_dir)],
+                         capture_output=True, text=True, env=env, cwd=HERE.parent)
+    assert out.returncode == 0, out.stderr[-3000:]
+    return json.loads(out.stdout.splitlines()[-1])
+
+
+@pytest.mark.slow
+@pytest.mark.heavy
+def test_lbfgs_and_adam_on_two_devices_equal_one_device():
+    # The optimiser's loop runs on the host and calls one compiled program per evaluation, so a
+    # process with two devices (the solves split over both) runs L-BFGS and Adam as one device
+    # does: the same steps, evaluations and designs. Reference: one device's run of the same
+    # script; the split changes only the order of float64 sums (the gradient agrees to 1e-11
+    # above), so the designs agree to 1e-9 in the unconstrained coordinates (O(1)).
+    one, two = _optimise_on(1), _optimise_on(2)
+    assert (one["devices"], one["mesh"], two["devices"], two["mesh"]) == (1, 1, 2, 2)
+    for method in ("lbfgs", "adam"):
+        a, b = one[method], two[method]
+        assert a["evaluations"] == b["evaluations"] and a["rejected"] == b["rejected"], method
+        assert not any(a["rejected"]), method
+        np.testing.assert_allclose(b["u"], a["u"], rtol=0, atol=1e-9, err_msg=method)
+        np.testing.assert_allclose(b["objective"], a["objective"], rtol=1e-9, err_msg=method)
+        assert np.max(np.abs(np.array(a["u"]) - np.array(one["u0"]))) > 1e-3, f"{method} stood"

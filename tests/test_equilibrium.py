@@ -8,7 +8,7 @@ import mechanism as mech
 from mechanism import beam, limb, reference
 
 
-LOAD = np.array([0.0, 0.0, -27.0, 0.0, 0.0, 0.0])  # the paper's 27 N along -z (Section IV)
+LOAD = mech.reference.paper_load()   # the paper's 27 N along -z (Section IV), N and N*mm
 
 
 def design(layout):
@@ -176,7 +176,7 @@ def test_rigid_limit_of_short_slender_hinges():
 def test_poses_across_the_workspace_converge_from_the_rigid_start(layout):
     # 32 positions at 95 % of the way to the workspace boundary (zero orientation) and 32 random
     # poses with rotations up to 2 deg, all under the paper's load.
-    from helpers import random_poses
+    from mechanism.workspace import random_poses
 
     from mechanism import workspace as W
 
@@ -201,10 +201,10 @@ def test_batch_spread_over_devices_matches_one_device():
     import subprocess
     import sys
 
-    from helpers import random_poses
+    from mechanism.workspace import random_poses
     design = mech.paper_design("b")
     poses = random_poses(design, 40, np.random.default_rng(7))
-    load = [0.0, 0.0, -27.0, 0.0, 0.0, 0.0]
+    load = LOAD.tolist()
     code = ("import json, sys, numpy as np, jax, mechanism as mech\n"
             "assert jax.local_device_count() == 2\n"
             "poses = np.array(json.loads(sys.stdin.read()))\n"

@@ -16,7 +16,7 @@ from mechanism import fe, frame, rotation, section
 from mechanism.frame_solve import FRAME_CONFIG
 
 
-LOAD = np.array([0.0, 0.0, -27.0, 0.0, 0.0, 0.0])
+LOAD = mech.reference.paper_load()   # the paper's 27 N along -z (Section IV), N and N*mm
 POSES = {"a": mech.pose_from_degrees([0, 2, 0, 0, 0, 1]),     # Table II poses
          "b": mech.pose_from_degrees([0, 0, 0, 3, 3, 3])}
 
@@ -30,7 +30,7 @@ def _error_ratio(achieved, target):
 @pytest.mark.parametrize("structure", ["a", "b"])
 def test_opensees_reaches_our_inverse_pose(structure):
     # Same mesh, same element theory (Euler-Bernoulli, plain corotational strain): our inputs
-    # applied in OpenSees put the platform on the target to 0.1 % (the issue's bar; the paper's
+    # applied in OpenSees put the platform on the target to 0.1 % (our bar; the paper's
     # ANSYS check left up to 9.49 %), and OpenSees' own inverse gives the same corrections to 1 %
     # or 2e-5 mm.
     _need(fe.opensees_available(), "openseespy (with libblas3/liblapack3)")

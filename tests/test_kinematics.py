@@ -2,10 +2,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import random_poses, reference_design
+from helpers import reference_design
 
 import mechanism as mech
 from mechanism import reference, rotation
+from mechanism.workspace import random_poses
 
 
 @pytest.mark.parametrize("row", reference.table2_rows(),

@@ -3,7 +3,7 @@
 References: the round trips between independently converged solves (forward, inverse, micro);
 second-order convergence of the linearisation; the PRBM as a model built on other assumptions
 (rigid links, spring joints), within the library's stated criterion `prbm.GOOD_ENOUGH`; the
-macro-micro targets of the issue (1e-6 mm, 1e-6 rad); central differences for the gradients.
+macro-micro targets (1e-6 mm, 1e-6 rad); central differences for the gradients.
 The check against CalculiX (thermal expansion of the struts) is in test_fe.py.
 """
 
@@ -20,7 +20,7 @@ from mechanism import prbm
 from optimize import objectives
 
 
-LOAD = np.array([0.0, 0.0, -27.0, 0.0, 0.0, 0.0])
+LOAD = mech.reference.paper_load()   # the paper's 27 N along -z (Section IV), N and N*mm
 EXT = np.array([10.0, -5.0, 3.0, 0.0, 7.0, -8.0]) * 1e-3      # mm, inside +-16 um
 MACRO_POSE = mech.pose_from_degrees([0, 2, 0, 0, 0, 1])          # the paper's fourth pose
 PAPER_POSES = mech.pose_from_degrees(
@@ -118,7 +118,7 @@ def test_prbm_springs_are_the_stated_formulas():
 
 @pytest.mark.slow
 def test_macro_micro_reaches_the_paper_poses():
-    # Target of the issue: 1e-6 mm and 1e-6 rad in the model, or the stroke not enough, named.
+    # The target: 1e-6 mm and 1e-6 rad in the model, or the stroke not enough, named.
     short = {}
     for structure in "ab":
         d = mech.paper_design(structure)

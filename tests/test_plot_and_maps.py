@@ -11,7 +11,7 @@ import optimize.plot as optimize_plot
 from mechanism import geometry, kinematics, maps
 
 
-LOAD = np.array([0.0, 0.0, -27.0, 0.0, 0.0, 0.0])
+LOAD = mech.reference.paper_load()   # the paper's 27 N along -z (Section IV), N and N*mm
 POSE = mech.pose_from_degrees([1.0, -0.5, 0.5, 0.3, 0.0, 1.0])
 
 

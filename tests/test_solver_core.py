@@ -14,13 +14,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import random_poses
 
 import mechanism as mech
 from mechanism import Result, gradcheck
+from mechanism.units import DEG
+from mechanism.workspace import random_poses
 
 
-LOAD = np.array([0.0, 0.0, -27.0, 0.0, 0.0, 0.0])  # the paper's 27 N along -z
+LOAD = mech.reference.paper_load()   # the paper's 27 N along -z (Section IV), N and N*mm
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
@@ -47,7 +48,7 @@ def test_unreachable_pose_is_coded():
 
 
 def test_pose_beyond_the_stroke_is_solved_and_coded():
-    # The issue's poses on (b): rigid IK is real but the inputs are 13 to 30 mm against +-5 mm,
+    # Poses far out on (b): rigid IK is real but the inputs are 13 to 30 mm against +-5 mm,
     # and the hinges far above yield: the solve converges and says both.
     d = mech.paper_design("b")
     poses = mech.pose_from_degrees([[30, 0, 0, 0, 0, 0], [0, -25, 0, 0, 0, 0],
@@ -105,7 +106,7 @@ def batch_1000():
     # the hinges' yield strength.
     d = mech.paper_design("b")
     poses = random_poses(d, 1000, np.random.default_rng(3), max_translation=1.5,
-                         max_angle_deg=1.0)
+                         max_rotation=1.0 * DEG)
     bad = {10: [0, 0, -8, 0, 0, 0], 200: [9, 0, 0, 0, 0, 0], 450: [0, 0, 40, 0, 0, 0],
            700: [0, 0, 0, 0, 0, 28.6], 999: [0, 0, 0, 3, 3, 3]}
     for k, p in bad.items():
@@ -277,7 +278,7 @@ def test_stored_programs_match_the_traced_ones_and_survive_a_bad_file(tmp_path):
     import subprocess
     import sys
     code = ("import jax, numpy as np, mechanism as mech\n"
-            "d = mech.paper_design('b'); load = np.array([0, 0, -27.0, 0, 0, 0])\n"
+            "d = mech.paper_design('b'); load = mech.reference.paper_load()\n"
             "poses = np.array([[0, 0, 0, 0, 0, 0], [1.0, -0.5, 0.3, 0.01, 0.0, -0.02]])\n"
             "stored = mech.solve_inverse(d, poses, load=load)\n"
             "traced = jax.jit(lambda d, p: mech.solve_inverse(d, p, load=load))(d, poses)\n"

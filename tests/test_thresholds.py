@@ -1,4 +1,4 @@
-"""Result codes at their thresholds (issue 22, item 4): each bit of `mech.Result` is off at 0.99
+"""Result codes at their thresholds: each bit of `mech.Result` is off at 0.99
 and on at 1.01 of the limit it stands for.
 
 The thresholds are computed here, apart from the flagging code: the stroke and PZT limits are the
@@ -16,14 +16,15 @@ import dataclasses
 
 import numpy as np
 import pytest
-from helpers import random_poses
 
 import mechanism as mech
 from mechanism import Result
 from mechanism.kinematics import FK_CONFIG
+from mechanism.units import DEG
+from mechanism.workspace import random_poses
 
 
-LOAD = np.array([0.0, 0.0, -27.0, 0.0, 0.0, 0.0])   # the paper's 27 N along -z
+LOAD = mech.reference.paper_load()   # the paper's 27 N along -z (Section IV), N and N*mm
 INSIDE, OUTSIDE = 0.99, 1.01
 
 
@@ -178,7 +179,7 @@ def paper():
 @pytest.fixture(scope="module")
 def poses(paper):
     return random_poses(paper, 8, np.random.default_rng(22), max_translation=2.0,
-                        max_angle_deg=1.0)
+                        max_rotation=1.0 * DEG)
 
 
 @pytest.fixture(scope="module")

@@ -16,12 +16,12 @@ import pytest
 import mechanism as mech
 from mechanism import beam, frame, limb, prbm, workspace
 from mechanism.units import DEG
-from optimize import objectives
+from optimize import objectives, study
 
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 TABLE1 = mech.reference.paper_tables()["table1"]   # the paper's Table I (mm, deg, MPa)
-LOAD = np.array([0.0, 0.0, -27.0, 0.0, 0.0, 0.0])  # the paper's 27 N along -z
+LOAD = mech.reference.paper_load()   # the paper's 27 N along -z (Section IV), N and N*mm
 
 
 # ---------------------------------------------------------------- a bent hinge's stress
@@ -327,12 +327,12 @@ def _readme_figures():
 @pytest.mark.heavy
 def test_committed_optimised_design_rescored_gives_the_readme_figures():
     # Reference: the figures README.md ("Headline results") and experiments/README.md
-    # (optimize_layout, "Measured") print for experiments/designs/optimised.json at the fine
+    # (optimize_layout, "Measured") print for the committed design (optimize.study) at the fine
     # estimator (`objectives.FINE`, `objectives.report`, as optimize_layout re-scores), each to
     # its printed precision (half a unit of its last digit). (b)'s printed workspace is the
     # ratio's denominator.
     figures = _readme_figures()
-    design = mech.load_design(ROOT / "experiments" / "designs" / "optimised.json")
+    design = study.committed_study().design
     row = objectives.report(design, objectives.reference_limits(), objectives.FINE)
     assert row["feasible"]
     ours = {"workspace_mm3": row["workspace_mm3"],

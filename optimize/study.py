@@ -1,0 +1,39 @@
+"""The full optimisation study's committed results, shipped with the package (`data/`).
+
+`python -m experiments.optimize_layout` (the full run, 2 CPU cores) chose `gradient_03`, the
+largest stress-limited workspace with a max correction no larger than (b)'s, and re-scored its 37
+designs (12 gradient-sweep points, 24 NSGA-II, 1 CMA-ES) with the fine estimator. The design
+(`data/optimised.json`) and those rows (`data/pareto.json`) are read by `experiments.micro_stage`,
+the notebooks and the tests through `committed_study()`, from wherever they run.
+"""
+
+import json
+import pathlib
+from typing import NamedTuple
+
+from mechanism.design import Design
+from mechanism.design_file import load_design
+
+
+DATA = pathlib.Path(__file__).with_name("data")
+
+
+class Study(NamedTuple):
+    """The committed study.
+
+    Attributes:
+        design: The chosen design (`gradient_03`).
+        front: One dict per re-scored design: "method" ("gradient", "nsga2", "cmaes"),
+            "design_file" (the run's own file name), "workspace_mm3", "max_correction_mm",
+            "rms_correction_mm", "max_hinge_stress_MPa", "min_stiffness" (N/mm) and "feasible",
+            all at the fine estimator.
+    """
+
+    design: Design
+    front: list
+
+
+def committed_study() -> Study:
+    """The full study's chosen design and its re-scored front (`Study`), read afresh."""
+    return Study(load_design(DATA / "optimised.json"),
+                 json.loads((DATA / "pareto.json").read_text()))
