@@ -15,7 +15,7 @@ EXPECTED = {"01_paper_walkthrough", "02_design_explorer", "03_optimisation", "04
             "05_gradients"}
 
 
-def test_every_notebook_the_issue_names_is_there():
+def test_the_five_notebooks_are_there():
     assert {p.stem for p in NOTEBOOKS} == EXPECTED
 
 
@@ -36,7 +36,7 @@ def test_notebook_is_stripped_and_uses_the_library(path):
 
 
 def test_every_public_function_has_a_docstring():
-    # issue 15: every public function of the library says what it takes and gives (with units)
+    # every public function of the library says what it takes and gives (with units)
     import importlib
     import inspect
     import pkgutil

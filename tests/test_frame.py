@@ -214,7 +214,7 @@ def test_45_degree_bend_with_load_steps_as_a_user_asks():
         np.testing.assert_allclose(tips[16][p], ref, atol=0.15, err_msg=str(p))
     # Bathe and Bolourchi's 600 lb tip (three significant digits).
     np.testing.assert_allclose(tips[16][600.0], BATHE_BOLOURCHI_600, atol=0.25)
-    # Full Newton with the line search on, as the user also tried.
+    # Full Newton (a fresh tangent every iteration) with the line search on.
     always = mech.SolverConfig(refresh="always", load_steps=6, max_iterations=40)
     np.testing.assert_allclose(_bend_tip(8, 600.0, always), tips[8][600.0], atol=1e-6)
 

@@ -130,7 +130,7 @@ def test_every_objective_and_constraint_gradient_against_finite_differences():
 
 @pytest.mark.slow
 def test_a_run_lowers_its_objective_keeps_margins_and_resumes_bit_for_bit(tmp_path):
-    """One L-BFGS step (zoom line search) lowers the augmented Lagrangian; a short run keeps
+    """One L-BFGS step (weak Wolfe line search) lowers the augmented Lagrangian; a short run keeps
     every design margin >= 0 and records every step; a run stopped after 3 steps and resumed
     from its checkpoint ends with the same design, history and multipliers, bit for bit."""
     problem, u0, m0 = small_problem()

@@ -1,5 +1,6 @@
 """The FE verification run (experiments.verify_fe), its quick variant on OpenSees alone (the
-CalculiX path is tested in test_fe). Reference: the issue's bars, not our own outputs."""
+CalculiX path is tested in test_fe). Reference: fixed bars (error ratio <= 1e-3
+of the platform radius, OpenSees' deflection within 0.1 %), not our own outputs."""
 
 import json
 

@@ -1,0 +1,42 @@
+"""The README's Python examples run as written: every ```python block, in order, as one script in
+a fresh Python (the blocks build on each other: the design, pose and load of the first), in an
+empty folder (the examples write b.json). A block that names something the library no longer
+has fails here, not in a newcomer's hands."""
+
+import os
+import pathlib
+import re
+import subprocess
+import sys
+
+import pytest
+from helpers import need_package
+
+from mechanism import cache
+
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+DONE = "the README's examples ran"
+
+
+def readme_blocks() -> list:
+    return re.findall(r"^```python\n(.*?)^```", (ROOT / "README.md").read_text(), re.S | re.M)
+
+
+def test_the_readme_has_its_examples():
+    blocks = readme_blocks()
+    assert len(blocks) >= 5, len(blocks)
+    assert all(block.strip() for block in blocks)
+
+
+@pytest.mark.slow
+def test_the_readme_examples_run(tmp_path):
+    need_package("ipywidgets")   # the explorer's widget (the notebooks extra)
+    script = "\n".join(readme_blocks()) + f"\nprint({DONE!r})\n"
+    env = {**os.environ, "MPLBACKEND": "Agg", "PYTHONPATH": str(ROOT),
+           "HEXAFLEX_CACHE_DIR": str(cache.program_folder().parent)}   # the suite's cache
+    run = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, env=env,
+                         capture_output=True, text=True, timeout=900)
+    assert run.returncode == 0, run.stderr[-3000:]
+    assert run.stdout.strip().splitlines()[-1] == DONE
+    assert (tmp_path / "b.json").is_file()
