@@ -30,6 +30,14 @@ solvers' result bits.
 Checkpoints (`checkpoint_every`): the whole state (design, optimiser state, multipliers, step
 counters, history) as `<path>.npz` plus `<path>.json`, each written to a temporary file and
 renamed; `resume=True` continues from them and ends with the same design, bit for bit.
+
+Why optax's direction and not scipy's L-BFGS-B (`jac=True`), measured on one inner problem from
+(b) (lam = 0, mu = 10, eps = (b)'s correction, 8 iterations, 2 CPU cores): scipy went further on
+the clean problem (L from -1.00 to -3.58 in 14 evaluations, against -3.38 in 12), but with a
+wall past which every solve fails (L = inf) it stopped at the start after 3 evaluations
+("relative reduction of f"), where this loop reached -1.13 (112 evaluations, 4 steps rejected).
+Its state also lives inside its Fortran loop, so a run could not be checkpointed and resumed bit
+for bit. The box it handles natively is not needed: the parametrisation is unconstrained.
 """
 
 import dataclasses

@@ -7,6 +7,7 @@ parameters, a loop estimator of 8 rays (`SMALL`)."""
 import functools
 import math
 
+import jax
 import numpy as np
 import optax
 import pytest
@@ -155,6 +156,32 @@ def test_a_run_lowers_its_objective_keeps_margins_and_resumes_bit_for_bit(tmp_pa
     assert np.array_equal(resumed.u, through.u)
     assert [r["value"] for r in resumed.history] == [r["value"] for r in through.history]
     assert np.array_equal(resumed.multipliers, through.multipliers)
+
+
+@pytest.mark.slow
+def test_a_new_eps_or_method_compiles_nothing():
+    # Compile once: after one run of each method, runs at another eps (a sweep's next point) and
+    # from another start trace and compile no program (JAX's compile events, counted).
+    problem, u0, m0 = small_problem()
+    eps = float(m0.smooth_max_correction)
+    for method in ("lbfgs", "adam"):
+        optimize(problem, u0, eps, Settings(method=method, outer=1, inner_steps=1),
+                 progress=False)
+    events = []
+
+    def listen(event, seconds, **kwargs):
+        if event.startswith("/jax/core/compile/"):
+            events.append(event)
+
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        for method in ("lbfgs", "adam"):
+            run = optimize(problem, u0 + 0.01, 0.8 * eps,
+                           Settings(method=method, outer=1, inner_steps=2), progress=False)
+            assert run.evaluations >= 2
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
+    assert events == []
 
 
 @pytest.mark.slow

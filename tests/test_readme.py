@@ -30,6 +30,7 @@ def test_the_readme_has_its_examples():
 
 
 @pytest.mark.slow
+@pytest.mark.heavy   # 9 min on 2 cores: the optimisation's and the gradient check's compiles
 def test_the_readme_examples_run(tmp_path):
     need_package("ipywidgets")   # the explorer's widget (the notebooks extra)
     script = "\n".join(readme_blocks()) + f"\nprint({DONE!r})\n"
