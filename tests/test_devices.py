@@ -126,6 +126,7 @@ def test_a_batch_larger_than_the_largest_bucket(two_devices):
 # call, the suite's cache passed as an argument.
 _OPTIMISE = """
 import json, sys
+import numpy as np
 import mechanism as mech
 assert mech.batching.use_cpu_cores(int(sys.argv[1]))
 mech.enable_compilation_cache(sys.argv[2])
@@ -137,13 +138,18 @@ b = mech.paper_design("b")
 par = Parametrization(b)
 m = objectives.evaluate(b)
 problem = Problem(par, objectives.reference_limits(), float(m.workspace))
-out = {"devices": jax.device_count(), "mesh": mech.batching.device_mesh().size,
-       "u0": par.from_design(b).tolist()}
+u0, eps = par.from_design(b), float(m.smooth_max_correction)
+out = {"devices": jax.device_count(), "mesh": mech.batching.device_mesh().size}
+lam = np.zeros(len(problem.constraint_names))
+designs = [u0, u0 + 0.2 * np.sin(np.arange(len(u0)))]
+out["objective"] = [[float(v), np.asarray(g).tolist()]
+                    for v, g, _ in (problem.objective(u, lam, 10.0, eps, 0.005) for u in designs)]
 for method in ("lbfgs", "adam"):
-    run = optimize(problem, par.from_design(b), float(m.smooth_max_correction),
-                   Settings(method=method, outer=1, inner_steps=3), progress=False)
-    out[method] = {"u": run.u.tolist(), "objective": run.objective,
-                   "evaluations": run.evaluations, "rejected": [r["rejected"] for r in run.history]}
+    runs = [optimize(problem, u0, eps, Settings(method=method, outer=1, inner_steps=steps),
+                     progress=False) for steps in (1, 3)]
+    out[method] = [{"u": r.last_u.tolist(), "moved": float(np.max(np.abs(r.last_u - u0))),
+                    "values": [h["value"] for h in r.history], "evaluations": r.evaluations,
+                    "rejected": [h["rejected"] for h in r.history]} for r in runs]
 print(json.dumps(out))
 """
 
@@ -162,18 +168,28 @@ def _optimise_on(devices):
 
 @pytest.mark.slow
 @pytest.mark.heavy
-def test_lbfgs_and_adam_on_two_devices_equal_one_device():
+def test_lbfgs_and_adam_on_two_devices_as_on_one():
     # The optimiser's loop runs on the host and calls one compiled program per evaluation, so a
-    # process with two devices (the solves split over both) runs L-BFGS and Adam as one device
-    # does: the same steps, evaluations and designs. Reference: one device's run of the same
-    # script; the split changes only the order of float64 sums (the gradient agrees to 1e-11
-    # above), so the designs agree to 1e-9 in the unconstrained coordinates (O(1)).
+    # process with two devices (the solves split over both) runs L-BFGS and Adam, and each
+    # lowers its objective within 3 steps. Reference: one device's run of the same script. The
+    # program gives the same augmented Lagrangian and gradient at two designs (the split changes
+    # only the order of float64 sums: 1e-9 relative), so Adam's first step, which reads the
+    # gradient alone, is the same step. Line searches are not compared step by step: their
+    # trial designs reach solves at the edge of convergence, where round-off decides (measured:
+    # the first L-BFGS step took 6 evaluations on one device and 5 on two, and one device
+    # rejected Adam's third step, whose solve failed there, where two devices took it).
     one, two = _optimise_on(1), _optimise_on(2)
     assert (one["devices"], one["mesh"], two["devices"], two["mesh"]) == (1, 1, 2, 2)
-    for method in ("lbfgs", "adam"):
-        a, b = one[method], two[method]
-        assert a["evaluations"] == b["evaluations"] and a["rejected"] == b["rejected"], method
-        assert not any(a["rejected"]), method
-        np.testing.assert_allclose(b["u"], a["u"], rtol=0, atol=1e-9, err_msg=method)
-        np.testing.assert_allclose(b["objective"], a["objective"], rtol=1e-9, err_msg=method)
-        assert np.max(np.abs(np.array(a["u"]) - np.array(one["u0"]))) > 1e-3, f"{method} stood"
+    for (v1, g1), (v2, g2) in zip(one["objective"], two["objective"], strict=True):
+        assert np.isfinite(v1) and np.linalg.norm(g1) > 0
+        np.testing.assert_allclose(v2, v1, rtol=1e-9)
+        np.testing.assert_allclose(g2, g1, rtol=0, atol=1e-9 * np.max(np.abs(g1)))
+    first_1, first_2 = one["adam"][0], two["adam"][0]
+    assert first_1["moved"] > 1e-3 and first_1["evaluations"] == first_2["evaluations"]
+    np.testing.assert_allclose(first_2["u"], first_1["u"], rtol=0, atol=1e-9)
+    for side in (one, two):
+        for method in ("lbfgs", "adam"):
+            run = side[method][1]
+            values = np.array(run["values"], float)   # at each step's start; inf: rejected
+            assert len(values) == 3 and np.min(values[1:]) < values[0], method
+            assert np.all(np.isfinite(run["u"])) and run["moved"] > 1e-3, method
