@@ -17,7 +17,7 @@ import numpy as np
 
 from . import pytree
 from .reference import paper_tables
-from .units import DEG
+from .units import DEG, KG_PER_M3
 
 
 N_LIMBS = 6
@@ -35,7 +35,7 @@ def _is_concrete(value) -> bool:
     )
 
 
-def _as_float(obj, name, shape, allow_inf=False):
+def _as_float(obj, name, shape, allow_inf=False, allow_nan=False):
     """Stores field `name` as a float64 array of `shape`, if it is concrete; returns numpy copy."""
     value = getattr(obj, name)
     if not _is_concrete(value):
@@ -45,7 +45,8 @@ def _as_float(obj, name, shape, allow_inf=False):
         raise ValueError(
             f"{type(obj).__name__}.{name} must have shape {shape}, got {array.shape}"
         )
-    if not np.all(np.isfinite(array) | (allow_inf & (array == np.inf))):
+    if not np.all(np.isfinite(array) | (allow_inf & (array == np.inf))
+                  | (allow_nan & np.isnan(array))):
         raise ValueError(f"{type(obj).__name__}.{name} must be finite, got {array}")
     object.__setattr__(obj, name, jnp.asarray(array))
     return array
@@ -60,17 +61,24 @@ class Material:
         poisson_ratio: Poisson's ratio nu, dimensionless, in (-1, 0.5).
         yield_strength: 0.2 % proof stress in MPa: a solve whose peak von Mises stress exceeds it
             is flagged OVER_STRESS (`solution.Result`). inf (the default) means none is given and
-            nothing is flagged; `BERYLLIUM_BRONZE` and `HARD_ALUMINIUM` carry cited values.
+            nothing is flagged; the paper's designs carry cited values (`paper_design`).
+        density: Mass density in t/mm^3 (the toolkit's units: 1 kg/m^3 = 1e-12 t/mm^3,
+            `units.KG_PER_M3`); NaN (the default) means none is given, and the modal solves
+            (`mechanism.modes`) refuse the design. The paper's designs carry cited values.
     """
 
     youngs_modulus: jax.Array
     poisson_ratio: jax.Array
     yield_strength: jax.Array = float("inf")
+    density: jax.Array = float("nan")
 
     def __post_init__(self):
         e = _as_float(self, "youngs_modulus", ())
         nu = _as_float(self, "poisson_ratio", ())
         y = _as_float(self, "yield_strength", (), allow_inf=True)
+        rho = _as_float(self, "density", (), allow_nan=True)
+        if rho is not None and not (np.isnan(rho) or rho > 0):
+            raise ValueError(f"Material.density must be positive (t/mm^3), got {float(rho)}")
         if e is not None and not e > 0:
             raise ValueError(f"Material.youngs_modulus must be positive (MPa), got {float(e)}")
         if nu is not None and not -1.0 < nu < 0.5:
@@ -106,12 +114,15 @@ class Design:
         strut_radius: Strut radius r_s in mm (solid circular section).
         strut_length: Strut length l_s in mm.
         hinge_material: Hinge `Material` (moduli in MPa).
-        strut_material: Strut `Material` (moduli in MPa).
+        strut_material: Strut `Material` (moduli in MPa); also the platform's material.
         stroke_min: Lower slider stroke limit in mm (relative to home).
         stroke_max: Upper slider stroke limit in mm (relative to home).
         extension_min, extension_max: The strut PZTs' extension limits in mm (relative to home,
             where the struts are at their nominal length): by default a catalogue stack of the
             strut's size run about its mid-stroke, -0.016 .. +0.016 mm (`PZT_STROKE`).
+        platform_thickness: Thickness t of the moving platform in mm, a rigid disc of radius
+            `platform_radius` in the strut material, its mid-plane through the attachment points
+            (its mass and inertia: `mechanism.mass.platform_mass`); default 10 mm.
         elements_per_hinge: Static: beam elements per hinge in compliant models.
         elements_per_strut: Static: beam elements per strut in compliant models.
     """
@@ -132,6 +143,7 @@ class Design:
     stroke_max: jax.Array
     extension_min: jax.Array = -0.5 * PZT_STROKE
     extension_max: jax.Array = 0.5 * PZT_STROKE
+    platform_thickness: jax.Array = 10.0
     elements_per_hinge: int = pytree.static_field(2)
     elements_per_strut: int = pytree.static_field(1)
 
@@ -140,7 +152,7 @@ class Design:
         for name in (
             "platform_radius", "base_radius", "alpha", "hinge_radius", "hinge_length",
             "strut_radius", "strut_length", "stroke_min", "stroke_max", "extension_min",
-            "extension_max",
+            "extension_max", "platform_thickness",
         ):
             scalars[name] = _as_float(self, name, ())
         vectors = {
@@ -187,7 +199,7 @@ def _plane_points(radius, angles, xp):
 
 
 _POSITIVE = ("platform_radius", "base_radius", "hinge_radius", "hinge_length", "strut_radius",
-             "strut_length")
+             "strut_length", "platform_thickness")
 
 
 def design_margins(design: Design, xp=jnp) -> dict:
@@ -196,8 +208,8 @@ def design_margins(design: Design, xp=jnp) -> dict:
     validation calls it with numpy. An optimiser keeps every margin >= 0.
 
     Rules (name: margin, unit):
-        platform_radius, base_radius, hinge_radius, hinge_length, strut_radius, strut_length:
-            the value itself, mm (positive sizes);
+        platform_radius, base_radius, hinge_radius, hinge_length, strut_radius, strut_length,
+            platform_thickness: the value itself, mm (positive sizes);
         hinge_thinner: strut_radius - hinge_radius, mm (a hinge is thinner than its strut);
         alpha: min(alpha, 120 deg - alpha), rad (alpha in (0, 120) deg);
         slider_tilts: 90 deg - |tilt_i|, rad, shape (6,) (tilts in (-90, 90) deg);
@@ -266,6 +278,17 @@ _RULES = {
 BERYLLIUM_BRONZE_YIELD = 862.0
 HARD_ALUMINIUM_YIELD = 290.0
 
+# Densities, kg/m^3 (converted to t/mm^3 in `paper_design`):
+# - beryllium bronze C17200: 8250 kg/m^3 (0.298 lb/in^3), Materion, "Alloy 25 (C17200) strip"
+#   technical data (physical properties), and ASM Handbook Vol. 2 (1990), "Properties of
+#   wrought coppers and copper alloys", C17200: 8.25 g/cm^3;
+# - hard aluminium: 2700 kg/m^3, aluminium's nominal density (ASM Handbook Vol. 2, "Properties of
+#   pure metals", Al: 2.70 g/cm^3). 2024-T4 itself is 2780 kg/m^3 (ASM Handbook Vol. 2,
+#   "Properties of wrought aluminum alloys", 2024): 3 % heavier struts and platform than the
+#   default, which follows the issue's (and most catalogues') round figure for aluminium.
+BERYLLIUM_BRONZE_DENSITY_KG_M3 = 8250.0
+HARD_ALUMINIUM_DENSITY_KG_M3 = 2700.0
+
 _PAPER_SLIDER_ANGLES_A = np.array([60.0, 240.0, 180.0, 0.0, -60.0, 120.0]) * DEG
 
 
@@ -280,7 +303,8 @@ def paper_design(layout: str, elements_per_hinge: int = 2, elements_per_strut: i
     Geometry as decoded in `mechanism.geometry`: platform offsets d = +-10 deg alternating, Poisson's ratios
     0.30 (beryllium bronze hinges) and 0.33 (hard aluminium struts), strokes -5..+5 mm; yield
     strengths 862 MPa (beryllium bronze) and 290 MPa (hard aluminium), cited at
-    `BERYLLIUM_BRONZE_YIELD`.
+    `BERYLLIUM_BRONZE_YIELD`; densities 8250 and 2700 kg/m^3, cited at
+    `BERYLLIUM_BRONZE_DENSITY_KG_M3`; a 10 mm thick platform.
 
     Args:
         layout: "a" or "b".
@@ -306,8 +330,10 @@ def paper_design(layout: str, elements_per_hinge: int = 2, elements_per_strut: i
         hinge_length=float(t1["hinge_length"]),
         strut_radius=float(t1["strut_radius"]),
         strut_length=float(t1["strut_length"]),
-        hinge_material=Material(float(t1["E_hinge"]), 0.30, BERYLLIUM_BRONZE_YIELD),
-        strut_material=Material(float(t1["E_strut"]), 0.33, HARD_ALUMINIUM_YIELD),
+        hinge_material=Material(float(t1["E_hinge"]), 0.30, BERYLLIUM_BRONZE_YIELD,
+                                BERYLLIUM_BRONZE_DENSITY_KG_M3 * KG_PER_M3),
+        strut_material=Material(float(t1["E_strut"]), 0.33, HARD_ALUMINIUM_YIELD,
+                                HARD_ALUMINIUM_DENSITY_KG_M3 * KG_PER_M3),
         stroke_min=-5.0,
         stroke_max=5.0,
         elements_per_hinge=elements_per_hinge,

@@ -9,14 +9,17 @@ objects of the same kind, and the format's version:
      "slider_angles": {"value": [150.0, ...], "unit": "deg"}, ...,
      "hinge_material": {"youngs_modulus": {"value": 128000.0, "unit": "MPa"},
                         "poisson_ratio": {"value": 0.3, "unit": "1"},
-                        "yield_strength": {"value": 862.0, "unit": "MPa"}}, ...}
+                        "yield_strength": {"value": 862.0, "unit": "MPa"},
+                        "density": {"value": 8250.0, "unit": "kg/m^3"}}, ...}
 
-Units: lengths mm, angles deg (rad is read too), moduli and strengths MPa, ratios and element
-counts "1". Angles are written in degrees chosen so that they convert back to exactly the same
-radians (in rad where no such value exists), so that a saved design loads bit for bit. A yield
-strength of null means none is given (inf in `Material`). Loading rejects unknown, missing and
-mistyped fields and units. Version 1 files (before the PZT extension limits) load with the
-default limits.
+Units: lengths mm, angles deg (rad is read too), moduli and strengths MPa, densities kg/m^3
+(t/mm^3 inside, `units.KG_PER_M3`; t/mm^3 is read too), ratios and element counts "1". Angles and
+densities are written in deg and kg/m^3 chosen so that they convert back to exactly the same rad
+and t/mm^3 (in rad, t/mm^3 where no such number exists), so that a saved design loads bit for
+bit. A yield strength or density of null means none is given (inf, NaN in `Material`). Loading
+rejects unknown, missing and mistyped fields and units. Files of an earlier version load with the
+defaults of what they lack: version 1 (before the PZT extension limits) and 2 (before the
+platform thickness and the densities: 10 mm, none given).
 """
 
 import json
@@ -27,12 +30,16 @@ import pathlib
 import numpy as np
 
 from .design import N_LIMBS, Design, Material
+from .units import KG_PER_M3
 
 
-VERSION = 2
-_OPTIONAL_BEFORE = {1: ("extension_min", "extension_max")}
-"""Fields that files of an older version lack; they load with `Design`'s defaults."""
+VERSION = 3
+_OPTIONAL_BEFORE = {1: ("extension_min", "extension_max", "platform_thickness", "density"),
+                    2: ("platform_thickness", "density")}
+"""Fields (and the materials' "density") that files of an older version lack; they load with
+`Design`'s and `Material`'s defaults."""
 _ANGLE_UNITS = {"deg": math.pi / 180.0, "rad": 1.0}
+_DENSITY_UNITS = {"kg/m^3": KG_PER_M3, "t/mm^3": 1.0}
 # field: (unit, shape); shape None for an int count
 _FIELDS = {
     "platform_radius": ("mm", ()), "base_radius": ("mm", ()), "alpha": ("deg", ()),
@@ -40,10 +47,13 @@ _FIELDS = {
     "slider_tilts": ("deg", (N_LIMBS,)), "hinge_radius": ("mm", ()), "hinge_length": ("mm", ()),
     "strut_radius": ("mm", ()), "strut_length": ("mm", ()), "stroke_min": ("mm", ()),
     "stroke_max": ("mm", ()), "extension_min": ("mm", ()), "extension_max": ("mm", ()),
-    "elements_per_hinge": ("1", None),
+    "platform_thickness": ("mm", ()), "elements_per_hinge": ("1", None),
     "elements_per_strut": ("1", None),
 }
-_MATERIAL = {"youngs_modulus": "MPa", "poisson_ratio": "1", "yield_strength": "MPa"}
+_MATERIAL = {"youngs_modulus": "MPa", "poisson_ratio": "1", "yield_strength": "MPa",
+             "density": "kg/m^3"}
+_NOT_GIVEN = {"yield_strength": math.inf, "density": math.nan}
+"""What null reads as, per material key."""
 _MATERIALS = ("hinge_material", "strut_material")
 
 
@@ -57,7 +67,7 @@ def save_design(design: Design, path) -> pathlib.Path:
             out[name] = {"value": int(value), "unit": unit}
         elif unit == "deg":
             radians = np.asarray(value, np.float64)
-            degrees = _to_degrees(radians)
+            degrees = _exact_in(radians, _ANGLE_UNITS["deg"])
             out[name] = ({"value": degrees, "unit": "deg"} if degrees is not None
                          else {"value": radians.tolist(), "unit": "rad"})
         else:
@@ -67,7 +77,14 @@ def save_design(design: Design, path) -> pathlib.Path:
         entry = {}
         for key, unit in _MATERIAL.items():
             value = float(getattr(material, key))
-            entry[key] = {"value": None if value == math.inf else value, "unit": unit}
+            if not math.isfinite(value):
+                entry[key] = {"value": None, "unit": unit}
+            elif key == "density":
+                per_m3 = _exact_in(value, _DENSITY_UNITS["kg/m^3"])
+                entry[key] = ({"value": per_m3, "unit": "kg/m^3"} if per_m3 is not None
+                              else {"value": value, "unit": "t/mm^3"})
+            else:
+                entry[key] = {"value": value, "unit": unit}
         out[name] = entry
     path = pathlib.Path(path)
     part = path.with_name(f".{path.name}.{os.getpid()}.part")
@@ -82,7 +99,7 @@ def load_design(path) -> Design:
 
     Raises:
         ValueError: unknown, missing or mistyped fields, a unit other than the field's, a
-            format version other than 2 or 1, non-finite numbers, or a design that fails `Design`
+            format version other than 3, 2 or 1, non-finite numbers, or a design that fails `Design`
             validation.
     """
     text = pathlib.Path(path).read_text()
@@ -105,10 +122,11 @@ def load_design(path) -> Design:
         entry = data[name]
         if not isinstance(entry, dict):
             raise ValueError(f"{path}: {name} must be an object of {sorted(_MATERIAL)}")
-        _check_keys(path, name, entry, set(_MATERIAL))
+        keys = set(_MATERIAL) - set(absent)
+        _check_keys(path, name, entry, keys)
         values = {key: _read(path, f"{name}.{key}", entry[key], unit, (),
-                             allow_null=key == "yield_strength")
-                  for key, unit in _MATERIAL.items()}
+                             null=_NOT_GIVEN.get(key))
+                  for key, unit in _MATERIAL.items() if key in keys}
         try:
             fields[name] = Material(**values)
         except ValueError as error:   # Material's message names the key, not which material
@@ -127,7 +145,7 @@ def _check_keys(path, what, data, expected):
         raise ValueError(f"{path}: {what} has unknown fields {unknown} and lacks {missing}")
 
 
-def _read(path, name, entry, unit, shape, allow_null=False):
+def _read(path, name, entry, unit, shape, null=None):
     if not (isinstance(entry, dict) and set(entry) == {"value", "unit"}):
         raise ValueError(f"{path}: {name} must be {{\"value\": ..., \"unit\": \"{unit}\"}}, "
                          f"got {entry!r}")
@@ -135,14 +153,16 @@ def _read(path, name, entry, unit, shape, allow_null=False):
     scale = 1.0
     if unit == "deg" and isinstance(given, str) and given in _ANGLE_UNITS:
         scale = _ANGLE_UNITS[given]
+    elif unit == "kg/m^3" and isinstance(given, str) and given in _DENSITY_UNITS:
+        scale = _DENSITY_UNITS[given]
     elif given != unit:
         raise ValueError(f"{path}: {name} is in {unit!r}, got unit {given!r}")
     if shape is None:
         if not isinstance(value, int) or isinstance(value, bool):
             raise ValueError(f"{path}: {name} must be an integer, got {value!r}")
         return value
-    if value is None and allow_null:
-        return math.inf
+    if value is None and null is not None:
+        return null
     array = np.asarray(value, dtype=object)
     if array.shape != shape or not all(isinstance(v, int | float) and not isinstance(v, bool)
                                        for v in array.reshape(-1)):
@@ -157,13 +177,12 @@ def _read(path, name, entry, unit, shape, allow_null=False):
     return float(array * scale) if shape == () else array * scale
 
 
-def _to_degrees(radians):
-    """Degrees that convert back (times pi / 180) to exactly `radians`, the shortest such
-    decimals (50.0 for 50 deg), as Python floats; None where some angle has no such value (it is
-    then written in rad)."""
-    scale = _ANGLE_UNITS["deg"]
+def _exact_in(value, scale):
+    """Numbers in a unit that convert back (times `scale`: pi / 180 for degrees) to exactly
+    `value`, the shortest such decimals (50.0 for 50 deg), as Python floats; None where some
+    entry has no such number (it is then written in the internal unit: rad, t/mm^3)."""
     out = []
-    for r in np.atleast_1d(radians).tolist():
+    for r in np.atleast_1d(value).tolist():
         d = r / scale
         # the shortest decimals first, then the floats up to 8 ulps either side of r / scale
         candidates = [round(d, digits) for digits in range(16)] + [d]
@@ -175,4 +194,4 @@ def _to_degrees(radians):
         if not exact:
             return None
         out.append(exact[0])
-    return out if np.ndim(radians) else out[0]
+    return out if np.ndim(value) else out[0]

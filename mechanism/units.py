@@ -1,13 +1,16 @@
 """Unit system of the toolkit and conversions at its user-facing edges.
 
-Internally every length is in mm, force in N, stress and modulus in MPa (= N/mm^2), angle in rad.
-Degrees appear only where people read or type numbers: the paper's tables, plot labels, configs.
+Internally every length is in mm, force in N, stress and modulus in MPa (= N/mm^2), angle in rad,
+time in s; so mass is in tonnes (t = N s^2 / mm) and density in t/mm^3. Degrees, kg and kg/m^3
+appear only where people read or type numbers: the paper's tables, plot labels, configs.
 """
 
 import numpy as np
 
 
 DEG = np.pi / 180.0  # rad per degree
+KG = 1e-3            # t per kg
+KG_PER_M3 = 1e-12    # t/mm^3 per kg/m^3
 
 
 def deg_to_rad(angle_deg):

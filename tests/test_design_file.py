@@ -14,12 +14,13 @@ from mechanism.reference import paper_tables
 def _leaves_equal(a, b):
     la, ta = jax.tree_util.tree_flatten(a)
     lb, tb = jax.tree_util.tree_flatten(b)
-    return ta == tb and all(np.array_equal(np.asarray(x), np.asarray(y))
+    return ta == tb and all(np.array_equal(np.asarray(x), np.asarray(y), equal_nan=True)
                             for x, y in zip(la, lb, strict=True))
 
 
 def _odd_design():
-    # Angles that are not round in degrees, a material without a yield strength, other meshes.
+    # Angles that are not round in degrees, a material without a yield strength or density, other
+    # meshes.
     rng = np.random.default_rng(3)
     d = mech.paper_design("a", elements_per_hinge=3, elements_per_strut=2)
     return dataclasses.replace(
@@ -46,6 +47,24 @@ def test_file_is_readable_with_units(tmp_path):
     assert data["elements_per_hinge"] == {"value": 2, "unit": "1"}
     no_yield = json.loads(mech.save_design(_odd_design(), tmp_path / "o.json").read_text())
     assert no_yield["hinge_material"]["yield_strength"] == {"value": None, "unit": "MPa"}
+    assert no_yield["hinge_material"]["density"] == {"value": None, "unit": "kg/m^3"}
+    # the densities the paper's designs carry (mechanism.design cites them), in kg/m^3
+    assert data["hinge_material"]["density"] == {"value": 8250.0, "unit": "kg/m^3"}
+    assert data["strut_material"]["density"] == {"value": 2700.0, "unit": "kg/m^3"}
+    assert data["platform_thickness"] == {"value": 10.0, "unit": "mm"}
+
+
+def test_version_2_files_load_without_thickness_and_densities(tmp_path):
+    data = json.loads(mech.save_design(mech.paper_design("b"), tmp_path / "b.json").read_text())
+    data["hexaflex_design"] = 2
+    del data["platform_thickness"]
+    for name in ("hinge_material", "strut_material"):
+        del data[name]["density"]
+    (tmp_path / "v2.json").write_text(json.dumps(data))
+    old = mech.load_design(tmp_path / "v2.json")
+    assert float(old.platform_thickness) == 10.0
+    assert np.isnan(float(old.hinge_material.density))
+    assert np.isnan(float(old.strut_material.density))
 
 
 def test_angles_in_radians_are_read(tmp_path):
@@ -68,14 +87,16 @@ def _edited(tmp_path, edit):
     (lambda d: d.update(colour={"value": 1, "unit": "1"}), "unknown fields \\['colour'\\]"),
     (lambda d: d.pop("hinge_length"), "lacks \\['hinge_length'\\]"),
     (lambda d: d["hinge_material"].pop("poisson_ratio"), "lacks \\['poisson_ratio'\\]"),
+    (lambda d: d["strut_material"].update(colour={"value": 2.7, "unit": "1"}),
+     "unknown fields \\['colour'\\]"),
     (lambda d: d["strut_material"].update(density={"value": 2.7, "unit": "g/cm3"}),
-     "unknown fields \\['density'\\]"),
+     "in 'kg/m\\^3', got unit 'g/cm3'"),
     (lambda d: d.update(hinge_length={"value": 5.0, "unit": "m"}), "in 'mm', got unit 'm'"),
     (lambda d: d.update(hinge_length=5.0), "must be \\{\"value\""),
     (lambda d: d.update(slider_tilts={"value": [0.0] * 5, "unit": "deg"}), "6 numbers"),
     (lambda d: d.update(hinge_radius={"value": True, "unit": "mm"}), "a number"),
     (lambda d: d.update(elements_per_hinge={"value": 2.0, "unit": "1"}), "an integer"),
-    (lambda d: d.update(hexaflex_design=3), "format version 3"),
+    (lambda d: d.update(hexaflex_design=4), "format version 4"),
     (lambda d: d.update(hinge_radius={"value": 9.0, "unit": "mm"}), "thinner than its strut"),
 ])
 def test_malformed_files_are_rejected(tmp_path, edit, message):
@@ -96,11 +117,15 @@ def test_version_1_files_load_with_the_default_pzt_stroke(tmp_path):
                                                 extension_max=0.02), tmp_path / "v2.json")
     data = json.loads(path.read_text())
     assert data["extension_max"] == {"value": 0.02, "unit": "mm"}
-    for name in ("extension_min", "extension_max"):
+    for name in ("extension_min", "extension_max", "platform_thickness"):
         del data[name]
+    for name in ("hinge_material", "strut_material"):
+        del data[name]["density"]
     data["hexaflex_design"] = 1
     (tmp_path / "v1.json").write_text(json.dumps(data))
     old = mech.load_design(tmp_path / "v1.json")
     assert float(old.extension_max) == 0.5 * mech.design.PZT_STROKE == -float(old.extension_min)
-    assert _leaves_equal(dataclasses.replace(old, extension_min=-0.01, extension_max=0.02),
-                         mech.load_design(path))
+    new = mech.load_design(path)
+    assert _leaves_equal(dataclasses.replace(old, extension_min=-0.01, extension_max=0.02,
+                                             hinge_material=new.hinge_material,
+                                             strut_material=new.strut_material), new)

@@ -87,8 +87,9 @@ def valid_designs(draw):
     f["strut_length"] = need + draw(_floats(1e-2, 300.0))
     for part in ("hinge", "strut"):
         strength = draw(st.one_of(st.just(math.inf), _floats(1.0, 5000.0)))
+        density = draw(st.one_of(st.just(math.nan), _floats(1e-10, 1e-7)))   # t/mm^3
         f[f"{part}_material"] = mech.Material(draw(_floats(1e3, 5e5)), draw(_floats(-0.99, 0.49)),
-                                              strength)
+                                              strength, density)
     return dataclasses.replace(base, **f, elements_per_hinge=draw(st.integers(1, 6)),
                                elements_per_strut=draw(st.integers(1, 6)))
 
@@ -105,8 +106,9 @@ def test_design_file_round_trip_is_bit_for_bit(design):
 
 _WRONG_TYPES = ["5", True, None, [1.0, 2.0], {"x": 1.0}, [[0.0] * 6]]
 _NON_FINITE = ["NaN", "Infinity", "-Infinity", "1e999", "-1e999", "1" + "0" * 400]
-_BAD_UNITS = ["m", "in", "", "MPa", "deg", "rad", "mm", "1", 1, None, ["mm"], {"unit": "mm"}]
-_VERSIONS = [3, 0, 2.5, True, False, "2", None, [2], {"version": 2}]
+_BAD_UNITS = ["m", "in", "", "MPa", "deg", "rad", "mm", "1", "kg/m3", 1, None, ["mm"],
+              {"unit": "mm"}]
+_VERSIONS = [4, 0, 2.5, True, False, "3", None, [3], {"version": 3}]
 
 
 class _Token:
@@ -137,9 +139,10 @@ def _corruptions(draw):
     fmt = mech.design_file
     leaves = [(n,) for n in fmt._FIELDS] + [(m, k) for m in fmt._MATERIALS for k in fmt._MATERIAL]
 
-    def units_read(where):   # the units `load_design` accepts: the field's own, rad for an angle
+    def units_read(where):   # the units `load_design` accepts: the field's own, rad for an angle,
+        # t/mm^3 for a density
         unit = fmt._MATERIAL[where[1]] if len(where) == 2 else fmt._FIELDS[where[0]][0]
-        return ["deg", "rad"] if unit == "deg" else [unit]
+        return {"deg": ["deg", "rad"], "kg/m^3": ["kg/m^3", "t/mm^3"]}.get(unit, [unit])
 
     def entry(data, where):
         return data[where[0]] if len(where) == 1 else data[where[0]][where[1]]
@@ -165,8 +168,9 @@ def _corruptions(draw):
         out.append((lambda d, place=place, name=name: (d[place[0]] if place else d).update(
             {name: {"value": 1.0, "unit": "mm"}}), name))
     for where in leaves:
-        wrong = [v for v in _WRONG_TYPES if not (v is None and where[-1] == "yield_strength")]
-        out.append(edit(where, set_value(draw(st.sampled_from(wrong)))))   # null: no yield
+        wrong = [v for v in _WRONG_TYPES
+                 if not (v is None and where[-1] in ("yield_strength", "density"))]
+        out.append(edit(where, set_value(draw(st.sampled_from(wrong)))))   # null: none given
         # a 401-digit integer overflows a float, but is an integer (as element counts are)
         tokens = _NON_FINITE[:-1] if fmt._FIELDS.get(where[0], ("", ()))[1] is None else \
             _NON_FINITE
@@ -179,9 +183,9 @@ def _corruptions(draw):
     for name in (n for n, (_, shape) in fmt._FIELDS.items() if shape == (N_LIMBS,)):
         out.append(edit((name,), set_value([0.0] * draw(st.sampled_from([0, 1, 5, 7, 12])))))
     positive = [(n,) for n in ("platform_radius", "base_radius", "hinge_radius", "hinge_length",
-                               "strut_radius", "strut_length", "elements_per_hinge",
-                               "elements_per_strut")] + [
-        (m, k) for m in fmt._MATERIALS for k in ("youngs_modulus", "yield_strength")]
+                               "strut_radius", "strut_length", "platform_thickness",
+                               "elements_per_hinge", "elements_per_strut")] + [
+        (m, k) for m in fmt._MATERIALS for k in ("youngs_modulus", "yield_strength", "density")]
     out += [edit(where, negative) for where in positive]
     out += [edit((m, "poisson_ratio"), set_value(draw(st.sampled_from([0.5, 0.7, -1.0, -3.0]))))
             for m in fmt._MATERIALS]
