@@ -49,23 +49,28 @@ class BeamModel:
     """The element theory (hashable: static under jit; results that re-evaluate a state carry it).
 
     Attributes:
-        shear: Timoshenko elements (True) or shear-rigid Euler-Bernoulli ones (False).
+        shear: Timoshenko elements (True) or shear-rigid Euler-Bernoulli ones (False), in the
+            stiffness and in the consistent mass (`consistent_mass`).
         bowing: The local axial strain with the bowing term (True: converges as h^4) or the plain
             corotational strain of most FE codes (False: h^2; for like-for-like FE checks).
+        rotary_inertia: The consistent mass with the sections' rotary inertia in bending (True)
+            or translational and torsional inertia only (False: OpenSees' elasticBeamColumn
+            with -cMass, for like-for-like FE checks).
     """
 
     shear: bool = True
     bowing: bool = True
+    rotary_inertia: bool = True
 
     def __post_init__(self):
-        for name in ("shear", "bowing"):
+        for name in ("shear", "bowing", "rotary_inertia"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"BeamModel.{name} must be a bool, got {getattr(self, name)!r}")
 
 
-PLAIN_COROTATIONAL = BeamModel(shear=False, bowing=False)
-"""Euler-Bernoulli elements with the plain corotational strain: OpenSees' elasticBeamColumn with
-its Corotational transformation (`mechanism.fe`)."""
+PLAIN_COROTATIONAL = BeamModel(shear=False, bowing=False, rotary_inertia=False)
+"""Euler-Bernoulli elements with the plain corotational strain and no rotary inertia: OpenSees'
+elasticBeamColumn with its Corotational transformation and -cMass (`mechanism.fe`)."""
 
 
 def element_axes(start, end, up=(0.0, 0.0, 1.0)):
@@ -120,6 +125,67 @@ def linear_stiffness(section: Section, length, youngs_modulus, shear_modulus, sh
     cols = np.array([j for _, j, _ in entries] + [i for i, _, _ in entries])
     values = jnp.stack([jnp.asarray(v, jnp.float64) for _, _, v in entries])
     return jnp.zeros((12, 12)).at[rows, cols].set(jnp.concatenate([values, values]))
+
+
+def _symmetric(entries):
+    """A 12x12 symmetric matrix from its upper entries (i, j, value), in one scatter."""
+    both = list(entries) + [(j, i, v) for i, j, v in entries if i != j]
+    values = jnp.stack([jnp.asarray(v, jnp.float64) for _, _, v in both])
+    return jnp.zeros((12, 12)).at[np.array([i for i, _, _ in both]),
+                                  np.array([j for _, j, _ in both])].set(values)
+
+
+def consistent_mass(section: Section, length, density, youngs_modulus, shear_modulus,
+                    model: BeamModel = BeamModel()):
+    """Consistent mass matrix (12, 12) of a straight 3D beam in its local frame, t (N s^2/mm),
+    t*mm and t*mm^2 blocks, dofs as `linear_stiffness`.
+
+    Axial and torsional: linear interpolation, rho A l (1/3, 1/6) and rho J l (1/3, 1/6) (the
+    polar moment of the section's mass; J = I_y + I_z for a circle). Bending: the translational
+    and rotary inertia of the Timoshenko beam interpolated by the exact static deflection shapes
+    of the shear-flexible element, with the shear parameters Phi of `linear_stiffness`
+    (Przemieniecki, "Theory of Matrix Structural Analysis", 1968, sec. 11.6, eq. 11.41-11.42;
+    Friedman & Kosmatka, Comput. Struct. 47, 1993); Phi = 0 for Euler-Bernoulli (`model.shear`
+    False): Archer's consistent mass, rho A l / 420 (156, 22 l, 54, -13 l, 4 l^2, ...) (Archer,
+    J. Struct. Div. ASCE 89, 1963) plus its rotary part rho I / (30 l) (36, 3 l, ...).
+    `model.rotary_inertia` False drops the rotary part of bending (OpenSees' -cMass).
+
+    Args:
+        section: Section (mm^2, mm^4, shear factors).
+        length: Element length l, mm.
+        density: rho, t/mm^3.
+        youngs_modulus, shear_modulus: E and G in MPa (for Phi).
+        model: `BeamModel` (shear, rotary_inertia).
+    """
+    E, G, l, rho = youngs_modulus, shear_modulus, length, density
+    A, Iy, Iz, J = section.area, section.inertia_y, section.inertia_z, section.torsion
+    on = 1.0 if model.shear else 0.0
+    rotary = 1.0 if model.rotary_inertia else 0.0
+    m = rho * A * l
+    entries = [(0, 0, m / 3), (0, 6, m / 6), (6, 6, m / 3),
+               (3, 3, rho * (Iy + Iz) * l / 3), (3, 9, rho * (Iy + Iz) * l / 6),
+               (9, 9, rho * (Iy + Iz) * l / 3)]
+    # Per bending plane (v, theta) at both nodes; theta = dv/dx in x-y (uy, rz: sign +1) and
+    # -dw/dx in x-z (uz, ry: sign -1), which flips the couplings of a translation to a rotation.
+    for (v1, t1, v2, t2), inertia, factor, sign in (
+            ((1, 5, 7, 11), Iz, section.shear_factor_y, 1.0),
+            ((2, 4, 8, 10), Iy, section.shear_factor_z, -1.0)):
+        phi = on * 12 * E * inertia / (factor * G * A * l**2)
+        d = (1 + phi) ** 2
+        mt = m / d
+        mr = rotary * rho * inertia / (d * l)
+        a = mt * (13 / 35 + 7 * phi / 10 + phi**2 / 3) + mr * 6 / 5
+        b = mt * (11 / 210 + 11 * phi / 120 + phi**2 / 24) * l + mr * (1 / 10 - phi / 2) * l
+        c = mt * (9 / 70 + 3 * phi / 10 + phi**2 / 6) - mr * 6 / 5
+        e = -mt * (13 / 420 + 3 * phi / 40 + phi**2 / 24) * l + mr * (1 / 10 - phi / 2) * l
+        f = mt * (1 / 105 + phi / 60 + phi**2 / 120) * l**2 \
+            + mr * (2 / 15 + phi / 6 + phi**2 / 3) * l**2
+        g = -mt * (1 / 140 + phi / 60 + phi**2 / 120) * l**2 \
+            - mr * (1 / 30 + phi / 6 - phi**2 / 6) * l**2
+        entries += [(v1, v1, a), (v1, t1, sign * b), (v1, v2, c), (v1, t2, sign * e),
+                    (t1, t1, f), (t1, v2, -sign * e), (t1, t2, g),
+                    (v2, v2, a), (v2, t2, -sign * b), (t2, t2, f)]
+    return _symmetric(entries)
 
 
 def to_global(k_local, frame):

@@ -10,6 +10,8 @@ rotation fitted to the six platform ends (Kabsch), never from accumulated rotati
 - OpenSees (`openseespy`; Debian libblas3 and liblapack3): elasticBeamColumn elements with
   Corotational transformations, Euler-Bernoulli and with a linear local strain (compare with our
   `model=beam.PLAIN_COROTATIONAL`). `opensees_script` writes the model as a runnable Python script.
+  `opensees_modes`: the eigenvalue (modal) analysis of that model's tangent at its static
+  equilibrium, with the limbs' consistent masses and the platform as a rigid disc.
 - CalculiX (`ccx`, Debian calculix-ccx): B32R beams of circular section, `*STATIC` with NLGEOM.
   CalculiX expands every beam into 20-node bricks (one quadratic face per circular section), which
   is not beam theory: `experiments.verify_fe` measures the gap on a single hinge. `calculix_deck`
@@ -33,6 +35,7 @@ from . import beam, limb
 from .design import N_LIMBS, Design
 from .kinematics import jacobian, rigid_ik
 from .rotation import matrix_to_euler
+from .units import KG
 
 
 SPOKE_STIFFNESS = {"opensees": 1e5, "calculix": 1e5}  # spoke modulus over the strut's
@@ -55,6 +58,16 @@ class FESolution(NamedTuple):
     converged: bool
     iterations: int
     residual: float
+    seconds: float
+
+
+class FEModes(NamedTuple):
+    """An FE modal analysis: the lowest natural frequencies (n_modes,) in Hz, ascending (NaN where
+    not found), `converged` (the static solve converged and the eigensolver returned n_modes
+    positive eigenvalues) and wall-clock `seconds` (static solve and eigensolve)."""
+
+    frequencies_hz: np.ndarray
+    converged: bool
     seconds: float
 
 
@@ -131,12 +144,44 @@ def _materials(design: Design):
 # ---------------------------------------------------------------------------------------------
 
 
-def _opensees_commands(design: Design, geo: _Geometry, inputs, load, steps: int, tol: float):
-    """The model as a list of (openseespy command, args); the last is `analyze`."""
+class _Masses(NamedTuple):
+    """The model's masses: `line` (n_e,) mass per unit length of each limb element, t/mm, and
+    `centre` (6,) node 1's nodal mass [t, t, t, t mm^2, t mm^2, t mm^2]."""
+
+    line: np.ndarray
+    centre: np.ndarray
+
+
+def _masses(design: Design, geo: _Geometry, payload_kg: float) -> _Masses:
+    """Limb elements: density of their material (hinge or strut) times area. Node 1: the platform,
+    a rigid disc of radius r = `platform_radius` and thickness t = `platform_thickness` in the
+    strut material, m = pi r^2 t rho, inertia m (3 r^2 + t^2) / 12 about x and y and m r^2 / 2
+    about z (about its centre, base axes), plus the payload (kg), a point mass at the centre."""
+    rho_h = float(design.hinge_material.density)
+    rho_s = float(design.strut_material.density)
+    for part, rho in (("hinge", rho_h), ("strut", rho_s)):
+        if np.isnan(rho):
+            raise ValueError(f"Design.{part}_material.density is not given (NaN): a modal "
+                             "analysis needs the densities (t/mm^3)")
+    r, t = float(design.platform_radius), float(design.platform_thickness)
+    m = np.pi * r**2 * t * rho_s
+    tilt = m * (3 * r**2 + t**2) / 12
+    total = m + float(payload_kg) * KG
+    return _Masses(np.where(geo.hinge, rho_h, rho_s) * geo.area,
+                   np.array([total, total, total, tilt, tilt, 0.5 * m * r**2]))
+
+
+def _opensees_commands(design: Design, geo: _Geometry, inputs, load, steps: int, tol: float,
+                       masses: _Masses = None):
+    """The model as a list of (openseespy command, args); the last is `analyze`. With `masses`,
+    the limb elements carry consistent masses (`-mass`, `-cMass`; the stiff spokes none) and node
+    1 the platform's nodal mass (ignored by the static analysis)."""
     hinge, strut = _materials(design)
     n_e = len(geo.fractions) - 1
     cmds = [("wipe", ()), ("model", ("basic", "-ndm", 3, "-ndf", 6)),
             ("node", (1, 0.0, 0.0, geo.z0))]
+    if masses is not None:
+        cmds.append(("mass", (1, *map(float, masses.centre))))
     tag, element, ends, sliders = 2, 1, [], []
     for i in range(N_LIMBS):
         cmds.append(("geomTransf", ("Corotational", i + 1, *map(float, geo.axes[i][:, 2]))))
@@ -149,9 +194,11 @@ def _opensees_commands(design: Design, geo: _Geometry, inputs, load, steps: int,
         ends.append(tag - 1)
         for e in range(n_e):
             e_mod, g_mod, _ = hinge if geo.hinge[e] else strut
+            mass = () if masses is None else ("-mass", float(masses.line[e]), "-cMass")
             cmds.append(("element", ("elasticBeamColumn", element, first + e, first + e + 1,
                                      float(geo.area[e]), e_mod, g_mod, float(geo.torsion[e]),
-                                     float(geo.inertia[e]), float(geo.inertia[e]), i + 1)))
+                                     float(geo.inertia[e]), float(geo.inertia[e]), i + 1,
+                                     *mass)))
             element += 1
     k = SPOKE_STIFFNESS["opensees"]
     strut_e = n_e // 2

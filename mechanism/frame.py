@@ -4,7 +4,9 @@ Used for any beam structure, not only the limb (the published large-deflection b
 on it). The state is the node positions (n, 3) in mm and node rotations (n, 3, 3) relative to the
 reference (identity at rest); element e's nodal triads are rotation_i @ axes_e. Assembly gives the
 dense internal force vector and tangent in the order (ux, uy, uz, rx, ry, rz) per node, with respect
-to spatial increments (rotations as exp(dphi) @ rotation). Static solves: `frame_solve`.
+to spatial increments (rotations as exp(dphi) @ rotation), and, where the frame has a density,
+the consistent mass matrix (`assemble_mass`). Static solves: `frame_solve`; modes:
+`modes.eigenmodes` of the tangent and the mass.
 """
 
 from typing import NamedTuple
@@ -25,12 +27,15 @@ class Frame(NamedTuple):
         connectivity: (m, 2) node indices of each element (numpy ints).
         axes: (m, 3, 3) reference element frames, columns = local x (along the beam), y, z.
         props: `beam.ElementProperties` batched over the m elements.
+        masses: (m, 12, 12) local consistent mass matrices (`beam.consistent_mass`), t, t*mm,
+            t*mm^2; None for a frame made without a density.
     """
 
     nodes: jax.Array
     connectivity: np.ndarray
     axes: jax.Array
     props: beam.ElementProperties
+    masses: jax.Array | None = None
 
 
 class FrameState(NamedTuple):
@@ -41,7 +46,8 @@ class FrameState(NamedTuple):
 
 
 def make_frame(nodes, connectivity, section: Section, youngs_modulus, shear_modulus,
-               model: beam.BeamModel = beam.BeamModel(), up=(0.0, 0.0, 1.0)) -> Frame:
+               model: beam.BeamModel = beam.BeamModel(), up=(0.0, 0.0, 1.0),
+               density=None) -> Frame:
     """A frame with one section and material for every element.
 
     Args:
@@ -51,6 +57,8 @@ def make_frame(nodes, connectivity, section: Section, youngs_modulus, shear_modu
         youngs_modulus, shear_modulus: E and G in MPa (may be traced: differentiable).
         model: The element theory (`beam.BeamModel`: shear, bowing).
         up: Vector fixing the element y axes (see `beam.element_axes`).
+        density: Mass density in t/mm^3 for the consistent masses (`assemble_mass`); None: no
+            masses.
     """
     nodes = np.asarray(nodes, dtype=np.float64)
     connectivity = np.asarray(connectivity, dtype=np.int64)
@@ -59,7 +67,10 @@ def make_frame(nodes, connectivity, section: Section, youngs_modulus, shear_modu
     lengths = np.linalg.norm(end - start, axis=1)
     props = jax.vmap(lambda l: beam.element_properties(section, l, youngs_modulus, shear_modulus,
                                                         model))(jnp.asarray(lengths))
-    return Frame(jnp.asarray(nodes), connectivity, axes, props)
+    masses = None if density is None else jax.vmap(
+        lambda l: beam.consistent_mass(section, l, density, youngs_modulus, shear_modulus,
+                                       model))(jnp.asarray(lengths))
+    return Frame(jnp.asarray(nodes), connectivity, axes, props, masses)
 
 
 def rest_state(frame: Frame) -> FrameState:
@@ -105,6 +116,19 @@ def assemble_tangent(frame: Frame, state: FrameState, kinematics=None, exact: bo
     dofs = _element_dofs(frame)
     ndof = 6 * frame.nodes.shape[0]
     return jnp.zeros((ndof, ndof)).at[dofs[:, :, None], dofs[:, None, :]].add(h)
+
+
+def assemble_mass(frame: Frame, state: FrameState):
+    """The consistent mass matrix (6n, 6n) at `state` (dense; t, t*mm, t*mm^2): each element's
+    local mass (`Frame.masses`) turned into global axes by its corotated frame there, with
+    respect to the spatial increments of the tangent (`assemble_tangent`)."""
+    if frame.masses is None:
+        raise ValueError("the frame has no masses: make it with a density (make_frame)")
+    frames = element_kinematics(frame, state).frame
+    m = jax.vmap(beam.to_global)(frame.masses, frames)
+    dofs = _element_dofs(frame)
+    ndof = 6 * frame.nodes.shape[0]
+    return jnp.zeros((ndof, ndof)).at[dofs[:, :, None], dofs[:, None, :]].add(m)
 
 
 def energy(frame: Frame, state: FrameState):

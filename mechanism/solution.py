@@ -15,7 +15,10 @@ flagged as not physical):
     OUTSIDE_STROKE       a slider input lies beyond the design's strokes;
     OUTSIDE_EXTENSION    a strut's PZT extension lies beyond its stroke (the micro stage cannot
                          make it);
-    OVER_STRESS          a hinge or strut is above its material's yield strength.
+    OVER_STRESS          a hinge or strut is above its material's yield strength;
+    UNSTABLE             the tangent stiffness at the equilibrium is not positive definite (a
+                         modal solve found a mode of zero or negative stiffness: a buckled,
+                         unstable equilibrium).
 
 The model is optimistix's `RESULTS` (`optimistix/_solution.py`); a bit set instead of an
 enumeration because the physics conditions are independent of each other.
@@ -41,6 +44,7 @@ class Result(enum.IntFlag):
     OUTSIDE_STROKE = 16
     OVER_STRESS = 32
     OUTSIDE_EXTENSION = 64
+    UNSTABLE = 128
 
 
 SOLVER_FAILURES = Result.MAX_ITERATIONS | Result.NONFINITE | Result.LINE_SEARCH_STALLED
@@ -56,6 +60,8 @@ _SENTENCES = {
     Result.OVER_STRESS: "a hinge or strut is stressed above its material's yield strength",
     Result.OUTSIDE_EXTENSION: "a strut's PZT extension lies beyond its stroke (the micro stage "
                               "cannot make it)",
+    Result.UNSTABLE: "the tangent stiffness is not positive definite: the equilibrium is "
+                     "unstable (a mode of zero or negative stiffness)",
 }
 
 

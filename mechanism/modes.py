@@ -1,0 +1,312 @@
+"""Natural frequencies and mode shapes of the mechanism about an equilibrium; the platform's
+dynamic compliance.
+
+The modes are those of the tangent stiffness at a solved equilibrium (`equilibrium`: the bent
+hinges and the stress stiffening of the load are in) with the mass at that configuration
+(`mass`): K phi = omega^2 M phi over the limbs' interior nodes and the rigid platform (and the
+sliders where they are springs), K the exact tangent (`limb.exact_tangents`), M the limbs'
+consistent masses, the platform disc's and the payload's. Units: frequencies in Hz, K in N/mm
+(N, N*mm/rad blocks), M in t (= N s^2 / mm).
+
+Choices (the defaults):
+- Sliders are clamped at their inputs (locked actuators). With `actuator_stiffness` (N/mm) each
+  slider is a spring along its rail carrying its slider mass (`slider_kg`) and the limb's end.
+- Dead forces add no stiffness. A moment about fixed axes adds [M]x / 2, which is skew: the
+  modes use the symmetric part of the tangent, which is the limbs' alone.
+- Frequencies are sqrt(lambda) / (2 pi); a lambda <= 0 (an unstable equilibrium) gives
+  -sqrt(-lambda) / (2 pi), negative, and the result code UNSTABLE.
+- Derivatives (`eigenmodes`): d lambda_i = phi_i^T (dK - lambda_i dM) phi_i for M-normalised
+  phi_i, exact for a simple eigenvalue. Where two eigenvalues are equal (the paper's designs are
+  three-fold symmetric: their lateral pair at home), one eigenvalue alone is not differentiable
+  and this rule gives basis-dependent derivatives for each; their sum (and any symmetric
+  function of the cluster: the mean, `smooth_min` with its equal weights) is exact. Use
+  `smooth_min` (or the pair's mean) of the frequencies as an objective, never `frequencies[0]`
+  alone. Mode shapes carry no derivatives.
+"""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import batching, limb as limb_mod, mass as mass_mod, pytree
+from .beam import BeamModel
+from .design import N_LIMBS, Design
+from .equilibrium import Equilibrium, solve_forward
+from .newton import SolverConfig
+from .solution import Result, Solution, combine, flag
+from .units import KG
+
+
+@pytree.dataclass
+class Modes(Solution):
+    """The lowest natural modes about an equilibrium (batched like it).
+
+    The statistics of `solution.Solution` are the equilibrium's, with NONFINITE where a
+    frequency is not finite and UNSTABLE where the tangent is not positive definite.
+
+    Attributes:
+        frequencies_hz: (..., n_modes) ascending, Hz (negative: unstable, see the module).
+        platform_shapes: (..., n_modes, 6) the platform's motion in each mode [mm, rad], the mode
+            scaled so that its largest nodal translation is 1 mm (and positive).
+        nodal_shapes: (..., n_modes, 6, n_e + 1, 6) every limb node's motion, slider end (zero
+            where clamped) to platform end, [mm, rad], the same scaling.
+        modal_mass: (..., n_modes) phi^T M phi of the scaled shapes, t.
+        platform_participation: (..., n_modes) the platform's (and payload's) share of each
+            mode's kinetic energy, 0..1: near 1 a platform mode, near 0 a limb (strut) mode.
+        compliance: (..., 6, 6) the platform's static compliance K^-1 at the equilibrium
+            (sliders as in the modes): mm/N, rad/N, mm/(N*mm), rad/(N*mm) blocks.
+        equilibrium: The `Equilibrium` the modes are about.
+    """
+
+    frequencies_hz: jax.Array
+    platform_shapes: jax.Array
+    nodal_shapes: jax.Array
+    modal_mass: jax.Array
+    platform_participation: jax.Array
+    compliance: jax.Array
+    equilibrium: Equilibrium
+
+
+def eigenmodes(k, m, n_modes: int):
+    """The lowest `n_modes` eigenpairs of K phi = lambda M phi (K symmetric, M symmetric
+    positive definite, (N, N)): lambda (n_modes,) ascending and phi (N, n_modes) with
+    phi^T M phi = I. Differentiable: d lambda_i = phi_i^T (dK - lambda_i dM) phi_i (exact for a
+    simple eigenvalue; see the module docstring for repeated ones); phi carries no derivatives."""
+    k = 0.5 * (k + k.T)
+    m = 0.5 * (m + m.T)
+    k0, m0 = jax.lax.stop_gradient(k), jax.lax.stop_gradient(m)
+    lower = jnp.linalg.cholesky(m0)
+    half = jax.scipy.linalg.solve_triangular(lower, k0, lower=True)
+    a = jax.scipy.linalg.solve_triangular(lower, half.T, lower=True)   # L^-1 K L^-T
+    w, y = jnp.linalg.eigh(0.5 * (a + a.T))
+    w, y = w[:n_modes], y[:, :n_modes]
+    phi = jax.scipy.linalg.solve_triangular(lower.T, y, lower=False)
+    dk, dm = k - k0, m - m0
+    lam = w + jnp.einsum("ni,nm,mi->i", phi, dk, phi) - w * jnp.einsum("ni,nm,mi->i", phi, dm, phi)
+    return lam, phi
+
+
+def hertz(lam):
+    """Frequencies (Hz) of eigenvalues lambda = omega^2 (1/s^2): sign(lambda) sqrt(|lambda|) /
+    (2 pi)."""
+    root = jnp.sqrt(jnp.abs(lam) + 1e-300)
+    return jnp.sign(lam) * root / (2 * jnp.pi)
+
+
+def smooth_min(frequencies, temperature=1.0):
+    """-T log(sum(exp(-f / T))) over the last axis: a smooth lower bound of the minimum, below
+    it by at most T ln(n) (T in the frequencies' unit, Hz); a symmetric function, so its
+    derivative is exact at repeated frequencies (`eigenmodes`)."""
+    return -temperature * jax.nn.logsumexp(-jnp.asarray(frequencies) / temperature, axis=-1)
+
+
+def _numbering(n_e: int):
+    """Node numbers of the full system: platform 0, limb l's interior node j (1 .. n_e - 1)
+    1 + l (n_e - 1) + j - 1, its slider end 1 + 6 (n_e - 1) + l. Returns (element dofs
+    (6, n_e, 12), node numbers (6, n_e + 1), node count)."""
+    inner = n_e - 1
+    nodes = np.zeros((N_LIMBS, n_e + 1), int)
+    for l in range(N_LIMBS):
+        nodes[l, 0] = 1 + N_LIMBS * inner + l
+        nodes[l, 1:n_e] = 1 + l * inner + np.arange(inner)
+        nodes[l, n_e] = 0
+    pair = np.stack([nodes[:, :-1], nodes[:, 1:]], axis=-1)              # (6, n_e, 2)
+    dofs = (6 * pair[..., None] + np.arange(6)).reshape(N_LIMBS, n_e, 12)
+    return dofs, nodes, 1 + N_LIMBS * inner + N_LIMBS
+
+
+def _reduction(n_e: int, directions, springs: bool):
+    """P (full dofs, kept dofs): the platform's and the interior nodes' dofs kept, the sliders'
+    dropped (clamped) or (springs) one each along its rail, the last six columns."""
+    _, _, n_nodes = _numbering(n_e)
+    inner = 6 * (1 + N_LIMBS * (n_e - 1))
+    n_red = inner + (N_LIMBS if springs else 0)
+    p = jnp.zeros((6 * n_nodes, n_red)).at[np.arange(inner), np.arange(inner)].set(1.0)
+    if springs:
+        rows = inner + 6 * np.arange(N_LIMBS)[:, None] + np.arange(3)[None, :]
+        cols = np.broadcast_to(inner + np.arange(N_LIMBS)[:, None], (N_LIMBS, 3))
+        p = p.at[rows, cols].set(directions)
+    return p
+
+
+def _assemble(blocks, dofs, size):
+    return jnp.zeros((size, size)).at[dofs[..., :, None], dofs[..., None, :]].add(blocks)
+
+
+def mechanism_matrices(design: Design, eq: Equilibrium, payload_kg=0.0):
+    """The full system's tangent and mass (6 N, 6 N) at one solved equilibrium, every node free
+    (platform, interior nodes, slider ends; `_numbering`), and the platform's rigid-body mass
+    (6, 6): K in N/mm (N, N*mm/rad blocks), M in t (t*mm, t*mm^2). For the modal solve and
+    tests (a rigid translation of every node gives the total moving mass)."""
+    n_e = design.elements_per_hinge * 2 + design.elements_per_strut
+    dofs, _, n_nodes = _numbering(n_e)
+    mesh = limb_mod.limb_mesh(design, eq.model)
+    state = (eq.limbs, eq.inputs, eq.centre, eq.rotation, eq.extensions)
+    _, h = limb_mod.exact_tangents(mesh, *state)
+    kin = limb_mod.element_kinematics(mesh, *state)
+    m_limbs = mass_mod.limb_masses(mass_mod.limb_element_masses(design, eq.model), kin)
+    platform = mass_mod.platform_mass(design, eq.rotation, payload_kg)
+    size = 6 * n_nodes
+    k = _assemble(h, dofs, size)
+    m = _assemble(m_limbs, dofs, size).at[:6, :6].add(platform)
+    return k, m, platform
+
+
+def _modes_one(design, eq, payload_kg, actuator_stiffness, slider_kg, n_modes, springs):
+    n_e = design.elements_per_hinge * 2 + design.elements_per_strut
+    _, nodes, n_nodes = _numbering(n_e)
+    k_full, m_full, platform = mechanism_matrices(design, eq, payload_kg)
+    mesh = limb_mod.limb_mesh(design, eq.model)
+    p = _reduction(n_e, mesh.slider_directions, springs)
+    k, m = p.T @ k_full @ p, p.T @ m_full @ p
+    if springs:
+        sliders = np.arange(N_LIMBS) + k.shape[0] - N_LIMBS
+        k = k.at[sliders, sliders].add(actuator_stiffness)
+        m = m.at[sliders, sliders].add(slider_kg * KG)
+    lam, phi = eigenmodes(k, m, n_modes)
+    freq = hertz(lam)
+
+    # Shapes: every node's motion; the platform ends move with the platform's lever.
+    full = jax.lax.stop_gradient(p @ phi).reshape(n_nodes, 6, n_modes)
+    shapes = jnp.moveaxis(full[nodes], -1, 0)                               # (n, 6, n_e+1, 6)
+    lever = limb_mod.platform_end(mesh, eq.centre, eq.rotation) - eq.centre  # (6, 3)
+    end = shapes[:, :, -1]
+    shapes = shapes.at[:, :, -1, :3].add(jnp.cross(end[..., 3:], lever[None]))
+    moves = jnp.linalg.norm(shapes[..., :3], axis=-1).reshape(n_modes, -1)
+    biggest = jnp.argmax(moves, axis=1)
+    flat = shapes[..., :3].reshape(n_modes, -1, 3)
+    pick = flat[jnp.arange(n_modes), biggest]
+    sign = jnp.sign(pick[jnp.arange(n_modes), jnp.argmax(jnp.abs(pick), axis=1)])
+    scale = sign / jnp.max(moves, axis=1)
+    platform_phi = jax.lax.stop_gradient(phi[:6].T)                         # (n, 6)
+    participation = jnp.einsum("ni,ij,nj->n", platform_phi, jax.lax.stop_gradient(platform),
+                               platform_phi)
+    compliance = jnp.linalg.solve(k, jnp.eye(k.shape[0])[:, :6])[:6]
+
+    finite = jnp.all(jnp.isfinite(freq))
+    converged = eq.converged & finite
+    result = combine(eq.result, flag(eq.converged & ~finite, Result.NONFINITE),
+                     flag(converged & (lam[0] <= 0.0), Result.UNSTABLE))
+    return Modes(converged, result, eq.iterations, eq.residual, freq,
+                 scale[:, None] * platform_phi, scale[:, None, None, None] * shapes,
+                 1.0 / scale**2, participation, compliance, eq)
+
+
+_MODES = batching.batched(_modes_one, "modes.at")
+
+
+def _flat(eq: Equilibrium):
+    lead = jnp.shape(eq.converged)
+    n = int(np.prod(lead, dtype=int))
+    return jax.tree_util.tree_map(lambda a: jnp.reshape(a, (n,) + jnp.shape(a)[len(lead):]),
+                                  eq), lead, n
+
+
+def _scalar_batch(name, value, lead, positive=False):
+    xnp = jnp if batching.is_traced(value) else np
+    value = xnp.asarray(value, dtype=xnp.float64)
+    if not batching.is_traced(value):
+        if not np.all(np.isfinite(value)) or np.any(value < 0) or (positive and np.any(value <= 0)):
+            raise ValueError(f"{name} must be finite and {'positive' if positive else '>= 0'}, "
+                             f"got {value}")
+    return xnp.broadcast_to(value, tuple(lead)).reshape(-1)
+
+
+def modes_at(design: Design, eq: Equilibrium, payload_kg=0.0, n_modes: int = 12,
+             actuator_stiffness=None, slider_kg=0.0) -> Modes:
+    """The lowest natural modes about an equilibrium already solved (`solve_forward`,
+    `solve_inverse`, `solve_micro` with the same design), batched like `eq`.
+
+    Args:
+        design: The mechanism; its materials must have densities (`Material.density`).
+        eq: The equilibrium (one or a batch); its element theory (`eq.model`) sets the masses'
+            (shear, rotary inertia).
+        payload_kg: A point mass at the platform centre, kg (scalar or broadcast to `eq`); its
+            weight is not added to the load: solve the equilibrium under it.
+        n_modes: How many of the lowest modes (static).
+        actuator_stiffness: None (the default): sliders clamped at their inputs. A stiffness
+            along each rail, N/mm (> 0, scalar or broadcast): each slider a spring carrying
+            `slider_kg`.
+        slider_kg: Each slider's own moving mass, kg (with `actuator_stiffness` only).
+
+    Returns:
+        `Modes` (check `.converged` and `.result`); differentiable in the design, the
+        equilibrium's inputs and load (through its implicit derivatives), the payload and the
+        actuator stiffness, as the module docstring says.
+    """
+    mass_mod.check_densities(design)
+    n_e = design.elements_per_hinge * 2 + design.elements_per_strut
+    dofs = 6 * (1 + N_LIMBS * (n_e - 1)) + (N_LIMBS if actuator_stiffness is not None else 0)
+    if not (isinstance(n_modes, int) and 1 <= n_modes <= dofs):
+        raise ValueError(f"n_modes must be an int in 1 .. {dofs} (the system's dofs), got "
+                         f"{n_modes!r}")
+    if actuator_stiffness is None and not (np.ndim(slider_kg) == 0 and not batching.is_traced(
+            slider_kg) and float(slider_kg) == 0.0):
+        raise ValueError("slider_kg needs actuator_stiffness: clamped sliders do not move")
+    flat, lead, _ = _flat(eq)
+    payload = _scalar_batch("payload_kg", payload_kg, lead)
+    springs = actuator_stiffness is not None
+    stiffness = _scalar_batch("actuator_stiffness", 1.0 if not springs else actuator_stiffness,
+                              lead, positive=True)
+    slider = _scalar_batch("slider_kg", slider_kg, lead)
+    return _MODES(design, (flat, payload, stiffness, slider), (n_modes, springs), lead)
+
+
+def solve_modes(design: Design, inputs, load=None, payload_kg=0.0, n_modes: int = 12,
+                extensions=None, config: SolverConfig = SolverConfig(),
+                model: BeamModel = BeamModel(), actuator_stiffness=None,
+                slider_kg=0.0) -> Modes:
+    """The lowest natural modes of the mechanism about the equilibrium of slider inputs (and
+    strut extensions) under a platform load: `solve_forward`, then `modes_at`.
+
+    Args:
+        design: The mechanism (materials with densities).
+        inputs: Slider inputs in mm, (6,) or (..., 6).
+        load: Platform wrench [N, N*mm] of the equilibrium (`solve_forward`); zero by default.
+            A payload's weight is not added: pass it here ([0, 0, -9.81 * payload_kg, ...] N
+            for a payload on a horizontal platform).
+        payload_kg, n_modes, actuator_stiffness, slider_kg: As in `modes_at`.
+        extensions, config, model: As in `solve_forward`.
+
+    Returns:
+        `Modes`, batched like the inputs, with `.equilibrium`.
+    """
+    mass_mod.check_densities(design)
+    eq = solve_forward(design, inputs, load, extensions, config, model)
+    return modes_at(design, eq, payload_kg, n_modes, actuator_stiffness, slider_kg)
+
+
+def frequency_response(modes: Modes, frequencies_hz, damping=0.01):
+    """The platform's dynamic compliance (pose per wrench) over a frequency grid, from the
+    modes with modal damping:
+
+        H(w) = sum_k s_k s_k^T / (m_k (w_k^2 - w^2 + 2 i zeta w_k w)) + R,
+
+    s_k the platform shapes, m_k the modal masses, w_k = 2 pi f_k, and R = C - sum_k s_k s_k^T /
+    (m_k w_k^2) the static residual of the modes left out (C the static compliance): exact at
+    w = 0, and the truncation's error above is what the left-out modes would add dynamically.
+
+    Args:
+        modes: `Modes` (one or a batch).
+        frequencies_hz: (n_f,) Hz.
+        damping: The modal damping ratio zeta (> 0, dimensionless), default 0.01.
+
+    Returns:
+        Complex (..., n_f, 6, 6): mm/N, rad/N, mm/(N*mm), rad/(N*mm) blocks (rows the pose,
+        columns the wrench).
+    """
+    if not (np.ndim(damping) == 0 and float(damping) > 0):
+        raise ValueError(f"damping must be a positive ratio, got {damping!r}")
+    f = jnp.asarray(frequencies_hz, jnp.float64)
+    if f.ndim != 1:
+        raise ValueError(f"frequencies_hz must be a 1D grid, got shape {f.shape}")
+    w = 2 * jnp.pi * f
+    wk = 2 * jnp.pi * modes.frequencies_hz
+    s = modes.platform_shapes
+    outer = jnp.einsum("...ki,...kj->...kij", s, s) / modes.modal_mass[..., None, None]
+    static = modes.compliance - jnp.sum(outer / (wk**2)[..., None, None], axis=-3)
+    denom = (wk[..., None, :] ** 2 - w[:, None] ** 2
+             + 2j * damping * wk[..., None, :] * w[:, None])                 # (..., n_f, k)
+    return jnp.einsum("...fk,...kij->...fij", 1.0 / denom, outer) + static[..., None, :, :]
