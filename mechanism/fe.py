@@ -226,19 +226,56 @@ def _opensees_commands(design: Design, geo: _Geometry, inputs, load, steps: int,
     return cmds, ends
 
 
-def opensees_script(design: Design, inputs, load=None, steps: int = 1, tol: float = 1e-10) -> str:
+# The eigensolve after the static one: the static analysis's Lagrange multipliers (rows with no
+# mass) make ARPACK crash the process (segmentation fault) and '-fullGenLapack' fail (the
+# multipliers' DOF groups have no node), so the analysis is rebuilt with the Transformation
+# handler, which eliminates the clamped slider dofs (their sp constraints) instead; every free dof
+# then has mass. The Penalty handler (1e12 or 1e16) gave the same frequencies to 7 digits, and
+# '-fullGenLapack' (dense, the reference) the Transformation handler's to 1e-7 (measured, the
+# paper's design (a), home and loaded). The eigenproblem is that of the tangent (Corotational,
+# with its geometric stiffness) at the converged static state.
+_EIGEN_SETUP = [("wipeAnalysis", ()), ("constraints", ("Transformation",)),
+                ("numberer", ("RCM",))]
+_EIGEN_SOLVER = "-genBandArpack"
+
+
+def opensees_script(design: Design, inputs, load=None, steps: int = 1, tol: float = 1e-10,
+                    n_modes: int = 0, payload_kg: float = 0.0) -> str:
     """The OpenSees model for slider inputs (6,) mm and a wrench [N, N mm] as a standalone Python
-    script (needs openseespy) that analyses it and prints the displaced platform nodes."""
+    script (needs openseespy) that analyses it and prints the displaced platform nodes. With
+    `n_modes` > 0 the model carries the masses of `opensees_modes` (payload in kg) and the script
+    then prints the lowest `n_modes` natural frequencies (Hz) at the equilibrium."""
     load = np.zeros(6) if load is None else np.asarray(load, float)
     geo = _geometry(design)
-    cmds, ends = _opensees_commands(design, geo, inputs, load, steps, tol)
+    masses = _masses(design, geo, payload_kg) if n_modes > 0 else None
+    cmds, ends = _opensees_commands(design, geo, inputs, load, steps, tol, masses)
     lines = ["# hexaflex mechanism in OpenSees: platform centre is node 1; written by "
              "mechanism.fe.opensees_script", "import openseespy.opensees as ops", ""]
     lines += [f"ops.{name}({', '.join(map(repr, args))})" for name, args in cmds[:-1]]
     lines += [f"ok = ops.analyze({steps}) == 0", "print('converged', ok)",
               f"for n in [1] + {ends}:",
               "    print(n, [c + u for c, u in zip(ops.nodeCoord(n), ops.nodeDisp(n)[:3])])"]
+    if n_modes > 0:
+        lines += ["# modes: mass in t, t mm^2; eigenvalues in 1/s^2"]
+        lines += [f"ops.{name}({', '.join(map(repr, args))})" for name, args in _EIGEN_SETUP]
+        lines += [f"eigenvalues = ops.eigen({_EIGEN_SOLVER!r}, {int(n_modes)})",
+                  "print('frequencies (Hz)', [lam ** 0.5 / (2 * 3.141592653589793) "
+                  "for lam in eigenvalues])"]
     return "\n".join(lines) + "\n"
+
+
+def _opensees_static(design: Design, geo: _Geometry, inputs, load, steps: int, tol: float,
+                     masses: _Masses = None):
+    """Builds and solves the model in `steps` load steps, where that fails in 4 and then 16 times
+    as many: (converged, platform end node numbers)."""
+    import openseespy.opensees as ops
+    for n in (steps, 4 * steps, 16 * steps):
+        cmds, ends = _opensees_commands(design, geo, inputs, load, n, tol, masses)
+        for name, args in cmds:
+            out = getattr(ops, name)(*args)
+        if out == 0:
+            break
+    return out == 0, ends
 
 
 def opensees_forward(design: Design, inputs, load=None, steps: int = 1, tol: float = 1e-10,
@@ -254,18 +291,62 @@ def opensees_forward(design: Design, inputs, load=None, steps: int = 1, tol: flo
     load = np.zeros(6) if load is None else np.asarray(load, float)
     geo = _geometry(design) if geo is None else geo
     t0 = time.perf_counter()
-    for n in (steps, 4 * steps, 16 * steps):
-        cmds, ends = _opensees_commands(design, geo, inputs, load, n, tol)
-        for name, args in cmds:
-            out = getattr(ops, name)(*args)
-        if out == 0:
-            break
-    ok = out == 0
+    ok, ends = _opensees_static(design, geo, inputs, load, steps, tol)
     centre = np.array(ops.nodeCoord(1)) + np.array(ops.nodeDisp(1)[:3])
     moved = np.array([np.array(ops.nodeCoord(n)) + np.array(ops.nodeDisp(n)[:3]) for n in ends])
     residual = float(ops.testNorm()[-1]) if ok else float("inf")
     return FESolution(_fit_pose(geo, centre, moved), np.asarray(inputs, float), ok, 1, residual,
                       time.perf_counter() - t0)
+
+
+def opensees_modes(design: Design, inputs, load=None, payload_kg: float = 0.0,
+                   n_modes: int = 12, steps: int = 1, tol: float = 1e-10,
+                   geo: _Geometry = None) -> FEModes:
+    """The lowest `n_modes` natural frequencies (Hz) of the mechanism at slider inputs (6,) mm
+    under `load` [N, N mm] (default zero), sliders clamped, in OpenSees.
+
+    The static solve is `opensees_forward`'s (`steps`, `tol`; geometric nonlinearity); then the
+    eigenproblem K phi = lambda M phi of the tangent K at that equilibrium (with the geometric
+    stiffness of the preload), f = sqrt(lambda) / (2 pi), lambda in 1/s^2 (mm, N, s: mass in t).
+    Masses: each limb element's consistent mass (`-cMass`, rho A per unit length, rho of its
+    material in t/mm^3: OpenSees' ElasticBeam3d consistent mass is the Hermitian translational one
+    plus the torsional rho L (J / A) / 3, / 6, no rotary inertia of the bending rotations, as our
+    model with `rotary_inertia=False`); the spokes none; the platform a rigid disc of radius
+    `platform_radius` and thickness `platform_thickness` in the strut material, plus a point
+    payload of `payload_kg` (kg) at its centre, lumped on the centre node 1. That nodal mass is
+    diagonal in the base axes, so this holds for poses at zero platform orientation (the small
+    rotation under load is neglected). OpenSees' Corotational transformation turns the element
+    masses by the elements' initial frames (R0), ours (`mechanism.modes`) by the corotated ones:
+    at the paper's design (a), pose [1, 0.5, 0, 0, 0, 0] mm under -27 N along z, no payload, the
+    frequencies are 1.3e-4 apart, 1.4e-5 with ours turned by the initial frames; 5e-6 at home
+    (the spokes' compliance; measured).
+
+    `converged`: the static solve converged and the eigensolver returned `n_modes` positive
+    eigenvalues; frequencies are NaN where it did not. Raises ValueError where a material's
+    density is not given (NaN) or `n_modes` is not below the model's free dofs. Wipes any
+    OpenSees model open in this process.
+    """
+    import openseespy.opensees as ops
+    load = np.zeros(6) if load is None else np.asarray(load, float)
+    geo = _geometry(design) if geo is None else geo
+    masses = _masses(design, geo, payload_kg)
+    free = 6 * (1 + N_LIMBS * (len(geo.fractions) - 1))  # the sliders' nodes are clamped
+    if not 1 <= n_modes < free:
+        raise ValueError(f"n_modes must lie in 1 .. {free - 1} (the model has {free} free "
+                         f"dofs), got {n_modes}")
+    t0 = time.perf_counter()
+    ok, _ = _opensees_static(design, geo, inputs, load, steps, tol, masses)
+    eigenvalues = np.full(n_modes, np.nan)
+    if ok:
+        for name, args in _EIGEN_SETUP:
+            getattr(ops, name)(*args)
+        try:
+            eigenvalues = np.asarray(ops.eigen(_EIGEN_SOLVER, int(n_modes)), float)
+        except Exception:  # openseespy's OpenSeesError, which it does not export
+            ok = False
+    ok = ok and eigenvalues.shape == (n_modes,) and bool(np.all(eigenvalues > 0))
+    positive = np.where(eigenvalues > 0, eigenvalues, np.nan)
+    return FEModes(np.sqrt(positive) / (2 * np.pi), ok, time.perf_counter() - t0)
 
 
 # ---------------------------------------------------------------------------------------------
