@@ -1,5 +1,5 @@
-"""Maps over a workspace section: the corrected values, hinge stresses and PZT stroke needed on a
-grid of poses through home (`plot.plot_section_map`, `plot.plot_stroke_maps`).
+"""Maps over a workspace section: the corrected values, hinge stresses, PZT stroke needed and the
+first natural frequency on a grid of poses through home (`plot.plot_section_map`).
 
 A grid point is solved where the rigid mechanism reaches it (real rigid IK within the slider
 strokes); elsewhere every map holds NaN. The grid is square, n x n, over the plane's two position
@@ -13,6 +13,7 @@ import numpy as np
 
 from .design import Design
 from .equilibrium import solve_inverse, solve_micro
+from .modes import modes_at
 from .kinematics import rigid_ik, stroke_share, within_stroke
 from .workspace import workspace_section
 
@@ -34,6 +35,8 @@ class SectionMap(NamedTuple):
             outside or where not computed).
         stroke_share: (n, n) largest |e - e_mid| over the struts / half the PZT stroke
             (`stroke_map`; NaN outside or where not computed).
+        first_frequency: (n, n) the lowest natural frequency at the equilibrium, Hz
+            (`frequency_map`; NaN outside or where not computed).
         result: (n, n) result codes (`solution.Result`), -1 outside.
         converged: Whether every solve inside converged.
     """
@@ -45,6 +48,7 @@ class SectionMap(NamedTuple):
     hinge_stress: np.ndarray
     correction: np.ndarray
     stroke_share: np.ndarray
+    first_frequency: np.ndarray
     result: np.ndarray
     converged: bool
 
@@ -57,7 +61,9 @@ class SectionMap(NamedTuple):
                 "boundary_mm": self.boundary.tolist(), "inside": self.inside.tolist(),
                 "hinge_stress_mpa": listed(self.hinge_stress),
                 "correction_mm": listed(self.correction),
-                "stroke_share": listed(self.stroke_share), "result": self.result.tolist(),
+                "stroke_share": listed(self.stroke_share),
+                "first_frequency_hz": listed(self.first_frequency),
+                "result": self.result.tolist(),
                 "converged": bool(self.converged)}
 
 
@@ -95,17 +101,19 @@ def _fill(n, inside, values):
     return out.reshape(n, n)
 
 
-def _section_map(plane, axis, boundary, inside, eq, correction=None, share=None):
+def _section_map(plane, axis, boundary, inside, eq, correction=None, share=None,
+                 frequency=None, result=None, converged=None):
     n = axis.shape[0]
     stress = np.max(np.asarray(eq.hinge_stress), axis=(1, 2))
-    converged = np.asarray(eq.converged)
-    result = np.full(n * n, -1)
-    result[inside] = np.asarray(eq.result)
+    converged = np.asarray(eq.converged if converged is None else converged)
+    codes = np.full(n * n, -1)
+    codes[inside] = np.asarray(eq.result if result is None else result)
     blank = np.full((n, n), np.nan)
     keep = lambda v: _fill(n, inside, np.where(converged, v, np.nan))  # noqa: E731
     return SectionMap(plane, axis, boundary, inside.reshape(n, n), keep(stress),
                       blank if correction is None else keep(correction),
-                      blank if share is None else keep(share), result.reshape(n, n),
+                      blank if share is None else keep(share),
+                      blank if frequency is None else keep(frequency), codes.reshape(n, n),
                       bool(np.all(converged)))
 
 
@@ -151,3 +159,30 @@ def stroke_map(design: Design, plane: str = "xy", n: int = 21, load=None,
     eq = solve_micro(design, poses[inside], inputs[inside], load, **solve_options)
     share = np.max(np.asarray(stroke_share(design, eq.extensions)), axis=1)
     return _section_map(plane, axis, boundary, inside, eq, share=share)
+
+
+def frequency_map(design: Design, plane: str = "xy", n: int = 21, load=None, payload_kg=0.0,
+                  orientation=(0.0, 0.0, 0.0), **options) -> SectionMap:
+    """The first natural frequency over a workspace section: at each grid point the compliant
+    inverse under the load (the sliders where they put the loaded platform there), then its
+    modes (`modes.modes_at`, sliders clamped), and the hinge stresses.
+
+    Args:
+        As `correction_map`; `payload_kg` a point mass at the platform centre (kg; its weight
+        belongs in `load`); `options` also `actuator_stiffness`, `slider_kg` of `modes_at`.
+
+    Returns:
+        SectionMap with `first_frequency` (Hz; the lowest, which is a platform mode for the
+        paper's designs) and `hinge_stress` (MPa); `result` the modes' codes (UNSTABLE where
+        the tangent is not positive definite).
+    """
+    modal = {k: options.pop(k) for k in ("actuator_stiffness", "slider_kg") if k in options}
+    axis, poses, boundary = section_grid(design, plane, n, orientation)
+    _, inside = _reachable(design, poses)
+    if not inside.any():
+        raise ValueError("no point of the grid is reachable: the section is empty")
+    eq = solve_inverse(design, poses[inside], load, **options)
+    m = modes_at(design, eq, payload_kg, n_modes=1, **modal)
+    return _section_map(plane, axis, boundary, inside, eq,
+                        frequency=np.asarray(m.frequencies_hz)[:, 0], result=m.result,
+                        converged=m.converged)

@@ -171,7 +171,7 @@ def _modes_one(design, eq, payload_kg, actuator_stiffness, slider_kg, n_modes, s
     # Shapes: every node's motion; the platform ends move with the platform's lever.
     full = jax.lax.stop_gradient(p @ phi).reshape(n_nodes, 6, n_modes)
     shapes = jnp.moveaxis(full[nodes], -1, 0)                               # (n, 6, n_e+1, 6)
-    lever = limb_mod.platform_end(mesh, eq.centre, eq.rotation) - eq.centre  # (6, 3)
+    lever = limb_mod.platform_end(mesh, eq.centre, eq.rotation) - eq.centre[None]  # (6, 3)
     end = shapes[:, :, -1]
     shapes = shapes.at[:, :, -1, :3].add(jnp.cross(end[..., 3:], lever[None]))
     moves = jnp.linalg.norm(shapes[..., :3], axis=-1).reshape(n_modes, -1)
@@ -191,7 +191,7 @@ def _modes_one(design, eq, payload_kg, actuator_stiffness, slider_kg, n_modes, s
                      flag(converged & (lam[0] <= 0.0), Result.UNSTABLE))
     return Modes(converged, result, eq.iterations, eq.residual, freq,
                  scale[:, None] * platform_phi, scale[:, None, None, None] * shapes,
-                 1.0 / scale**2, participation, compliance, eq)
+                 scale**2, participation, compliance, eq)
 
 
 _MODES = batching.batched(_modes_one, "modes.at")

@@ -12,7 +12,10 @@ with `savefig`); those that draw one panel take an optional `ax` to draw into in
                            by stress
     plot_workspaces        the paper's Fig. 5: 3D boundaries and sections of the workspace
     plot_sections          workspace boundaries of several designs in one section
-    plot_section_map       a correction, hinge-stress or PZT-stroke map over a section
+    plot_section_map       a correction, hinge-stress, PZT-stroke or first-frequency map over a
+                           section
+    plot_mode_shapes       natural modes drawn on the mechanism (`modes.Modes`)
+    plot_frequency_response  Bode magnitude of the platform's dynamic compliance
     plot_deflection        the paper's Fig. 6: home deflection against the load
     plot_newton_history    Newton's residual per iteration (convergence histories)
 
@@ -22,6 +25,7 @@ FE check).
 """
 
 import matplotlib
+import matplotlib.cm
 import matplotlib.colors
 import matplotlib.ticker
 import numpy as np
@@ -249,18 +253,20 @@ _MAP_QUANTITIES = {
     "correction": (1e3, "max |corrected value| (um)", "viridis"),
     "hinge_stress": (1.0, "peak hinge von Mises stress (MPa)", "magma"),
     "stroke_share": (1.0, "needed extension / half the PZT stroke", "viridis"),
+    "first_frequency": (1.0, "first natural frequency (Hz)", "cividis"),
 }
 
 
 def plot_section_map(m, quantity: str = "correction", ax=None, allowable: float | None = None,
                      title: str | None = None):
     """One map over a workspace section (`maps.SectionMap`): the corrected values (um), the
-    peak hinge stress (MPa) or the PZT stroke share, with the kinematic boundary and, where
-    given, the allowable hinge stress as a dashed line.
+    peak hinge stress (MPa), the PZT stroke share or the first natural frequency (Hz), with the
+    kinematic boundary and, where given, the allowable hinge stress as a dashed line.
 
     Args:
-        m: A `maps.SectionMap` (`maps.correction_map`, `maps.stroke_map`).
-        quantity: "correction", "hinge_stress" or "stroke_share".
+        m: A `maps.SectionMap` (`maps.correction_map`, `maps.stroke_map`,
+            `maps.frequency_map`).
+        quantity: "correction", "hinge_stress", "stroke_share" or "first_frequency".
         ax: Axes to draw into, or None for a new figure.
         allowable: Allowable hinge stress (MPa) to draw, or None.
         title: The title (default: the quantity, the plane and its range).
@@ -273,7 +279,8 @@ def plot_section_map(m, quantity: str = "correction", ax=None, allowable: float 
     scale, label, cmap = _MAP_QUANTITIES[quantity]
     values = scale * np.asarray(getattr(m, quantity), float)
     if not np.isfinite(values).any():
-        raise ValueError(f"the map holds no {quantity} (see maps.correction_map, stroke_map)")
+        raise ValueError(f"the map holds no {quantity} (see maps.correction_map, stroke_map, "
+                         "frequency_map)")
     fig, ax = figure_and_axes(ax, (5.8, 4.8))
     mesh = ax.pcolormesh(m.axis, m.axis, values, cmap=cmap, shading="auto")
     fig.colorbar(mesh, ax=ax, label=label)
@@ -341,5 +348,110 @@ def plot_newton_history(histories: dict, tol: float | None = None, ax=None):
     ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def plot_mode_shapes(design, modes, which=None, amplitude: float | None = None,
+                     title: str | None = None):
+    """Natural modes drawn on the mechanism: for each mode the limbs and platform at the
+    equilibrium (grey) and moved along the mode (coloured by how far each node moves), one 3D
+    panel per mode.
+
+    Args:
+        design: The mechanism.
+        modes: One `modes.Modes` (`modes.solve_modes`, `modes_at`), not a batch.
+        which: Indices of the modes to draw (default: the first six).
+        amplitude: The largest nodal translation drawn, mm (default: 15 % of the limb length).
+        title: The figure's title (default: the pose).
+
+    Returns:
+        The matplotlib Figure.
+    """
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection
+
+    from .equilibrium import limb_shapes
+
+    freq = np.asarray(modes.frequencies_hz)
+    if freq.ndim != 1:
+        raise ValueError(f"plot_mode_shapes draws the modes of one equilibrium, got "
+                         f"frequencies of shape {freq.shape}")
+    which = list(range(min(6, freq.size))) if which is None else list(which)
+    amplitude = 0.15 * float(design.limb_length) if amplitude is None else float(amplitude)
+    nodes = limb_shapes(design, modes.equilibrium).nodes                 # (6, n + 1, 3)
+    shapes = np.asarray(modes.nodal_shapes)[..., :3]                      # (k, 6, n + 1, 3)
+    share = np.asarray(modes.platform_participation)
+    cols = min(3, len(which))
+    rows = -(-len(which) // cols)
+    fig = Figure(figsize=(4.2 * cols, 3.9 * rows))
+    norm = matplotlib.colors.Normalize(0.0, amplitude)
+    for i, k in enumerate(which):
+        ax = fig.add_subplot(rows, cols, i + 1, projection="3d")
+        moved = nodes + amplitude * shapes[k]
+        for limb in nodes:
+            ax.plot(*limb.T, color="0.75", lw=1)
+        ring = np.concatenate([nodes[:, -1], nodes[:1, -1]])
+        ax.plot(*ring.T, color="0.6", lw=1)
+        segments = np.stack([moved[:, :-1], moved[:, 1:]], axis=2).reshape(-1, 2, 3)
+        distance = amplitude * np.linalg.norm(0.5 * (shapes[k][:, :-1] + shapes[k][:, 1:]), axis=-1)
+        lines = Line3DCollection(segments, cmap="viridis", norm=norm, linewidths=2.5)
+        lines.set_array(distance.reshape(-1))
+        ax.add_collection3d(lines)
+        ring = np.concatenate([moved[:, -1], moved[:1, -1]])
+        ax.plot(*ring.T, color="C3", lw=2)
+        lim = float(np.max(np.abs(nodes[..., :2]))) * 1.1
+        ax.set(xlim=(-lim, lim), ylim=(-lim, lim), zlim=(0, 1.15 * float(np.max(nodes[..., 2]))))
+        ax.set_box_aspect((1, 1, 0.6))
+        ax.tick_params(labelsize=6)
+        ax.view_init(elev=20, azim=-60)
+        ax.set_title(f"mode {k + 1}: {freq[k]:.1f} Hz\nplatform share {share[k]:.2f}", fontsize=9)
+    pose = np.asarray(modes.equilibrium.pose)
+    fig.suptitle(title or f"Mode shapes at pose [{', '.join(f'{v:.3g}' for v in pose[:3])}] mm "
+                 f"(largest motion drawn {amplitude:.0f} mm; grey: the equilibrium)", fontsize=10)
+    fig.colorbar(matplotlib.cm.ScalarMappable(norm=norm, cmap="viridis"), ax=fig.axes,
+                 shrink=0.6, label="drawn nodal motion (mm)")
+    return fig
+
+
+_FRF_LABELS = ("x", "y", "z", "rx", "ry", "rz")
+
+
+def plot_frequency_response(frequencies_hz, response, title: str | None = None):
+    """Bode magnitude of the platform's dynamic compliance (`modes.frequency_response`): the
+    direct terms, translation per force in um/N and rotation per moment in urad/(N m), on
+    log-log axes (two panels).
+
+    Args:
+        frequencies_hz: (n_f,) Hz.
+        response: {label: complex (n_f, 6, 6)} (or one array) in the toolkit's units (mm/N,
+            rad/(N*mm)); the curves are labelled by the keys.
+        title: The figure's title.
+
+    Returns:
+        The matplotlib Figure.
+    """
+    if not isinstance(response, dict):
+        response = {"": response}
+    f = np.asarray(frequencies_hz, float)
+    fig = Figure(figsize=(10, 4.2))
+    axes = fig.subplots(1, 2)
+    styles = ["-", "--", ":", "-."]
+    for j, (name, h) in enumerate(response.items()):
+        h = np.asarray(h)
+        if h.shape != (f.size, 6, 6):
+            raise ValueError(f"response {name!r} must have shape ({f.size}, 6, 6), got {h.shape}")
+        for i in range(6):
+            ax_, scale = (axes[0], 1e3) if i < 3 else (axes[1], 1e6 * 1e3)
+            ax_.loglog(f, scale * np.abs(h[:, i, i]), styles[j % 4], color=f"C{i % 3}",
+                       lw=1.3, label=f"{name} {_FRF_LABELS[i]}".strip())
+    axes[0].set(xlabel="frequency (Hz)", ylabel="|compliance| (um/N)",
+                title="translation per force (direct terms)")
+    axes[1].set(xlabel="frequency (Hz)", ylabel="|compliance| (urad/(N m))",
+                title="rotation per moment (direct terms)")
+    for a in axes:
+        a.grid(alpha=0.3, which="both")
+        a.legend(fontsize=7, ncol=2)
+    if title:
+        fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     return fig

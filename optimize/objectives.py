@@ -16,12 +16,19 @@ its own), under the paper's load, 27 N along -z at the platform centre:
 - optionally (`Estimator.micro`) the micro stage: the strut PZT extensions that put the loaded
   platform on each checking pose with the sliders at rigid IK (`micro_extensions`), the
   corrected values left for the micro stage to absorb, as a share of the PZT stroke
-  (`Measures.micro_stroke`, <= 1: the micro stage absorbs every correction).
+  (`Measures.micro_stroke`, <= 1: the micro stage absorbs every correction);
+- optionally (`Estimator.dynamics`) the first natural frequency at the checking poses
+  (`first_frequency_at`): the modes (`mechanism.modes.modes_at`) about the loaded equilibria
+  of the compliant inverse solve already made for the correction, with `Estimator.payload_kg` at
+  the platform centre, their smooth minimum over the poses and modes (`Measures.first_frequency`,
+  Hz, a lower bound of the exact minimum by at most `FREQUENCY_TEMPERATURE_HZ` * ln(count)), and
+  the constraint first_frequency >= `Limits.min_frequency`.
 
 The allowable stress is the hinge's yield strength over `SAFETY_FACTOR`.
 """
 
 import dataclasses
+import math
 from typing import NamedTuple
 
 import jax
@@ -29,6 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import mechanism as mech
+from mechanism import batching, modes as mech_modes
 from mechanism.design import attachment_angles
 from mechanism.kinematics import condition_one, stroke_share
 from mechanism.linear_model import linear_system
@@ -61,6 +69,25 @@ CONDITION_LIMIT = 100.0
 checking pose: a velocity amplification of 100 between the best and worst directions, against
 about 10-30 for the paper's designs (their values are reported beside it)."""
 
+FREQUENCY_TEMPERATURE_HZ = 0.5
+"""Temperature of the smooth minimum of the natural frequencies (`first_frequency_at`), Hz. The
+smooth minimum lies below the exact one by at most T ln(n), n = poses x `FREQUENCY_MODES`: 2.4 Hz
+at the loop estimator (64 poses, n = 128), 3.5 Hz at the fine one (n = 1152), against a first
+frequency of about 90 Hz with the paper's 2.752 kg payload and 495 Hz without (structure (b) at
+home): at most 3-4 % and 0.5-0.7 %. That bound is reached only where every term is equal; terms
+more than a few T above the minimum add nothing, and the bias is T ln 2 = 0.35 Hz where only the
+lowest pair counts (the three-fold designs' equal pair at home). It is a lower bound, so the
+constraint it enters is on the safe side. 0.5 Hz is about 0.5 % of the loaded frequency, the
+scale over which the minimum passes smoothly from one pose to another: the correction's
+temperature (1e-3 mm) is a like share of its corrections."""
+
+FREQUENCY_MODES = 2
+"""Modes per pose in `first_frequency_at`: the lowest pair (equal at home for a three-fold design,
+so both are needed for a derivative that is exact there, `mechanism.modes`). The third lies far
+above (structure (b) at home: 803 Hz against 494, 539 Hz against 90 with the 2.752 kg payload),
+where its weight in the smooth minimum, exp(-gap / T), is nil; the modal solve costs the same
+for any count (one dense eigendecomposition per pose)."""
+
 
 def load_wrench(load_n=LOAD_N):
     """The paper's load scaled to `load_n` N: the platform wrench [0, 0, -load_n N, 0, 0, 0]
@@ -81,6 +108,12 @@ class Estimator:
             extensions) and 1 (condition number, relative).
         micro: Also measure the micro stage's stroke (`Measures.micro_stroke`, one micro solve
             per checking pose: about a fifth more per evaluation).
+        dynamics: Also measure the first natural frequency at the checking poses
+            (`Measures.first_frequency`, one modal solve per checking pose about the equilibria
+            already solved); its constraint needs `Limits.min_frequency`.
+        payload_kg: The mass at the platform centre in those modes, kg (with `dynamics`). The
+            equilibria are under the measures' load (27 N along -z by default, the weight of
+            2.752 kg): set the two consistently.
     """
 
     n_theta: int = 4
@@ -90,6 +123,8 @@ class Estimator:
     fractions: tuple = (0.5, 0.9)
     temperature: float = 1e-3
     micro: bool = False
+    dynamics: bool = False
+    payload_kg: float = 0.0
 
     @property
     def rays(self) -> int:
@@ -136,6 +171,9 @@ class Measures(NamedTuple):
             struts of |e - e_mid| / (half the PZT stroke), e the extensions `micro_extensions`
             and e_mid the stroke's middle (dimensionless, <= 1 where every extension is inside
             the stroke, an upper bound of the exact share); None otherwise.
+        first_frequency: With `Estimator.dynamics`: the smooth minimum (`first_frequency_at`)
+            over the checking poses and their lowest modes of the natural frequencies, Hz (a
+            lower bound of the exact minimum); None otherwise.
     """
 
     workspace: jax.Array
@@ -153,6 +191,7 @@ class Measures(NamedTuple):
     converged: jax.Array
     result: jax.Array
     micro_stroke: jax.Array | None = None
+    first_frequency: jax.Array | None = None
 
 
 def allowable_stress(design) -> jax.Array:
@@ -223,6 +262,34 @@ def micro_stroke_at(design, poses, load, temperature=LOOP.temperature):
     return smooth_max(share, temperature / half), jnp.all(converged)
 
 
+def first_frequency_at(design, poses, load, payload_kg=0.0,
+                       temperature=FREQUENCY_TEMPERATURE_HZ, eq=None):
+    """`Measures.first_frequency` at given poses (n, 6): the smooth minimum
+    (`mechanism.modes.smooth_min`, `temperature` in Hz) over the poses and their
+    `FREQUENCY_MODES` lowest modes of the natural frequencies (`mechanism.modes.modes_at`) about
+    the compliant inverse equilibria at the poses under `load`, with `payload_kg` at the platform
+    centre (its weight is not added: `load` carries it), Hz; and whether every solve converged
+    (the equilibrium and finite frequencies). A lower bound of the exact minimum, by at most
+    `temperature` * ln(n * FREQUENCY_MODES); an unstable equilibrium gives a negative frequency
+    (`mechanism.modes`). Differentiable in the design, the poses, the load and the payload.
+
+    Args:
+        design: The mechanism (materials with densities).
+        poses: (n, 6) platform poses [mm, rad]; unused where `eq` is given.
+        load: The platform wrench [N, N*mm]; unused where `eq` is given.
+        payload_kg: The point mass at the platform centre, kg.
+        temperature: The smooth minimum's temperature, Hz (`FREQUENCY_TEMPERATURE_HZ`).
+        eq: The inverse equilibria at the poses under the load, already solved
+            (`mechanism.solve_inverse`; `measures` passes the checking poses'); solved here
+            where None.
+    """
+    if eq is None:
+        eq = mech.solve_inverse(design, poses, load)
+    modes = mech_modes.modes_at(design, eq, payload_kg, n_modes=FREQUENCY_MODES)
+    value = mech_modes.smooth_min(jnp.ravel(modes.frequencies_hz), temperature)
+    return value, jnp.all(modes.converged)
+
+
 def measures(design, estimator: Estimator = LOOP, load_n=LOAD_N) -> Measures:
     """Every measure of `design` with `estimator` under `load_n` N along -z (see `Measures`).
 
@@ -248,6 +315,11 @@ def measures(design, estimator: Estimator = LOOP, load_n=LOAD_N) -> Measures:
     if estimator.micro:
         micro, micro_ok = micro_stroke_at(design, poses, load, estimator.temperature)
         converged = converged & micro_ok
+    frequency = None
+    if estimator.dynamics:
+        frequency, modes_ok = first_frequency_at(design, poses, load, estimator.payload_kg,
+                                                 eq=eq)
+        converged = converged & modes_ok
     return Measures(
         workspace=ws.volume,
         kinematic_workspace=ws.kinematic_volume,
@@ -265,6 +337,7 @@ def measures(design, estimator: Estimator = LOOP, load_n=LOAD_N) -> Measures:
         converged=converged,
         result=bits,
         micro_stroke=micro,
+        first_frequency=frequency,
     )
 
 
@@ -276,12 +349,17 @@ class Limits(NamedTuple):
         min_stiffness: Least allowed smallest scaled stiffness eigenvalue, N/mm (structure (b)'s).
         max_deflection: Largest allowed home deflection, mm (structure (b)'s).
         max_condition: Largest allowed condition number (`CONDITION_LIMIT`).
+        min_frequency: Least allowed first natural frequency, Hz, for `Estimator.dynamics`
+            (`Measures.first_frequency`); NaN (the default): none set, and `constraints` of
+            measures with a first frequency raises (choose it for the payload the estimator
+            carries).
     """
 
     allowable: float
     min_stiffness: float
     max_deflection: float
     max_condition: float = CONDITION_LIMIT
+    min_frequency: float = math.nan
 
 
 CONSTRAINTS = ("stress", "stiffness", "deflection", "condition", "platform_clearance",
@@ -295,8 +373,16 @@ def constraints(m: Measures, limits: Limits):
     stress: max stress / allowable - 1; stiffness: 1 - min eigenvalue / (b)'s; deflection:
     deflection / (b)'s - 1; condition: smooth max / limit - 1; clearances: 1 - distance / least
     distance; margins: -margin (in its own unit); then, where measured, micro_stroke: the share
-    of the PZT stroke - 1."""
-    micro = [] if m.micro_stroke is None else [jnp.reshape(m.micro_stroke - 1.0, (1,))]
+    of the PZT stroke - 1; first_frequency: 1 - first frequency / `Limits.min_frequency` (which
+    must then be set: ValueError where it is NaN or not positive)."""
+    extra = [] if m.micro_stroke is None else [jnp.reshape(m.micro_stroke - 1.0, (1,))]
+    if m.first_frequency is not None:
+        least = limits.min_frequency
+        if not batching.is_traced(least) and not (np.isfinite(least) and float(least) > 0.0):
+            raise ValueError("the measures carry a first frequency (Estimator.dynamics) but "
+                             f"Limits.min_frequency is {least!r}: set it to the least allowed "
+                             "first natural frequency, Hz (> 0)")
+        extra.append(jnp.reshape(1.0 - m.first_frequency / least, (1,)))
     return jnp.concatenate([jnp.stack([
         m.max_hinge_stress / limits.allowable - 1.0,
         1.0 - m.min_stiffness / limits.min_stiffness,
@@ -304,7 +390,7 @@ def constraints(m: Measures, limits: Limits):
         m.max_condition / limits.max_condition - 1.0,
         1.0 - m.platform_clearance / PLATFORM_CLEARANCE_MM,
         1.0 - m.base_clearance / BASE_CLEARANCE_MM,
-    ]), -m.margins, *micro])
+    ]), -m.margins, *extra])
 
 
 def reference_limits(load_n=LOAD_N) -> Limits:

@@ -196,3 +196,136 @@ def test_repeated_pair_derivative_is_exact_for_a_symmetric_function():
     fd = (float(pair(radius + h)) - float(pair(radius - h))) / (2 * h)
     np.testing.assert_allclose(grad, fd, rtol=1e-7)
     assert np.isfinite(grad)
+
+
+LOAD = mech.reference.paper_load()      # the paper's 27 N along -z, N and N*mm
+PAYLOAD_KG = 27.0 / 9.81                # the same 27 N read as a payload's weight: 2.752 kg
+
+
+def _home(layout):
+    d = mech.paper_design(layout)
+    return d, mech.rigid_ik(d, np.zeros(6))[0]
+
+
+def test_a_and_b_have_the_same_frequencies_at_home():
+    # At home the two layouts are the same geometry with the sliders clamped (their directions
+    # do not enter): the same twelve frequencies, unloaded and with the payload under its load.
+    (a, sa), (b, sb) = _home("a"), _home("b")
+    for load, payload in ((None, 0.0), (LOAD, PAYLOAD_KG)):
+        fa = np.asarray(modes.solve_modes(a, sa, load, payload).frequencies_hz)
+        fb = np.asarray(modes.solve_modes(b, sb, load, payload).frequencies_hz)
+        np.testing.assert_allclose(fa, fb, rtol=1e-9)
+        assert fa[0] == pytest.approx(fa[1], rel=1e-9)          # the lateral pair
+
+
+def test_first_twelve_frequencies_match_opensees():
+    # The same model in OpenSees (elasticBeamColumn, Corotational, -cMass: Euler-Bernoulli
+    # without rotary inertia, mechanism.PLAIN_COROTATIONAL here), its eigenvalue analysis at the
+    # same equilibrium: within 1 % (the bar), at home and at a loaded pose with the payload.
+    from helpers import need_fe_code
+    from mechanism import fe
+    need_fe_code(fe.opensees_available(), "openseespy (with libblas3/liblapack3)")
+    d, home = _home("a")
+    loaded = np.asarray(mech.rigid_ik(d, np.array([1.0, 0.5, 0.0, 0.0, 0.0, 0.0]))[0])
+    for inputs, load, payload in ((home, None, 0.0), (home, LOAD, PAYLOAD_KG),
+                                  (loaded, LOAD, PAYLOAD_KG)):
+        ours = modes.solve_modes(d, inputs, load, payload, model=mech.PLAIN_COROTATIONAL)
+        theirs = fe.opensees_modes(d, np.asarray(inputs), load, payload)
+        assert bool(ours.converged) and theirs.converged
+        np.testing.assert_allclose(np.asarray(ours.frequencies_hz), theirs.frequencies_hz,
+                                   rtol=1e-2)
+        # measured: 5e-6 at home, 1.3e-4 loaded (OpenSees turns the masses by the initial frames)
+        assert np.max(np.abs(np.asarray(ours.frequencies_hz) / theirs.frequencies_hz - 1)) < 1e-3
+
+
+def test_frequency_response_at_zero_is_the_platform_compliance():
+    # The FRF's static limit against the platform stiffness of the static condensation
+    # (`stiffness_at`, an independent route through the tangent), and below resonance against
+    # the direct solve (K - w^2 M)^-1 of the full system.
+    d, home = _home("b")
+    m = modes.solve_modes(d, home, LOAD, PAYLOAD_KG)
+    h = np.asarray(modes.frequency_response(m, np.array([1e-3, 0.5 * float(m.frequencies_hz[0])]),
+                                            damping=1e-9))
+    k = np.asarray(mech.stiffness_at(d, m.equilibrium))
+    np.testing.assert_allclose(h[0].real, np.linalg.inv(k), rtol=1e-7, atol=1e-12 * np.abs(
+        np.linalg.inv(k)).max())
+    k_full, m_full, _ = modes.mechanism_matrices(d, m.equilibrium, PAYLOAD_KG)
+    keep = np.arange(6 * (1 + 6 * (2 * d.elements_per_hinge + d.elements_per_strut - 1)))
+    kk, mm = np.asarray(k_full)[np.ix_(keep, keep)], np.asarray(m_full)[np.ix_(keep, keep)]
+    w = 2 * np.pi * 0.5 * float(m.frequencies_hz[0])
+    direct = np.linalg.inv(kk - w**2 * mm)[:6, :6]
+    np.testing.assert_allclose(h[1].real, direct, rtol=1e-3, atol=1e-4 * np.abs(direct).max())
+
+
+def test_stiff_actuators_approach_clamped_sliders_and_soft_ones_lower_the_modes():
+    d, home = _home("a")
+    clamped = np.asarray(modes.solve_modes(d, home).frequencies_hz)
+    stiff = np.asarray(modes.solve_modes(d, home, actuator_stiffness=1e9, slider_kg=0.2)
+                       .frequencies_hz)
+    soft = np.asarray(modes.solve_modes(d, home, actuator_stiffness=50.0, slider_kg=0.2)
+                      .frequencies_hz)
+    np.testing.assert_allclose(stiff, clamped, rtol=1e-4)
+    assert np.all(soft <= clamped * (1 + 1e-9)) and soft[0] < 0.9 * clamped[0]
+
+
+def test_bad_modal_input_is_refused():
+    d, home = _home("a")
+    no_density = dataclasses.replace(d, hinge_material=mech.Material(1.3e5, 0.3, 862.0))
+    with pytest.raises(ValueError, match="density is not given"):
+        modes.solve_modes(no_density, home)
+    with pytest.raises(ValueError, match="n_modes"):
+        modes.solve_modes(d, home, n_modes=0)
+    with pytest.raises(ValueError, match="payload_kg"):
+        modes.solve_modes(d, home, payload_kg=-1.0)
+    with pytest.raises(ValueError, match="slider_kg needs actuator_stiffness"):
+        modes.solve_modes(d, home, slider_kg=0.1)
+    with pytest.raises(ValueError, match="actuator_stiffness"):
+        modes.solve_modes(d, home, actuator_stiffness=0.0)
+    m = modes.solve_modes(d, home)
+    with pytest.raises(ValueError, match="damping"):
+        modes.frequency_response(m, np.array([10.0]), damping=0.0)
+    # a solve that did not converge says so, and its modes too
+    far = modes.solve_modes(d, home, load=[0.0, 0.0, -1e6, 0.0, 0.0, 0.0])
+    assert not bool(far.converged) and int(far.result) & mech.Result.MAX_ITERATIONS | int(
+        far.result) & mech.Result.LINE_SEARCH_STALLED
+
+
+def test_mode_shapes_say_which_modes_are_the_platforms():
+    d, home = _home("a")
+    m = modes.solve_modes(d, home, LOAD, PAYLOAD_KG)
+    share = np.asarray(m.platform_participation)
+    assert np.all((share >= 0) & (share <= 1 + 1e-12))
+    assert share[0] > 0.95 and share[1] > 0.95      # with a payload, the lateral pair is the platform's
+    shapes = np.asarray(m.nodal_shapes)
+    np.testing.assert_allclose(np.max(np.linalg.norm(shapes[..., :3], axis=-1), axis=(1, 2)), 1.0)
+    np.testing.assert_array_equal(shapes[:, :, 0], 0.0)          # clamped sliders do not move
+    # the platform ends move with the platform: dx + dphi x lever
+    p = np.asarray(m.platform_shapes)
+    assert np.abs(p[0, :2]).max() > 0.5                          # a lateral mode
+
+
+def _lowest(params):
+    design, inputs, load, payload = params
+    f = modes.solve_modes(design, inputs, load, payload, n_modes=4).frequencies_hz
+    return modes.smooth_min(f, temperature=1.0)
+
+
+@pytest.mark.slow
+@pytest.mark.heavy
+def test_frequency_gradients_match_finite_differences():
+    # d/d(every design field, the inputs, the load, the payload) of the smooth minimum of the
+    # lowest frequencies (Hz), reverse mode through the equilibrium's implicit derivatives and
+    # the eigenvalue rule, against central differences of separate solves (mechanism.gradcheck):
+    # at home, where the lowest pair is repeated, and off home under the load with the payload.
+    from mechanism import gradcheck
+    d, home = _home("a")
+    off = mech.rigid_ik(d, jnp.array([1.0, -0.5, 0.3, 0.01, 0.0, 0.02]))[0]
+    for inputs, payload in ((home, 0.0), (off, PAYLOAD_KG)):
+        params = (d, jnp.asarray(inputs), jnp.asarray(LOAD), jnp.asarray(payload))
+        report = gradcheck.check_gradients(_lowest, params, floor=1e-6, steps=(1e-3, 1e-4),
+                                           orders=(4,))
+        name, worst = gradcheck.worst(report)
+        assert worst.error < 1e-5, (name, worst)
+        moved = {k: abs(v.ad) for k, v in report.items()}
+        assert moved["0.hinge_radius"] > 1.0 and moved["3"] > 0.0, moved   # they move it
+        assert len(report) >= 20, sorted(report)                 # every design field, and more

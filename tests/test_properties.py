@@ -517,13 +517,14 @@ def test_section_map_json_round_trips(n, data):
         data.draw(st.sampled_from(list(maps.PLANES))),
         np.asarray(data.draw(st.lists(_floats(-50, 50), min_size=n, max_size=n))),
         np.asarray(data.draw(st.lists(_floats(-50, 50), min_size=6, max_size=6))).reshape(3, 2),
-        grid(st.booleans()), grid(_FIELD), grid(_FIELD), grid(_FIELD),
+        grid(st.booleans()), grid(_FIELD), grid(_FIELD), grid(_FIELD), grid(_FIELD),
         grid(st.integers(-1, 2**20)), data.draw(st.booleans()))
     back = json.loads(json.dumps(section.to_dict(), allow_nan=False))
     assert back["plane"] == section.plane and back["converged"] == section.converged
     for key, field in (("axis_mm", "axis"), ("boundary_mm", "boundary"),
                        ("hinge_stress_mpa", "hinge_stress"), ("correction_mm", "correction"),
-                       ("stroke_share", "stroke_share")):
+                       ("stroke_share", "stroke_share"),
+                       ("first_frequency_hz", "first_frequency")):
         read, want = np.asarray(back[key], float), getattr(section, field)
         assert np.array_equal(np.isnan(read), np.isnan(want)), key
         assert read[~np.isnan(read)].tobytes() == want[~np.isnan(want)].tobytes(), key
