@@ -1,4 +1,5 @@
-"""Times the compliant solves: forward and inverse, single pose and batched, and the jit compile.
+"""Times the compliant solves: forward, inverse and modal, single pose and batched, and the jit
+compile.
 
 Run `python -m experiments.benchmark [--out results/benchmark] [--batch 1000] [--quick]
 [--seed N]` (--quick: 64 poses, 20 single solves, 8 gradient poses, one OpenSees pose, no
@@ -202,6 +203,29 @@ def forward_timing(design, inputs, singles, batch):
     return {"forward_ms_single": single, "forward_ms_batched": batched}
 
 
+def modal_timing(design, poses, singles, batch):
+    """One modal solve about a solved inverse equilibrium (`modes.modes_at`, 12 modes, the
+    paper's load with its 2.752 kg as a payload), single and batched, ms per pose (medians); the
+    inverse solves themselves are timed by `inverse_timing`."""
+    payload = 27.0 / 9.81
+    eqs = [mech.solve_inverse(design, p, load=LOAD) for p in poses[1:singles]]
+    batch_eq = mech.solve_inverse(design, poses[:batch], load=LOAD)
+
+    def modal(eq):
+        return mech.modes_at(design, eq, payload).frequencies_hz
+
+    t0 = time.perf_counter()
+    jax.block_until_ready(modal(eqs[0]))
+    first_s = time.perf_counter() - t0
+    single = _median_ms(modal, [(eq,) for eq in eqs])
+    jax.block_until_ready(modal(batch_eq))
+    batched = _median_ms(modal, [(batch_eq,)], repeats=3) / batch
+    print(f"modes (12, about the inverse's equilibrium): compile {first_s - single / 1e3:.1f} s, "
+          f"single {single:.2f} ms, batched {batched:.3f} ms per pose")
+    return {"modes_ms_single": single, "modes_ms_batched": batched,
+            "modes_compile_s": first_s - single / 1e3}
+
+
 OPENSEES_NOTE = (
     "same poses, mesh and load; OpenSees elasticBeamColumn + Corotational (Euler-Bernoulli, "
     "linear local strain), platform as stiff corotational spokes, slider motions by Lagrange "
@@ -245,6 +269,8 @@ def summary_table(result):
               f"{r['inverse_ms_batched']:.3f} ms per pose"),
              ("forward, single / batched",
               f"{r['forward_ms_single']:.2f} / {r['forward_ms_batched']:.3f} ms"),
+             ("modal solve (12 modes), single / batched",
+              f"{r['modes_ms_single']:.2f} / {r['modes_ms_batched']:.3f} ms"),
              ("compile (first inverse)", f"{r['compile_s']:.1f} s"),
              ("Newton iterations (median, max)",
               f"{r['inverse_iterations_median']:.0f}, {r['inverse_iterations_max']}"),
@@ -272,6 +298,7 @@ def main(argv=None):
 
     inputs, inverse = inverse_timing(design, poses, args.singles, args.batch)
     forward = forward_timing(design, inputs, args.singles, args.batch)
+    modal = modal_timing(design, poses, args.singles, args.batch)
     grads = gradient_timing(design, poses[:args.grad_poses])
     print(f"gradient of sum(corrected^2) over {args.grad_poses} poses, {grads['n_params']} "
           f"design parameters: {grads['grad_ms']:.0f} ms against {grads['objective_ms']:.0f} ms "
@@ -281,7 +308,7 @@ def main(argv=None):
     result = {
         "mesh": mesh, "batch": args.batch, "device": jax.devices()[0].platform,
         "devices": jax.local_device_count(), "xla_flags": os.environ.get("XLA_FLAGS", ""),
-        **forward, **inverse, "opensees_inverse_ms": None, "speedup_vs_opensees": None,
+        **forward, **inverse, **modal, "opensees_inverse_ms": None, "speedup_vs_opensees": None,
         "grad_over_forward": grads["grad_over_forward"], "fd_speedup": grads["fd_speedup"],
         "n_params": grads["n_params"], "gradient": grads,
         **opensees_timing(design, poses[:args.opensees_poses], inverse["inverse_ms_batched"],

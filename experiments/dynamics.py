@@ -85,8 +85,11 @@ def workspace_frequencies(designs, load, n, seed):
 
 
 def frequency_maps(designs, load, grid):
-    return {name: mech.maps.frequency_map(designs[name], "xy", grid, load, PAYLOAD_KG)
-            for name in ("(a)", "(b)")}
+    """The maps of (a) and (b) on one grid (spanning the larger section), point by point."""
+    extent = max(1.05 * float(np.max(np.abs(mech.workspace.workspace_section(designs[k], "xy"))))
+                 for k in ("(a)", "(b)"))
+    return {name: mech.maps.frequency_map(designs[name], "xy", grid, load, PAYLOAD_KG,
+                                          extent=extent) for name in ("(a)", "(b)")}
 
 
 def plot_frequency_maps(maps):
@@ -109,7 +112,7 @@ def plot_frequency_maps(maps):
     axes[2].plot(*np.asarray(a.boundary).T, color="0.4", lw=1)
     axes[2].set(aspect="equal", xlabel="x (mm)", ylabel="y (mm)",
                 title=f"(a) - (b): {np.nanmin(diff):+.1f} .. {np.nanmax(diff):+.1f} Hz\n"
-                      "(zero at home: the same geometry there)")
+                      "(zero at home: the same geometry there; where both reach)")
     fig.suptitle(f"First natural frequency over the section z = 0, payload {PAYLOAD_KG:.3f} kg "
                  "under the paper's 27 N, sliders clamped", fontsize=10)
     fig.tight_layout()

@@ -1,7 +1,8 @@
 """hexaflex mechanism models: design data, rigid kinematics, workspace, compliant solves.
 
 Importing this package turns on float64 in JAX (`jax_enable_x64`): every model here is float64.
-Units inside: mm, N, MPa, rad (degrees only at the edges, `units`).
+Units inside: mm, N, MPa, rad, s, so mass in t and density in t/mm^3 (degrees, kg and kg/m^3 only
+at the edges, `units`).
 
 Module map (module: the concept it holds):
     units          unit system, degree conversions at the edges
@@ -12,20 +13,25 @@ Module map (module: the concept it holds):
     geometry       design -> attachment points, slider directions, home height
     rotation       rotation matrices, exp/log maps of SO(3)
     section        beam cross-sections
-    beam           one 3D beam element: linear and corotational, `BeamModel` (element theory)
-    frame          a general frame of beams: assembly
+    beam           one 3D beam element: linear and corotational, its consistent mass,
+                   `BeamModel` (element theory)
+    frame          a general frame of beams: assembly (tangent, mass)
     frame_solve    static equilibrium of a frame (Newton, load steps), differentiable
     limb           the six limbs as beam meshes; element forces, tangents, stresses per limb
     condensation   the limbs' tangents condensed onto sliders and platform; the Newton increment
     equilibrium    the mechanism's forward, inverse and micro (strut PZT) solves (Newton on
                    values, then the differentiable outputs), platform stiffness, strain energy
+    mass           the limbs' consistent masses, the rigid platform's and a payload's
+    modes          natural frequencies and mode shapes about an equilibrium (differentiable),
+                   the platform's dynamic compliance (FRF)
     macro_micro    macro-micro positioning: sliders by a macro law, PZT extensions for the rest
     prbm           the micro stage's pseudo-rigid-body 6-SPS model (spring joints)
     linear_model   the paper's small-displacement stiffness model (Eq. 1-7)
     kinematics     rigid inverse and forward kinematics, Jacobian, conditioning
     workspace      constant-orientation workspace: ray casting, volume, sections; the
                    stress-limited workspace under a load
-    maps           correction, hinge-stress and PZT-stroke maps over workspace sections
+    maps           correction, hinge-stress, PZT-stroke and first-frequency maps over
+                   workspace sections
     newton         the one Newton-Raphson driver and `SolverConfig`
     solution       result codes (`Result`, `describe`) and the statistics every result carries
     implicit       implicit differentiation of converged solves (the one rule)
@@ -38,7 +44,8 @@ Module map (module: the concept it holds):
                    and traced ones, stored by jax.export under their names (`stored`)
     fe             the mechanism in OpenSees and CalculiX (independent checks)
     plot           the library's figures: designs, the deformed mechanism, workspaces and
-                   sections, section maps, home deflection, Newton's convergence
+                   sections, section maps, home deflection, Newton's convergence, mode
+                   shapes, frequency responses
 """
 
 import os
@@ -66,6 +73,8 @@ from . import (  # noqa: E402, F401
     linear_model,
     macro_micro,
     maps,
+    mass,
+    modes,
     newton,
     prbm,
     progress,
@@ -106,6 +115,12 @@ from .kinematics import (  # noqa: E402
 )
 from .linear_model import linear_forward as linear_forward, linear_inverse as linear_inverse  # noqa: E402,E501
 from .macro_micro import MacroMicro as MacroMicro, solve_macro_micro as solve_macro_micro  # noqa: E402,E501
+from .modes import (  # noqa: E402
+    Modes as Modes,
+    frequency_response as frequency_response,
+    modes_at as modes_at,
+    solve_modes as solve_modes,
+)
 from .newton import SolverConfig as SolverConfig  # noqa: E402
 from .solution import Result as Result, Solution as Solution, describe as describe  # noqa: E402
 from .units import pose_from_degrees as pose_from_degrees, pose_to_degrees as pose_to_degrees  # noqa: E402

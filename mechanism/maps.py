@@ -67,8 +67,11 @@ class SectionMap(NamedTuple):
                 "converged": bool(self.converged)}
 
 
-def section_grid(design: Design, plane: str = "xy", n: int = 21, orientation=(0.0, 0.0, 0.0)):
-    """The grid of a section map: (axis (n,) mm, poses (n * n, 6) [mm, rad], boundary (m, 2) mm).
+def section_grid(design: Design, plane: str = "xy", n: int = 21, orientation=(0.0, 0.0, 0.0),
+                 extent=None):
+    """The grid of a section map: (axis (n,) mm, poses (n * n, 6) [mm, rad], boundary (m, 2) mm);
+    the grid spans -extent .. extent mm (default: the section's boundary by 5 %; give the same
+    extent to compare designs point by point).
 
     Raises:
         ValueError: an unknown plane or n < 2.
@@ -78,7 +81,7 @@ def section_grid(design: Design, plane: str = "xy", n: int = 21, orientation=(0.
     if not (isinstance(n, int) and n >= 2):
         raise ValueError(f"n must be an int >= 2, got {n!r}")
     boundary = workspace_section(design, plane, orientation)
-    extent = 1.05 * float(np.max(np.abs(boundary)))
+    extent = 1.05 * float(np.max(np.abs(boundary))) if extent is None else float(extent)
     axis = np.linspace(-extent, extent, n)
     u, v = np.meshgrid(axis, axis, indexing="xy")
     poses = np.zeros((n * n, 6))
@@ -162,14 +165,15 @@ def stroke_map(design: Design, plane: str = "xy", n: int = 21, load=None,
 
 
 def frequency_map(design: Design, plane: str = "xy", n: int = 21, load=None, payload_kg=0.0,
-                  orientation=(0.0, 0.0, 0.0), **options) -> SectionMap:
+                  orientation=(0.0, 0.0, 0.0), extent=None, **options) -> SectionMap:
     """The first natural frequency over a workspace section: at each grid point the compliant
     inverse under the load (the sliders where they put the loaded platform there), then its
     modes (`modes.modes_at`, sliders clamped), and the hinge stresses.
 
     Args:
         As `correction_map`; `payload_kg` a point mass at the platform centre (kg; its weight
-        belongs in `load`); `options` also `actuator_stiffness`, `slider_kg` of `modes_at`.
+        belongs in `load`); `extent` as `section_grid`'s; `options` also `actuator_stiffness`,
+        `slider_kg` of `modes_at`.
 
     Returns:
         SectionMap with `first_frequency` (Hz; the lowest, which is a platform mode for the
@@ -177,7 +181,7 @@ def frequency_map(design: Design, plane: str = "xy", n: int = 21, load=None, pay
         the tangent is not positive definite).
     """
     modal = {k: options.pop(k) for k in ("actuator_stiffness", "slider_kg") if k in options}
-    axis, poses, boundary = section_grid(design, plane, n, orientation)
+    axis, poses, boundary = section_grid(design, plane, n, orientation, extent)
     _, inside = _reachable(design, poses)
     if not inside.any():
         raise ValueError("no point of the grid is reachable: the section is empty")

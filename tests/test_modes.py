@@ -329,3 +329,19 @@ def test_frequency_gradients_match_finite_differences():
         moved = {k: abs(v.ad) for k, v in report.items()}
         assert moved["0.hinge_radius"] > 1.0 and moved["3"] > 0.0, moved   # they move it
         assert len(report) >= 20, sorted(report)                 # every design field, and more
+
+
+def test_frequency_map_holds_the_first_frequency_of_each_point():
+    # A 3 x 3 map of (b) with the payload: its centre is home, whose first frequency
+    # solve_modes gives; a corner's is that of the inverse equilibrium there; the figure draws.
+    d, home = _home("b")
+    m = mech.maps.frequency_map(d, "xy", 3, LOAD, PAYLOAD_KG, extent=1.0)
+    at_home = float(modes.solve_modes(d, home, LOAD, PAYLOAD_KG).frequencies_hz[0])
+    assert m.first_frequency[1, 1] == pytest.approx(at_home, rel=1e-9)
+    corner = mech.solve_inverse(d, [-1.0, -1.0, 0.0, 0.0, 0.0, 0.0], LOAD)
+    f = float(modes.modes_at(d, corner, PAYLOAD_KG).frequencies_hz[0])
+    assert m.first_frequency[0, 0] == pytest.approx(f, rel=1e-9)
+    assert m.first_frequency[0, 0] < at_home                  # off home, lower (measured)
+    from mechanism import plot
+    fig = plot.plot_section_map(m, "first_frequency")
+    assert "first natural frequency" in fig.axes[1].get_ylabel()
