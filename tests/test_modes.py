@@ -332,11 +332,12 @@ def test_frequency_gradients_match_finite_differences():
 
 
 def test_frequency_map_holds_the_first_frequency_of_each_point():
-    # A 3 x 3 map of (b) with the payload: its centre is home, whose first frequency
-    # solve_modes gives; a corner's is that of the inverse equilibrium there; the figure draws.
-    d, home = _home("b")
+    # A 3 x 3 map of (b) with the payload: each point's first frequency is that of the inverse
+    # equilibrium there (the loaded platform held on the pose); the figure draws.
+    d, _ = _home("b")
     m = mech.maps.frequency_map(d, "xy", 3, LOAD, PAYLOAD_KG, extent=1.0)
-    at_home = float(modes.solve_modes(d, home, LOAD, PAYLOAD_KG).frequencies_hz[0])
+    centre = mech.solve_inverse(d, np.zeros(6), LOAD)
+    at_home = float(modes.modes_at(d, centre, PAYLOAD_KG).frequencies_hz[0])
     assert m.first_frequency[1, 1] == pytest.approx(at_home, rel=1e-9)
     corner = mech.solve_inverse(d, [-1.0, -1.0, 0.0, 0.0, 0.0, 0.0], LOAD)
     f = float(modes.modes_at(d, corner, PAYLOAD_KG).frequencies_hz[0])
