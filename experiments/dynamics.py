@@ -112,7 +112,7 @@ def plot_frequency_maps(maps):
     axes[2].plot(*np.asarray(a.boundary).T, color="0.4", lw=1)
     axes[2].set(aspect="equal", xlabel="x (mm)", ylabel="y (mm)",
                 title=f"(a) - (b): {np.nanmin(diff):+.1f} .. {np.nanmax(diff):+.1f} Hz\n"
-                      "(zero at home: the same geometry there; where both reach)")
+                      "(near 0 at home; where both reach)")
     fig.suptitle(f"First natural frequency over the section z = 0, payload {PAYLOAD_KG:.3f} kg "
                  "under the paper's 27 N, sliders clamped", fontsize=10)
     fig.tight_layout()
