@@ -434,7 +434,7 @@ def closed_form_forces(kin: Kinematics, props: ElementProperties):
     its cost), and the natural forces dU/dd (7,) for stress recovery (`natural_stress`); forces
     in N, moments in N*mm."""
     _, f_nat = _natural_forces(kin.d, props)
-    return _carry(kin.b.T @ f_nat, kin.lever1, kin.lever2), f_nat
+    return carry(kin.b.T @ f_nat, kin.lever1, kin.lever2), f_nat
 
 
 def imposed_stretch_forces(kin: Kinematics, props: ElementProperties):
@@ -495,8 +495,8 @@ def closed_form_tangent(kin: Kinematics, props: ElementProperties):
     right = jnp.concatenate([omega, jnp.concatenate([-e1, z, e1, z])[None, :]])
     # A node carried by a rigid body at lever m moves by dx + dphi x m (+ dphi x (dphi x m) / 2):
     # every vector's rotation part gains m x its translation part.
-    carry = jax.vmap(_carry, in_axes=(0, None, None))
-    modes, left, right = carry(modes, m1, m2), carry(left, m1, m2), carry(right, m1, m2)
+    rows = jax.vmap(carry, in_axes=(0, None, None))
+    modes, left, right = rows(modes, m1, m2), rows(left, m1, m2), rows(right, m1, m2)
     k_sym = sum(weights[i] * jnp.outer(modes[i], modes[i]) for i in range(6))
     asym = sum(jnp.outer(left[i], right[i]) for i in range(4))
     k_sym = k_sym + 0.5 * (asym + asym.T)   # the exact tangent, a Hessian, is symmetric
@@ -507,7 +507,9 @@ def closed_form_tangent(kin: Kinematics, props: ElementProperties):
     return k_sym
 
 
-def _carry(v, m1, m2):
-    """A 12-vector over node increments as one over rigid-body increments (dx, dphi) with levers."""
+def carry(v, m1, m2):
+    """A 12-vector over the element's node increments as one over the increments (dx, dphi) of
+    the rigid bodies carrying its nodes at levers m1, m2 (mm; zero for a free node): A^T v, A the
+    map dx_node = dx - [m]x dphi (the mass and the forces of a node on the platform)."""
     return jnp.concatenate([v[0:3], v[3:6] + jnp.cross(m1, v[0:3]),
                             v[6:9], v[9:12] + jnp.cross(m2, v[6:9])])

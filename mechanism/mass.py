@@ -61,9 +61,9 @@ def limb_masses(local, kinematics):
     a node carried by it."""
     def one(m, kin):
         g = beam.to_global(m, kin.frame)
-        carry = jax.vmap(beam._carry, in_axes=(1, None, None), out_axes=1)
+        carry = jax.vmap(beam.carry, in_axes=(1, None, None), out_axes=1)
         g = carry(g, kin.lever1, kin.lever2)
-        return jax.vmap(beam._carry, in_axes=(0, None, None))(g, kin.lever1, kin.lever2)
+        return jax.vmap(beam.carry, in_axes=(0, None, None))(g, kin.lever1, kin.lever2)
 
     return jax.vmap(jax.vmap(one, in_axes=(0, 0)), in_axes=(None, 0))(local, kinematics)
 
