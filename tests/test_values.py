@@ -269,7 +269,8 @@ def test_design_margins_of_the_paper_designs_by_hand():
     # Reference: each rule of `design_margins` (its docstring) worked by hand from Table I
     # (r = 20, R = 90, alpha = 50 deg, r_f = 0.9, l_f = 12, r_s = 4, l_s = 76 mm, E_h = 130,
     # E_s = 70 GPa), the strokes +-5 mm and the rest as `paper_design` documents them (platform
-    # offsets +-10 deg, no tilt, nu 0.30 / 0.33, yields 862 / 290 MPa, the catalogue PZT's 32 um).
+    # offsets +-10 deg, no tilt, nu 0.30 / 0.33, yields 862 / 290 MPa, the catalogue PZT's 32 um,
+    # a 10 mm platform).
     # The reach: every limb bridges the same horizontal gap, sqrt(R^2 + r^2 - 2 R r cos 10 deg)
     # (law of cosines), which the paper's home height also gives, sqrt(L^2 - z0^2).
     t = TABLE1
@@ -279,7 +280,7 @@ def test_design_margins_of_the_paper_designs_by_hand():
     assert gap == pytest.approx(np.sqrt(length**2 - z0**2), abs=0.01)  # z0 printed to 0.01 mm
     hand = {"platform_radius": 20.0, "base_radius": 90.0, "hinge_radius": 0.9,
             "hinge_length": 12.0, "strut_radius": 4.0, "strut_length": 76.0,
-            "hinge_thinner": 4.0 - 0.9, "alpha": np.deg2rad(50.0),
+            "platform_thickness": 10.0, "hinge_thinner": 4.0 - 0.9, "alpha": np.deg2rad(50.0),
             "slider_tilts": np.full(6, np.pi / 2), "reach": length - gap, "strokes": 10.0,
             "extensions": 0.032, "hinge_youngs_modulus": 130000.0,
             "strut_youngs_modulus": 70000.0, "hinge_poisson_ratio": 0.5 - 0.30,
