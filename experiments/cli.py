@@ -2,6 +2,9 @@
 (tqdm bars on long loops: `mechanism.progress`) and a summary table at the end of every run."""
 
 import argparse
+import pathlib
+
+import mechanism as mech
 
 
 def parser(doc: str, out: str, quick: str) -> argparse.ArgumentParser:
@@ -19,6 +22,15 @@ def parser(doc: str, out: str, quick: str) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the random draws")
     p.add_argument("--no-progress", action="store_true", help="no tqdm progress bars")
     return p
+
+
+def start(args) -> pathlib.Path:
+    """What an experiment does first: JAX's persistent caches on
+    (`mechanism.enable_compilation_cache`), the output folder `args.out` made; returns it."""
+    mech.enable_compilation_cache()
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    return out
 
 
 def summary_table(title: str, rows, header=("quantity", "value")) -> str:

@@ -23,7 +23,6 @@ with status 1 where OpenSees' frequencies differ from ours by more than 1 %.
 
 import dataclasses
 import json
-import pathlib
 import time
 
 import numpy as np
@@ -169,9 +168,7 @@ def main(argv=None):
     parser = cli.parser(__doc__, "results/dynamics",
                         "fewer workspace poses, a coarser map, one OpenSees pose, two meshes")
     args = parser.parse_args(argv)
-    mech.enable_compilation_cache()
-    out = pathlib.Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = cli.start(args)
     plan = QUICK if args.quick else FULL
     t0 = time.perf_counter()
     load = np.asarray(mech.reference.paper_load())

@@ -24,7 +24,6 @@ macro-micro positioning within the strokes misses 1 nm or 1 urad.
 
 import dataclasses
 import json
-import pathlib
 import time
 
 import matplotlib.colors
@@ -264,9 +263,7 @@ def main(argv=None):
                         help="the optimised design (a design JSON file; default: the full "
                              "study's, optimize.study.committed_study)")
     args = parser.parse_args(argv)
-    mech.enable_compilation_cache()
-    out = pathlib.Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = cli.start(args)
     plan = QUICK if args.quick else FULL
     t0 = time.perf_counter()
     load = np.asarray(objectives.load_wrench())

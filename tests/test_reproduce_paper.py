@@ -42,8 +42,9 @@ def test_benchmark_small_variant(tmp_path):
                              "--grad-poses", "8", "--opensees-poses", "1", "--no-first-call"])
     saved = json.loads((tmp_path / "benchmark.json").read_text())
     for key in ("mesh", "forward_ms_single", "forward_ms_batched", "inverse_ms_single",
-                "inverse_ms_batched", "compile_s"):
+                "inverse_ms_batched", "compile_s", "modes_ms_single", "modes_ms_batched"):
         assert key in saved
+    assert saved["modes_ms_single"] > 0 and saved["modes_ms_batched"] > 0
     assert saved["inverse_ms_single"] > 0 and saved["compile_s"] > 0
     assert result["mesh"]["elements_per_hinge"] == 2
     # The gradient timing ran (on its 8 poses), over every float parameter of a Design: as many
