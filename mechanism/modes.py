@@ -194,7 +194,13 @@ def _modes_one(design, eq, payload_kg, actuator_stiffness, slider_kg, n_modes, s
                  scale**2, participation, compliance, eq)
 
 
-_MODES = batching.batched(_modes_one, "modes.at")
+# One pose per chunk: under a vmap, jaxlib's (0.10.2) CPU LAPACK kernels split the batch over the
+# intra-op thread pool and block their worker until it is done, so the eigendecomposition and the
+# compliance's independent LU solve of a chunk of 8, in flight together, can hold both workers of
+# a 2-core pool and wait for each other for ever (measured: the batched modal solve hung at 64
+# poses, every worker in ParallelBatchMap; a lax.map of single poses ran 40 times clean).
+# Single-matrix calls do not split. A user's own vmap over modes_at batches them again.
+_MODES = batching.batched(_modes_one, "modes.at", chunk=1)
 
 
 def _flat(eq: Equilibrium):

@@ -73,13 +73,15 @@ FREQUENCY_TEMPERATURE_HZ = 0.5
 """Temperature of the smooth minimum of the natural frequencies (`first_frequency_at`), Hz. The
 smooth minimum lies below the exact one by at most T ln(n), n = poses x `FREQUENCY_MODES`: 2.4 Hz
 at the loop estimator (64 poses, n = 128), 3.5 Hz at the fine one (n = 1152), against a first
-frequency of about 90 Hz with the paper's 2.752 kg payload and 495 Hz without (structure (b) at
-home): at most 3-4 % and 0.5-0.7 %. That bound is reached only where every term is equal; terms
-more than a few T above the minimum add nothing, and the bias is T ln 2 = 0.35 Hz where only the
-lowest pair counts (the three-fold designs' equal pair at home). It is a lower bound, so the
-constraint it enters is on the safe side. 0.5 Hz is about 0.5 % of the loaded frequency, the
-scale over which the minimum passes smoothly from one pose to another: the correction's
-temperature (1e-3 mm) is a like share of its corrections."""
+frequency of about 90 Hz at home with the paper's 2.752 kg payload and 495 Hz without (structure
+(b)): at most 3-4 % and 0.5-0.7 %. That bound is reached only where every term is equal; terms a
+few T above the minimum add nothing: T ln 2 = 0.35 Hz where only the lowest pair counts.
+Measured at (b)'s loop checking poses: 0.35 Hz below the exact minimum of 432.5 Hz without a
+payload, 0.62 Hz below 76.8 Hz with 2.752 kg (0.8 %). The bias is a lower bound, so the
+constraint it enters errs on the safe side. In the normalised constraint
+1 - f / `Limits.min_frequency` the minimum passes from one pose to another over T / limit, about
+0.006 for an 80 Hz limit: as sharp as the loop's margin (`optimizer.Settings.margin`, 0.005),
+where the correction's temperature, 1e-3 mm against corrections of about 0.02 mm, is 0.05."""
 
 FREQUENCY_MODES = 2
 """Modes per pose in `first_frequency_at`: the lowest pair (equal at home for a three-fold design,
@@ -285,9 +287,16 @@ def first_frequency_at(design, poses, load, payload_kg=0.0,
     """
     if eq is None:
         eq = mech.solve_inverse(design, poses, load)
-    modes = mech_modes.modes_at(design, eq, payload_kg, n_modes=FREQUENCY_MODES)
-    value = mech_modes.smooth_min(jnp.ravel(modes.frequencies_hz), temperature)
-    return value, jnp.all(modes.converged)
+    frequencies, converged = _lowest_frequencies(design, eq, payload_kg)
+    return mech_modes.smooth_min(jnp.ravel(frequencies), temperature), jnp.all(converged)
+
+
+def _lowest_frequencies(design, eq, payload_kg):
+    """The `FREQUENCY_MODES` lowest frequencies (n, FREQUENCY_MODES), Hz, and whether each
+    modal solve converged (n,), at a batch of n equilibria (`mechanism.modes.modes_at`, which
+    runs one pose per chunk: see `mechanism.modes._MODES` on CPU LAPACK under vmap)."""
+    m = mech_modes.modes_at(design, eq, payload_kg, n_modes=FREQUENCY_MODES)
+    return m.frequencies_hz, m.converged
 
 
 def measures(design, estimator: Estimator = LOOP, load_n=LOAD_N) -> Measures:
@@ -424,10 +433,13 @@ def report(design, limits: Limits, estimator: Estimator = FINE, load_n=LOAD_N) -
     Returns:
         {"workspace_mm3", "max_correction_mm", "rms_correction_mm", "max_hinge_stress_MPa",
         "min_stiffness" (N/mm), "home_deflection_mm", "max_condition", "kinematic_workspace_mm3",
-        "worst_constraint", "feasible"}.
+        "worst_constraint", "feasible"}, and "first_frequency_Hz" where the estimator measures
+        it (`Estimator.dynamics`).
     """
     m = evaluate(design, estimator, load_n)
     g = np.asarray(constraints(m, limits))
+    optional = ({} if m.first_frequency is None
+                else {"first_frequency_Hz": float(m.first_frequency)})
     return {"workspace_mm3": float(m.workspace), "max_correction_mm": float(m.max_correction),
             "rms_correction_mm": float(m.rms_correction),
             "max_hinge_stress_MPa": float(m.max_hinge_stress),
@@ -435,7 +447,7 @@ def report(design, limits: Limits, estimator: Estimator = FINE, load_n=LOAD_N) -
             "max_condition": float(m.max_condition),
             "kinematic_workspace_mm3": float(m.kinematic_workspace),
             "worst_constraint": float(np.max(g)),
-            "feasible": bool(m.converged) and bool(np.all(g <= FEASIBLE_TOL))}
+            "feasible": bool(m.converged) and bool(np.all(g <= FEASIBLE_TOL)), **optional}
 
 
 def paper_pose_corrections(design, load_n=LOAD_N):
