@@ -130,8 +130,10 @@ def test_free_free_beam_has_six_rigid_body_modes():
         f = frame.make_frame(nodes, conn, section.circular(radius, 0.3), STEEL["youngs_modulus"],
                              STEEL["shear_modulus"], model, density=STEEL["density"])
         state = frame.rest_state(f)
-        lam = np.asarray(modes.eigenmodes(frame.assemble_tangent(f, state),
-                                          frame.assemble_mass(f, state), 8)[0])
+        matrices = jax.jit(lambda s, f=f: (   # the closed-form tangent: exact at rest
+            frame.assemble_tangent(f, s, frame.element_kinematics(f, s), exact=False),
+            frame.assemble_mass(f, s)))
+        lam = np.asarray(modes.eigenmodes(*matrices(state), 8)[0])
         assert np.all(np.abs(lam[:6]) < 1e-8 * lam[6]), lam
         k, m = _beam(n, length, radius, model, lambda count: np.array([], int))
         np.testing.assert_allclose(lam[6:], np.asarray(modes.eigenmodes(k, m, 8)[0])[6:],
@@ -143,7 +145,7 @@ def test_mass_matrix_holds_the_geometric_mass():
     # (two beryllium-bronze hinges, an aluminium strut), the platform disc and the payload.
     d = mech.paper_design("a")
     eq = mech.solve_forward(d, mech.rigid_ik(d, np.zeros(6))[0])
-    k, m, _ = modes.mechanism_matrices(d, eq, payload_kg=2.752)
+    k, m, _ = jax.jit(modes.mechanism_matrices)(d, eq, 2.752)
     hinge = np.pi * float(d.hinge_radius) ** 2 * float(d.hinge_length) * 8250e-12
     strut = np.pi * float(d.strut_radius) ** 2 * float(d.strut_length) * 2700e-12
     plate = np.pi * float(d.platform_radius) ** 2 * float(d.platform_thickness) * 2700e-12
@@ -249,7 +251,7 @@ def test_frequency_response_at_zero_is_the_platform_compliance():
     k = np.asarray(mech.stiffness_at(d, m.equilibrium))
     np.testing.assert_allclose(h[0].real, np.linalg.inv(k), rtol=1e-7, atol=1e-12 * np.abs(
         np.linalg.inv(k)).max())
-    k_full, m_full, _ = modes.mechanism_matrices(d, m.equilibrium, PAYLOAD_KG)
+    k_full, m_full, _ = jax.jit(modes.mechanism_matrices)(d, m.equilibrium, PAYLOAD_KG)
     keep = np.arange(6 * (1 + 6 * (2 * d.elements_per_hinge + d.elements_per_strut - 1)))
     kk, mm = np.asarray(k_full)[np.ix_(keep, keep)], np.asarray(m_full)[np.ix_(keep, keep)]
     w = 2 * np.pi * 0.5 * float(m.frequencies_hz[0])
