@@ -48,9 +48,11 @@ def random_design(rng, layout):
         hinge_radius=scale(d.hinge_radius), hinge_length=scale(d.hinge_length),
         strut_radius=scale(d.strut_radius), strut_length=scale(d.strut_length, 0.02),
         hinge_material=mech.Material(scale(d.hinge_material.youngs_modulus, 0.1), 0.3,
-                                     d.hinge_material.yield_strength),
+                                     d.hinge_material.yield_strength,
+                                     scale(d.hinge_material.density)),
         strut_material=mech.Material(scale(d.strut_material.youngs_modulus, 0.1), 0.33,
-                                     d.strut_material.yield_strength))
+                                     d.strut_material.yield_strength,
+                                     scale(d.strut_material.density)))
 
 
 def cases(n, seed=0):

@@ -122,7 +122,7 @@ def check_gradients(fn, params, args=(), groups=None, steps=STEPS, orders=(2, 4)
     directions, ad = {}, {}
     for name, index in groups.items():
         v = [np.zeros_like(x) if i not in index else
-             rng.normal(size=np.shape(x)) * max(float(np.max(np.abs(x), initial=0.0)), 1.0)
+             rng.normal(size=np.shape(x)) * max(float(np.nanmax(np.abs(x), initial=0.0)), 1.0)
              for i, x in enumerate(leaves)]
         directions[name] = v
         ad[name] = np.asarray(derivative(params, c, jax.tree_util.tree_unflatten(tree, v), args))
