@@ -56,7 +56,8 @@ class Modes(Solution):
         platform_participation: (..., n_modes) the platform's (and payload's) share of each
             mode's kinetic energy, 0..1: near 1 a platform mode, near 0 a limb (strut) mode.
         compliance: (..., 6, 6) the platform's static compliance K^-1 at the equilibrium
-            (sliders as in the modes): mm/N, rad/N, mm/(N*mm), rad/(N*mm) blocks.
+            (sliders as in the modes): mm/N, rad/N, mm/(N*mm), rad/(N*mm) blocks; no
+            derivatives.
         equilibrium: The `Equilibrium` the modes are about.
     """
 
@@ -72,20 +73,22 @@ class Modes(Solution):
 def eigenmodes(k, m, n_modes: int):
     """The lowest `n_modes` eigenpairs of K phi = lambda M phi (K symmetric, M symmetric
     positive definite, (N, N)): lambda (n_modes,) ascending and phi (N, n_modes) with
-    phi^T M phi = I. Differentiable: d lambda_i = phi_i^T (dK - lambda_i dM) phi_i (exact for a
-    simple eigenvalue; see the module docstring for repeated ones); phi carries no derivatives."""
+    phi^T M phi = I, and every eigenpair (lambda (N,), phi (N, N)) without derivatives.
+    Differentiable: d lambda_i = phi_i^T (dK - lambda_i dM) phi_i (exact for a simple eigenvalue;
+    see the module docstring for repeated ones); phi carries no derivatives. Its LAPACK calls
+    form one chain (Cholesky, triangular solves, eigh, triangular solve): see `_MODES`."""
     k = 0.5 * (k + k.T)
     m = 0.5 * (m + m.T)
     k0, m0 = jax.lax.stop_gradient(k), jax.lax.stop_gradient(m)
     lower = jnp.linalg.cholesky(m0)
     half = jax.scipy.linalg.solve_triangular(lower, k0, lower=True)
     a = jax.scipy.linalg.solve_triangular(lower, half.T, lower=True)   # L^-1 K L^-T
-    w, y = jnp.linalg.eigh(0.5 * (a + a.T))
-    w, y = w[:n_modes], y[:, :n_modes]
-    phi = jax.scipy.linalg.solve_triangular(lower.T, y, lower=False)
+    w_all, y = jnp.linalg.eigh(0.5 * (a + a.T))
+    phi_all = jax.scipy.linalg.solve_triangular(lower.T, y, lower=False)
+    w, phi = w_all[:n_modes], phi_all[:, :n_modes]
     dk, dm = k - k0, m - m0
     lam = w + jnp.einsum("ni,nm,mi->i", phi, dk, phi) - w * jnp.einsum("ni,nm,mi->i", phi, dm, phi)
-    return lam, phi
+    return lam, phi, (w_all, phi_all)
 
 
 def hertz(lam):
@@ -165,7 +168,7 @@ def _modes_one(design, eq, payload_kg, actuator_stiffness, slider_kg, n_modes, s
         sliders = np.arange(N_LIMBS) + k.shape[0] - N_LIMBS
         k = k.at[sliders, sliders].add(actuator_stiffness)
         m = m.at[sliders, sliders].add(slider_kg * KG)
-    lam, phi = eigenmodes(k, m, n_modes)
+    lam, phi, (w_all, phi_all) = eigenmodes(k, m, n_modes)
     freq = hertz(lam)
 
     # Shapes: every node's motion; the platform ends move with the platform's lever.
@@ -183,7 +186,9 @@ def _modes_one(design, eq, payload_kg, actuator_stiffness, slider_kg, n_modes, s
     platform_phi = jax.lax.stop_gradient(phi[:6].T)                         # (n, 6)
     participation = jnp.einsum("ni,ij,nj->n", platform_phi, jax.lax.stop_gradient(platform),
                                platform_phi)
-    compliance = jnp.linalg.solve(k, jnp.eye(k.shape[0])[:, :6])[:6]
+    # K^-1 = Phi W^-1 Phi^T over every mode: from the eigendecomposition, not an LU solve of its
+    # own (an independent LAPACK call beside the eigh is what hung, `_MODES`); no derivatives
+    compliance = (phi_all[:6] / w_all[None, :]) @ phi_all[:6].T
 
     finite = jnp.all(jnp.isfinite(freq))
     converged = eq.converged & finite
@@ -195,11 +200,13 @@ def _modes_one(design, eq, payload_kg, actuator_stiffness, slider_kg, n_modes, s
 
 
 # One pose per chunk: under a vmap, jaxlib's (0.10.2) CPU LAPACK kernels split the batch over the
-# intra-op thread pool and block their worker until it is done, so the eigendecomposition and the
-# compliance's independent LU solve of a chunk of 8, in flight together, can hold both workers of
-# a 2-core pool and wait for each other for ever (measured: the batched modal solve hung at 64
-# poses, every worker in ParallelBatchMap; a lax.map of single poses ran 40 times clean).
-# Single-matrix calls do not split. A user's own vmap over modes_at batches them again.
+# intra-op thread pool and block their worker until it is done, so two independent batched calls
+# in flight together (the eigendecomposition and an LU solve of the compliance, as it was) can
+# hold both workers of a 2-core pool and wait for each other for ever (measured: the batched
+# modal solve hung at 64 poses, every worker in ParallelBatchMap; a lax.map of single poses ran
+# 40 times clean; a finite-difference check vmapping over designs hung too). So the modal
+# solve's LAPACK calls form one chain (`eigenmodes`, the compliance from the eigenpairs), and
+# the bucket program runs single poses; a user's own vmap batches them, one call at a time.
 _MODES = batching.batched(_modes_one, "modes.at", chunk=1)
 
 

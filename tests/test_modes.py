@@ -249,7 +249,8 @@ def test_frequency_response_at_zero_is_the_platform_compliance():
     h = np.asarray(modes.frequency_response(m, np.array([1e-3, 0.5 * float(m.frequencies_hz[0])]),
                                             damping=1e-9))
     k = np.asarray(mech.stiffness_at(d, m.equilibrium))
-    np.testing.assert_allclose(h[0].real, np.linalg.inv(k), rtol=1e-7, atol=1e-12 * np.abs(
+    # (the compliance comes from every eigenpair: its zeros are round-off, 6e-12 of the largest)
+    np.testing.assert_allclose(h[0].real, np.linalg.inv(k), rtol=1e-7, atol=1e-10 * np.abs(
         np.linalg.inv(k)).max())
     k_full, m_full, _ = jax.jit(modes.mechanism_matrices)(d, m.equilibrium, PAYLOAD_KG)
     keep = np.arange(6 * (1 + 6 * (2 * d.elements_per_hinge + d.elements_per_strut - 1)))
