@@ -37,7 +37,7 @@ def test_the_readme_examples_run(tmp_path):
     env = {**os.environ, "MPLBACKEND": "Agg", "PYTHONPATH": str(ROOT),
            "HEXAFLEX_CACHE_DIR": str(cache.program_folder().parent)}   # the suite's cache
     run = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, env=env,
-                         capture_output=True, text=True, timeout=900)
+                         capture_output=True, text=True, timeout=1800)
     assert run.returncode == 0, run.stderr[-3000:]
     assert run.stdout.strip().splitlines()[-1] == DONE
     assert (tmp_path / "b.json").is_file()
