@@ -17,6 +17,10 @@ its own), under the paper's load, 27 N along -z at the platform centre:
   platform on each checking pose with the sliders at rigid IK (`micro_extensions`), the
   corrected values left for the micro stage to absorb, as a share of the PZT stroke
   (`Measures.micro_stroke`, <= 1: the micro stage absorbs every correction);
+- optionally (`Estimator.clearances`) the parts' clearances (`mechanism.clearance`: limb to
+  limb, limb to platform, limb to base, carriage to carriage) at the checking poses' equilibria
+  and at home, their smooth minima (lower bounds, `Measures.clearance`), each constrained to at
+  least its least gap (`Estimator.gaps`);
 - optionally (`Estimator.dynamics`) the first natural frequency at the checking poses
   (`first_frequency_at`): the modes (`mechanism.modes.modes_at`) about the loaded equilibria
   of the compliant inverse solve already made for the correction, with `Estimator.payload_kg` at
@@ -36,7 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import mechanism as mech
-from mechanism import batching, modes as mech_modes
+from mechanism import batching, clearance as mech_clearance, modes as mech_modes
 from mechanism.design import attachment_angles
 from mechanism.kinematics import condition_one, stroke_share
 from mechanism.linear_model import linear_system
@@ -116,6 +120,11 @@ class Estimator:
         payload_kg: The mass at the platform centre in those modes, kg (with `dynamics`). The
             equilibria are under the measures' load (27 N along -z by default, the weight of
             2.752 kg): set the two consistently.
+        clearances: Also measure the clearances (`Measures.clearance`) at the checking poses
+            and home, and constrain them (`constraints`).
+        gaps: The least clearances, mm (`mechanism.clearance.Gaps`: 2 mm between limbs and
+            from the platform by default).
+        carriage: The carriages' size, mm (`mechanism.clearance.Carriage`, 25 x 25 x 10).
     """
 
     n_theta: int = 4
@@ -127,6 +136,9 @@ class Estimator:
     micro: bool = False
     dynamics: bool = False
     payload_kg: float = 0.0
+    clearances: bool = False
+    gaps: mech_clearance.Gaps = mech_clearance.Gaps()
+    carriage: mech_clearance.Carriage = mech_clearance.Carriage()
 
     @property
     def rays(self) -> int:
@@ -176,6 +188,10 @@ class Measures(NamedTuple):
         first_frequency: With `Estimator.dynamics`: the smooth minimum (`first_frequency_at`)
             over the checking poses and their lowest modes of the natural frequencies, Hz (a
             lower bound of the exact minimum); None otherwise.
+        clearance: With `Estimator.clearances`: each clearance of
+            `mechanism.clearance.Clearances` (in its order, `CLEARANCE_CONSTRAINTS`), its smooth
+            minimum over the checking poses' equilibria and home (the straight limbs), mm
+            (`clearance_at`); None otherwise.
     """
 
     workspace: jax.Array
@@ -194,6 +210,7 @@ class Measures(NamedTuple):
     result: jax.Array
     micro_stroke: jax.Array | None = None
     first_frequency: jax.Array | None = None
+    clearance: jax.Array | None = None
 
 
 def allowable_stress(design) -> jax.Array:
@@ -291,6 +308,20 @@ def first_frequency_at(design, poses, load, payload_kg=0.0,
     return mech_modes.smooth_min(jnp.ravel(frequencies), temperature), jnp.all(converged)
 
 
+def clearance_at(design, eq, estimator: Estimator = LOOP):
+    """`Measures.clearance`: the smooth minima (`mechanism.clearance.smooth_clearances`) of the
+    clearances at the equilibria `eq` (a batch) and at home (the straight limbs, the unloaded
+    equilibrium), (6,) mm in `mechanism.clearance.FIELDS` order; differentiable."""
+    nodes = mech_clearance.limb_nodes(design, eq)
+    home = mech_clearance.rigid_limb_nodes(design, jnp.zeros(6))
+    centre, rotation = mech_clearance.pose_frame(design, jnp.zeros(6))
+    c = mech_clearance.smooth_clearances(
+        design, jnp.concatenate([nodes, home[None]]),
+        jnp.concatenate([eq.centre, centre[None]]),
+        jnp.concatenate([eq.rotation, rotation[None]]), estimator.carriage)
+    return jnp.stack(c)
+
+
 def _lowest_frequencies(design, eq, payload_kg):
     """The `FREQUENCY_MODES` lowest frequencies (n, FREQUENCY_MODES), Hz, and whether each
     modal solve converged (n,), at a batch of n equilibria (`mechanism.modes.modes_at`, which
@@ -329,6 +360,7 @@ def measures(design, estimator: Estimator = LOOP, load_n=LOAD_N) -> Measures:
         frequency, modes_ok = first_frequency_at(design, poses, load, estimator.payload_kg,
                                                  eq=eq)
         converged = converged & modes_ok
+    clearance = clearance_at(design, eq, estimator) if estimator.clearances else None
     return Measures(
         workspace=ws.volume,
         kinematic_workspace=ws.kinematic_volume,
@@ -347,6 +379,7 @@ def measures(design, estimator: Estimator = LOOP, load_n=LOAD_N) -> Measures:
         result=bits,
         micro_stroke=micro,
         first_frequency=frequency,
+        clearance=clearance,
     )
 
 
@@ -375,15 +408,23 @@ CONSTRAINTS = ("stress", "stiffness", "deflection", "condition", "platform_clear
                "base_clearance")
 """The names of `constraints`' first entries; the margins of `design_margins` follow."""
 
+CLEARANCE_CONSTRAINTS = tuple(f"clearance_{name}" for name in mech_clearance.FIELDS)
+"""The names of the clearance constraints (`Estimator.clearances`), after the first frequency's."""
 
-def constraints(m: Measures, limits: Limits):
+CLEARANCE_SCALE_MM = mech_clearance.LIMB_GAP_MM
+"""The clearance constraints' unit: (least gap - clearance) / 2 mm."""
+
+
+def constraints(m: Measures, limits: Limits, gaps=mech_clearance.Gaps()):
     """The constraint values, feasible where <= 0, dimensionless: (len(CONSTRAINTS) + margins,).
 
     stress: max stress / allowable - 1; stiffness: 1 - min eigenvalue / (b)'s; deflection:
     deflection / (b)'s - 1; condition: smooth max / limit - 1; clearances: 1 - distance / least
     distance; margins: -margin (in its own unit); then, where measured, micro_stroke: the share
     of the PZT stroke - 1; first_frequency: 1 - first frequency / `Limits.min_frequency` (which
-    must then be set: ValueError where it is NaN or not positive)."""
+    must then be set: ValueError where it is NaN or not positive); the clearances (`Measures.
+    clearance`): (least gap - clearance) / `CLEARANCE_SCALE_MM`, each (`CLEARANCE_CONSTRAINTS`),
+    the least gaps `gaps` (`Estimator.gaps`)."""
     extra = [] if m.micro_stroke is None else [jnp.reshape(m.micro_stroke - 1.0, (1,))]
     if m.first_frequency is not None:
         least = limits.min_frequency
@@ -392,6 +433,8 @@ def constraints(m: Measures, limits: Limits):
                              f"Limits.min_frequency is {least!r}: set it to the least allowed "
                              "first natural frequency, Hz (> 0)")
         extra.append(jnp.reshape(1.0 - m.first_frequency / least, (1,)))
+    if m.clearance is not None:
+        extra.append((jnp.asarray(gaps) - m.clearance) / CLEARANCE_SCALE_MM)
     return jnp.concatenate([jnp.stack([
         m.max_hinge_stress / limits.allowable - 1.0,
         1.0 - m.min_stiffness / limits.min_stiffness,
@@ -434,12 +477,16 @@ def report(design, limits: Limits, estimator: Estimator = FINE, load_n=LOAD_N) -
         {"workspace_mm3", "max_correction_mm", "rms_correction_mm", "max_hinge_stress_MPa",
         "min_stiffness" (N/mm), "home_deflection_mm", "max_condition", "kinematic_workspace_mm3",
         "worst_constraint", "feasible"}, and "first_frequency_Hz" where the estimator measures
-        it (`Estimator.dynamics`).
+        it (`Estimator.dynamics`), "clearance_<name>_mm" for each of
+        `mechanism.clearance.FIELDS` where it measures them (`Estimator.clearances`).
     """
     m = evaluate(design, estimator, load_n)
-    g = np.asarray(constraints(m, limits))
+    g = np.asarray(constraints(m, limits, estimator.gaps))
     optional = ({} if m.first_frequency is None
                 else {"first_frequency_Hz": float(m.first_frequency)})
+    if m.clearance is not None:
+        optional.update({f"clearance_{name}_mm": float(c)
+                         for name, c in zip(mech_clearance.FIELDS, m.clearance, strict=True)})
     return {"workspace_mm3": float(m.workspace), "max_correction_mm": float(m.max_correction),
             "rms_correction_mm": float(m.rms_correction),
             "max_hinge_stress_MPa": float(m.max_hinge_stress),

@@ -97,7 +97,7 @@ class Problem:
     def terms(self, u, eps):
         """(objective f, constraints g (incl. the eps one last), measures) at u (traceable)."""
         m = objectives.measures(self.parametrization.to_design(u), self.estimator)
-        g = jnp.concatenate([objectives.constraints(m, self.limits),
+        g = jnp.concatenate([objectives.constraints(m, self.limits, self.estimator.gaps),
                              jnp.reshape(m.smooth_max_correction / eps - 1.0, (1,))])
         return -m.workspace / self.workspace_scale, g, m
 
@@ -105,7 +105,9 @@ class Problem:
     def constraint_names(self) -> list:
         return (list(objectives.CONSTRAINTS) + objectives.margin_names(self.parametrization.base)
                 + (["micro_stroke"] if self.estimator.micro else [])
-                + (["first_frequency"] if self.estimator.dynamics else []) + ["correction_eps"])
+                + (["first_frequency"] if self.estimator.dynamics else [])
+                + (list(objectives.CLEARANCE_CONSTRAINTS) if self.estimator.clearances else [])
+                + ["correction_eps"])
 
     def _faulty(self, u):
         return self.fault is not None and bool(self.fault(np.asarray(u)))
