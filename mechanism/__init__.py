@@ -32,6 +32,8 @@ Module map (module: the concept it holds):
                    stress-limited workspace under a load
     maps           correction, hinge-stress, PZT-stroke and first-frequency maps over
                    workspace sections
+    clearance      clearances and collisions of the parts (limbs, platform, base, carriages):
+                   smooth, differentiable, conservative
     newton         the one Newton-Raphson driver and `SolverConfig`
     solution       result codes (`Result`, `describe`) and the statistics every result carries
     implicit       implicit differentiation of converged solves (the one rule)
@@ -43,6 +45,7 @@ Module map (module: the concept it holds):
     cache          the persistent caches: compiled programs (`enable_compilation_cache`)
                    and traced ones, stored by jax.export under their names (`stored`)
     fe             the mechanism in OpenSees and CalculiX (independent checks)
+    export         the mechanism as a solid model: STL (trimesh), STEP (build123d)
     plot           the library's figures: designs, the deformed mechanism, workspaces and
                    sections, section maps, home deflection, Newton's convergence, mode
                    shapes, frequency responses
@@ -59,10 +62,12 @@ from . import (  # noqa: E402, F401
     batching,
     beam,
     cache,
+    clearance,
     condensation,
     design,
     design_file,
     equilibrium,
+    export,
     frame,
     frame_solve,
     geometry,
@@ -95,6 +100,7 @@ from .design import (  # noqa: E402
     stack_designs as stack_designs,
 )
 from .design_file import load_design as load_design, save_design as save_design  # noqa: E402
+from .export import export_geometry as export_geometry  # noqa: E402
 from .equilibrium import (  # noqa: E402
     Equilibrium as Equilibrium,
     energy as energy,
