@@ -32,6 +32,7 @@ Module map (module: the concept it holds):
                    stress-limited workspace under a load
     maps           correction, hinge-stress, PZT-stroke and first-frequency maps over
                    workspace sections
+    tolerance      manufacturing tolerances, the as-built pose error: first order, Monte Carlo
     clearance      clearances and collisions of the parts (limbs, platform, base, carriages):
                    smooth, differentiable, conservative
     newton         the one Newton-Raphson driver and `SolverConfig`
@@ -87,6 +88,7 @@ from . import (  # noqa: E402, F401
     rotation,
     section,
     solution,
+    tolerance,
     units,
     workspace,
 )

@@ -1,0 +1,103 @@
+"""Tolerances and the as-built error budget (`mechanism.tolerance`): first-order sensitivities
+against closed-form motions of the rigid mechanism and the scaling of linear elasticity, and
+against Monte Carlo over drawn machines."""
+
+import functools
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import mechanism as mech
+from mechanism import tolerance as tol
+
+
+LOAD = mech.reference.paper_load()
+
+
+@functools.lru_cache(maxsize=None)
+def _budget(name="b"):
+    design = mech.paper_design(name)
+    poses = np.concatenate([np.zeros((1, 6)), mech.workspace.random_poses(
+        design, 3, 2, 2.0, 2.0 * mech.units.DEG)])
+    return design, poses, tol.error_budget(design, poses, LOAD)
+
+
+def _columns(group):
+    start = sum(n for g, n in list(tol.GROUPS.items())[:list(tol.GROUPS).index(group)])
+    return slice(start, start + tol.GROUPS[group])
+
+
+def test_common_deviations_move_the_platform_as_by_hand():
+    """Rigid motions by hand, at each pose (home and three random ones):
+    - every strut 0.01 mm longer: at home the platform rises by L dl / z0 (the limbs' vertical
+      share), nothing else;
+    - every base point shifted by d: the whole mechanism shifts, the platform by d, no rotation;
+    - every platform point shifted by d in the platform frame: the centre moves by -R d."""
+    design, poses, budget = _budget()
+    s = budget.sensitivity
+    z0 = float(mech.geometry.home_height(design))
+    struts = s[0][:, _columns("strut_lengths")] @ np.full(6, 0.01)
+    np.testing.assert_allclose(struts, [0, 0, 100.0 * 0.01 / z0, 0, 0, 0], atol=1e-15)
+    d = np.array([0.003, -0.007, 0.005])
+    for k, pose in enumerate(poses):
+        base = s[k][:, _columns("base_points")] @ np.tile(d, 6)
+        np.testing.assert_allclose(base, [*d, 0, 0, 0], atol=1e-14)
+        rotation = np.asarray(mech.rotation.euler_to_matrix(jnp.asarray(pose[3:])))
+        plat = s[k][:, _columns("platform_points")] @ np.tile(d, 6)
+        np.testing.assert_allclose(plat, [*(-rotation @ d), 0, 0, 0], atol=1e-14)
+
+
+def test_moduli_scale_the_load():
+    """Both moduli 1 + e times higher: every stiffness scales by 1 + e, so the equilibrium at
+    the commanded inputs is that under the load divided by 1 + e (the limbs' own bending at a
+    pose away from home does not scale: it is there without load). The position error per unit
+    e is then -dp/d(load factor), here by central differences of the forward solve over the
+    load (a step of 1e-3): to 1e-6 mm."""
+    design, poses, budget = _budget()
+    e = budget.sensitivity[..., _columns("hinge_modulus")][..., 0] \
+        + budget.sensitivity[..., _columns("strut_modulus")][..., 0]
+    h = 1e-3
+    up, down = (np.asarray(mech.solve_forward(design, budget.inputs, f * LOAD).pose)
+                for f in (1 + h, 1 - h))
+    np.testing.assert_allclose(e[:, :3], -(up - down)[:, :3] / (2 * h), atol=1e-6)
+    assert np.abs(e[:, :3]).max() > 1e-4                      # not a vacuous comparison
+
+
+def test_budget_reports_and_shares():
+    """RMS and 99th percentiles positive and ordered; the group shares sum to one; the length
+    tolerances dominate the position error of (b) (86 % measured: the limbs' lengths, against
+    14 % for the attachment points at +-0.01 mm)."""
+    _, _, budget = _budget()
+    assert np.all(budget.p99_position > budget.rms_position) and np.all(budget.rms_position > 0)
+    total = sum(budget.position_share.values())
+    np.testing.assert_allclose(total, 1.0, rtol=1e-12)
+    lengths = budget.position_share["hinge_lengths"] + budget.position_share["strut_lengths"]
+    assert np.all(lengths > 0.7)
+
+
+@pytest.mark.slow
+def test_monte_carlo_agrees_with_first_order():
+    """1000 machines, each solved in the rigid loop closure and the compliant forward model: the
+    RMS position and rotation errors within 5 % of the first-order budget's at every pose (the
+    sampling error of an RMS over 1000 draws is about 2 %), and the machines' errors within
+    3 % (RMS) of the linear model's on the same draws (1.2 % measured: the second order of
+    errors of 6 mrad)."""
+    design, poses, budget = _budget()
+    mc = tol.monte_carlo(design, poses, LOAD, n_machines=1000, seed=1, inputs=budget.inputs)
+    assert mc.converged and mc.max_closure < 1e-10
+    np.testing.assert_allclose(mc.rms_position, budget.rms_position, rtol=0.05)
+    np.testing.assert_allclose(mc.rms_rotation, budget.rms_rotation, rtol=0.05)
+    linear = np.einsum("nik,mk->mni", budget.sensitivity, mc.deviations)
+    assert np.sqrt(np.mean((mc.errors - linear) ** 2) / np.mean(linear**2)) < 0.03
+
+
+def test_bad_tolerances_and_poses_are_refused():
+    with pytest.raises(ValueError, match="hinge_radius = -0.001"):
+        tol.half_widths(tol.Tolerances(hinge_radius=-0.001))
+    with pytest.raises(ValueError, match="youngs_modulus = nan"):
+        tol.check_tolerances(tol.Tolerances(youngs_modulus=float("nan")))
+    with pytest.raises(ValueError, match="poses"):
+        tol.error_budget(mech.paper_design("b"), np.zeros((2, 5)))
+    with pytest.raises(ValueError, match="n_machines"):
+        tol.draw(0)
