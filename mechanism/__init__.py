@@ -46,6 +46,7 @@ Module map (module: the concept it holds):
     cache          the persistent caches: compiled programs (`enable_compilation_cache`)
                    and traced ones, stored by jax.export under their names (`stored`)
     fe             the mechanism in OpenSees and CalculiX (independent checks)
+    collision      the parts' distances by python-fcl (the clearances' independent check)
     export         the mechanism as a solid model: STL (trimesh), STEP (build123d)
     plot           the library's figures: designs, the deformed mechanism, workspaces and
                    sections, section maps, home deflection, Newton's convergence, mode

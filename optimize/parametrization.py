@@ -74,7 +74,31 @@ BOUNDS = {
         "a beam (the model's elements); 24 mm: twice the paper's 12 mm, the hinges then under "
         "40 % of the limb with the 76 mm strut")),
 }
-"""The default bounds of every quantity that can be free (`Parametrization.free`)."""
+"""The default bounds of every quantity that can be free (`Parametrization.free`): those of the
+committed study (`optimize.study`), whose clearances were only the neighbouring points'
+distances, so that these ranges did the work of the clearances."""
+
+BUILDABLE_BOUNDS = {
+    **BOUNDS,
+    "platform_radius": Bound(10.0, 80.0, "mm", (
+        "10 mm: six platform hinge clamps about 10 mm wide round a 63 mm circumference; 80 mm: "
+        "a 160 mm disc (1.4 kg of aluminium at 10 mm), above which the platform's own mass "
+        "outweighs the 2.752 kg payload; the limbs must leave its rim outwards and downwards "
+        "(the clearances), which keeps it inside the base circle")),
+    "alpha": Bound(5.0 * DEG, 115.0 * DEG, "rad", (
+        "any split of the 120 deg sector that leaves two attachment angles distinct; how close "
+        "two sliders may sit is the carriages' clearance (25 x 25 mm, swept along the travel)")),
+    "platform_offsets": Bound(-45.0 * DEG, 45.0 * DEG, "rad", (
+        "+-45 deg: the limbs' 2 mm clearance and the platform clamps' 10 mm decide how far a "
+        "platform point may turn towards its neighbour")),
+    "slider_tilts": Bound(-60.0 * DEG, 60.0 * DEG, "rad", (
+        "a profile rail guide runs in any mounting attitude (its load ratings are given for "
+        "every direction) on a wedge mount of up to 60 deg; the limbs' clearance from the base "
+        "plane and the carriages' decide")),
+}
+"""Bounds from making, not from fitting (the buildable-design study): where the clearances
+(`mechanism.clearance`, `optimize.objectives.Estimator.clearances`) constrain a quantity, its
+bound is what can be made or fits; the rest as `BOUNDS`."""
 
 PER_LIMB = ("platform_offsets", "slider_angles", "slider_tilts")
 SYMMETRIES = ("three_fold", "per_limb")

@@ -13,42 +13,10 @@ import numpy as np
 import pytest
 
 import mechanism as mech
-from mechanism import clearance as cl, gradcheck
+from mechanism import clearance as cl, collision, gradcheck
 from optimize.study import committed_study
 
 from helpers import need_package
-
-
-def _rotation_to(z):
-    """A rotation taking e_z to the unit vector z (Rodrigues)."""
-    k = np.cross([0.0, 0.0, 1.0], z)
-    s, c = np.linalg.norm(k), z[2]
-    if s < 1e-12:
-        return np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
-    k = k / s
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + s * K + (1 - c) * K @ K
-
-
-def _capsule(fcl, p0, p1, radius):
-    d = p1 - p0
-    length = np.linalg.norm(d)
-    return fcl.CollisionObject(fcl.Capsule(radius, length),
-                               fcl.Transform(_rotation_to(d / length), 0.5 * (p0 + p1)))
-
-
-def _distance(fcl, o1, o2):
-    """fcl's distance, or -inf where the two collide (its unsigned distance is then 0)."""
-    if fcl.collide(o1, o2, fcl.CollisionRequest(), fcl.CollisionResult()):
-        return -np.inf
-    return fcl.distance(o1, o2, fcl.DistanceRequest(), fcl.DistanceResult())
-
-
-def _never_above(ours, theirs):
-    """ours <= fcl's distance where fcl finds the parts apart, ours < 0 where it finds contact
-    (`_distance` -inf): never clearance where fcl finds contact."""
-    ours = np.asarray(ours)
-    return bool(np.all(np.where(np.isfinite(theirs), ours <= theirs + 1e-9, ours < 0)))
 
 
 def _crowded_limbs():
@@ -89,15 +57,15 @@ def test_segment_distance_matches_fcl_capsules():
     """Random capsule pairs, separated or overlapping: the surface distance equals fcl's analytic
     capsule distance to 1e-9 mm where they are apart, and is negative exactly where fcl finds
     contact."""
-    fcl = need_package("fcl")
+    need_package("fcl")
     rng = np.random.default_rng(3)
     p = rng.uniform(-10, 10, (400, 4, 3))
     p[:50, 3] = p[:50, 2] + 0.3 * (p[:50, 1] - p[:50, 0])     # some nearly parallel
     radii = rng.uniform(0.2, 3.0, (400, 2))
     ours = np.asarray(cl.segment_distance(*(jnp.asarray(p[:, k]) for k in range(4)))) \
         - radii.sum(1)
-    theirs = np.array([_distance(fcl, _capsule(fcl, q[0], q[1], r[0]),
-                                 _capsule(fcl, q[2], q[3], r[1])) for q, r in zip(p, radii)])
+    theirs = np.array([collision.distance(collision.capsule(q[0], q[1], r[0]),
+                                         collision.capsule(q[2], q[3], r[1])) for q, r in zip(p, radii)])
     apart = np.isfinite(theirs)
     assert 50 < apart.sum() < 390
     np.testing.assert_allclose(ours[apart], theirs[apart], rtol=0, atol=1e-9)
@@ -140,25 +108,15 @@ def test_limb_clearances_agree_with_fcl_over_poses(name):
     capsule-cylinder distance to its GJK tolerance, and the smooth minima lie below fcl's
     everywhere: never clearance where fcl finds contact (which it does for the crowded
     design)."""
-    fcl = need_package("fcl")
+    need_package("fcl")
     design, poses, eq = _states(name)
     nodes = np.asarray(cl.limb_nodes(design, eq))
     radii = np.asarray(cl.element_radii(design))
-    nh = design.elements_per_hinge
     c = _CLEARANCES(design, eq)
     pairs = _PAIRS(design, jnp.asarray(nodes), eq.centre, eq.rotation)
-    disc = fcl.Cylinder(float(design.platform_radius), float(design.platform_thickness))
-    limb_fcl, platform_fcl = [], []
-    for k in range(len(poses)):
-        caps = [[_capsule(fcl, nodes[k, i, e], nodes[k, i, e + 1], radii[e])
-                 for e in range(len(radii))] for i in range(6)]
-        limb_fcl.append([min(_distance(fcl, x, y) for x in caps[i] for y in caps[j])
-                         for i, j in cl.LIMB_PAIRS])
-        plate = fcl.CollisionObject(disc, fcl.Transform(np.asarray(eq.rotation[k]),
-                                                        np.asarray(eq.centre[k])))
-        platform_fcl.append([min(_distance(fcl, x, plate) for x in caps[i][:-nh])
-                             for i in range(6)])
-    limb_fcl, platform_fcl = np.array(limb_fcl), np.array(platform_fcl)
+    limb_fcl, platform_fcl = (np.array(x) for x in zip(*(
+        collision.limb_distances(design, nodes[k], eq.centre[k], eq.rotation[k], radii)
+        for k in range(len(poses)))))
     apart = np.isfinite(limb_fcl)
     np.testing.assert_allclose(np.asarray(pairs["limb_limb"])[apart], limb_fcl[apart], atol=1e-9)
     assert np.all(np.asarray(pairs["limb_limb"])[~apart] <= 0.0)
@@ -166,11 +124,11 @@ def test_limb_clearances_agree_with_fcl_over_poses(name):
     # dense sampling agrees with ours to 1e-14: `test_segment_disc_distance_matches_dense_
     # sampling`); most of its answers within 1e-5 mm of ours
     platform = np.asarray(pairs["limb_platform"])
-    assert _never_above(platform, platform_fcl)
+    assert collision.never_above(platform, platform_fcl)
     assert np.quantile(platform_fcl - platform, 0.9) < 1e-5
     smooth = cl.smooth_min(pairs["limb_limb"], axis=-1)
-    assert _never_above(smooth, limb_fcl.min(axis=1))
-    assert _never_above(c.limb_limb, limb_fcl.min(axis=1))
+    assert collision.never_above(smooth, limb_fcl.min(axis=1))
+    assert collision.never_above(c.limb_limb, limb_fcl.min(axis=1))
     if name == "crowded_limbs":
         touching = (limb_fcl.min(axis=1) < cl.LIMB_GAP_MM)
         assert touching.all() and (~apart).any()        # fcl: contact, and closer than the gap
@@ -184,34 +142,21 @@ def test_carriage_gaps_lower_bound_fcl_boxes(name):
     """The carriages' separating-axis gaps against fcl's distances between the swept boxes and
     between the carriages themselves at 200 random input pairs along the travel: never above
     them, and negative wherever fcl finds contact (the crowded variant, which it does)."""
-    fcl = need_package("fcl")
+    need_package("fcl")
     design = mech.paper_design("a") if name == "a" else (
         _crowded_carriages() if name == "crowded_carriages" else DESIGNS[name]())
     car = cl.Carriage()
     gaps = np.asarray(cl.carriage_gaps(design, car))
-    a = np.asarray(mech.geometry.slider_directions(design))
-    base = np.asarray(mech.geometry.base_points(design))
-
-    def box(i, centre_input, length):
-        along = a[i]
-        across = np.cross([0.0, 0.0, 1.0], along)
-        across /= np.linalg.norm(across)
-        up = np.cross(along, across)
-        frame = np.stack([along, across, up], axis=1)
-        centre = base[i] + centre_input * along - 0.5 * car.height * up
-        return fcl.CollisionObject(fcl.Box(length, car.width, car.height),
-                                   fcl.Transform(frame, centre))
-
     lo, hi = float(design.stroke_min), float(design.stroke_max)
-    swept = [box(i, 0.5 * (lo + hi), car.length + hi - lo) for i in range(6)]
-    swept_fcl = np.array([_distance(fcl, swept[i], swept[j]) for i, j in cl.LIMB_PAIRS])
+    swept_fcl = collision.swept_carriage_distances(design, car)
     apart = np.isfinite(swept_fcl)
     assert np.all(gaps[apart] <= swept_fcl[apart] + 1e-9) and np.all(gaps[~apart] < 0)
     rng = np.random.default_rng(5)
     contact = np.zeros(len(cl.LIMB_PAIRS), bool)
     for k, (i, j) in enumerate(cl.LIMB_PAIRS):
         for qi, qj in rng.uniform(lo, hi, (200, 2)):
-            d = _distance(fcl, box(i, qi, car.length), box(j, qj, car.length))
+            d = collision.distance(collision.carriage_box(design, i, qi, car.length, car),
+                                   collision.carriage_box(design, j, qj, car.length, car))
             assert gaps[k] <= d + 1e-9 if np.isfinite(d) else gaps[k] < 0
             contact[k] |= d == -np.inf
     assert np.all(gaps[contact] < 0)
