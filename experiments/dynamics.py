@@ -31,12 +31,13 @@ from matplotlib.figure import Figure
 import mechanism as mech
 from mechanism import fe, modes, plot
 from mechanism.progress import progress_bar
+from optimize import objectives
 from optimize.study import committed_study
 
 from . import cli
 
 
-PAYLOAD_KG = 27.0 / 9.81
+PAYLOAD_KG = objectives.PAYLOAD_KG
 """The paper's 27 N read as a payload's mass, kg (g = 9.81 m/s^2); its weight is the load."""
 OPENSEES_BAR = 0.01
 FULL = {"poses": 128, "grid": 21, "opensees_poses": 4, "frf_points": 600,

@@ -14,6 +14,12 @@ Run `python -m experiments.optimize_layout [--quick] [--seed N] [--out results/o
 4. Two chosen designs, (i) the largest workspace with max correction <= (b)'s and (ii) the least
    max correction with workspace >= (b)'s, checked in OpenSees at three poses (where installed).
 
+`--buildable`: the front again with every constraint of a buildable design
+(`optimize.objectives.BUILDABLE`: the clearances of `mechanism.clearance` and the first natural
+frequency with the 2.752 kg payload no lower than (b)'s, beside stress, stiffness, deflection and
+conditioning) within the bounds from making (`optimize.parametrization.BUILDABLE_BOUNDS`); the
+rows name the constraints active at each design ("active_constraints").
+
 Writes pareto.json, summary.json, pareto.png, designs.png (the chosen design beside (b)), the
 designs as JSON files (designs/), the sweep's checkpoints (checkpoints/) and history.json; see
 experiments/README.md. Exits with status 1 where the quick run does not beat (b) on both
@@ -35,7 +41,7 @@ from mechanism import fe
 from mechanism.progress import progress_bar
 from optimize import baselines, objectives, pareto, plot as optimize_plot
 from optimize.optimizer import Problem, Settings, optimize
-from optimize.parametrization import Parametrization
+from optimize.parametrization import BOUNDS, BUILDABLE_BOUNDS, Parametrization
 
 from . import cli
 
@@ -47,11 +53,11 @@ QUICK = {"points": 3, "settings": Settings(outer=3, inner_steps=6), "cma_cap_s":
 FIDELITY_POSES = ((0.5, 0.2), (0.9, 0.6), (0.9, 1.3))   # (fraction of a boundary ray, polar angle)
 
 
-def fine_report(design, limits):
-    """`objectives.report` at the fine estimator (the pareto.json keys), with the loop
-    estimator's workspace and corrections beside it."""
-    loop = objectives.evaluate(design)
-    return {**objectives.report(design, limits),
+def fine_report(design, s: "Setting"):
+    """`objectives.report` at the setting's fine estimator and limits (the pareto.json keys),
+    with the loop estimator's workspace and corrections beside it."""
+    loop = objectives.evaluate(design, s.problem.estimator)
+    return {**objectives.report(design, s.fine_limits, s.fine),
             "loop_workspace_mm3": float(loop.workspace),
             "loop_smooth_max_correction_mm": float(loop.smooth_max_correction),
             "loop_max_correction_mm": float(loop.max_correction)}
@@ -123,20 +129,28 @@ class Setting(NamedTuple):
     problem: Problem
     c_ref: float          # (b)'s smooth max correction at the loop estimator, mm
     u_b: np.ndarray
+    fine: objectives.Estimator
+    fine_limits: objectives.Limits
 
 
-def setting() -> Setting:
-    """The problem of step 1, from (b) at the loop estimator."""
+def setting(buildable: bool = False) -> Setting:
+    """The problem of step 1, from (b) at the loop estimator; `buildable`: with every constraint
+    of a buildable design (`objectives.BUILDABLE`: clearances, the first frequency with the
+    2.752 kg payload no lower than (b)'s) and the bounds from making
+    (`parametrization.BUILDABLE_BOUNDS`)."""
     b, a = mech.paper_design("b"), mech.paper_design("a")
-    par = Parametrization(b)
-    limits = objectives.reference_limits()
-    loop_b = objectives.evaluate(b)
+    loop, fine = ((objectives.BUILDABLE, objectives.BUILDABLE_FINE) if buildable
+                  else (objectives.LOOP, objectives.FINE))
+    par = Parametrization(b, bounds=dict(BUILDABLE_BOUNDS if buildable else BOUNDS))
+    limits = objectives.reference_limits(estimator=loop)
+    fine_limits = objectives.reference_limits(estimator=fine)
+    loop_b = objectives.evaluate(b, loop)
     c_ref = float(loop_b.smooth_max_correction)
-    print(f"(b), loop estimator ({objectives.LOOP.rays} rays): workspace "
+    print(f"(b), loop estimator ({loop.rays} rays): workspace "
           f"{float(loop_b.workspace):.1f} mm^3, smooth max correction {1e3 * c_ref:.2f} um; "
           f"limits {limits}")
-    return Setting(a, b, par, limits, Problem(par, limits, float(loop_b.workspace)), c_ref,
-                   par.from_design(b))
+    return Setting(a, b, par, limits, Problem(par, limits, float(loop_b.workspace), loop),
+                   c_ref, par.from_design(b), fine, fine_limits)
 
 
 def gradient_front(s: Setting, plan, progress, out):
@@ -178,7 +192,7 @@ def fine_rescoring(s: Setting, eps, sweep, nsga, cma, plan, progress, out):
         d = s.par.to_design(run.u)
         points["gradient"].append({"design_file": _save(d, out / "designs", f"gradient_{k:02d}"),
                                    "eps_mm": float(eps[k]), "loop_feasible": run.feasible,
-                                   **fine_report(d, s.limits)})
+                                   **fine_report(d, s)})
     nu, nf, ng, nok, _ = nsga.arrays()
     good = nok & np.all(ng <= 0, axis=1) if len(nu) else np.zeros(0, bool)
     candidates = np.flatnonzero(good)
@@ -190,12 +204,12 @@ def fine_rescoring(s: Setting, eps, sweep, nsga, cma, plan, progress, out):
     for j, i in enumerate(progress_bar(candidates, progress, desc="fine re-scoring (NSGA-II)")):
         d = s.par.to_design(nu[i])
         points["nsga2"].append({"design_file": _save(d, out / "designs", f"nsga2_{j:02d}"),
-                                **fine_report(d, s.limits)})
+                                **fine_report(d, s)})
     best = baselines.feasible_best(cma, s.c_ref)
     if best is not None:
         d = s.par.to_design(cma.u[best])
         points["cmaes"].append({"design_file": _save(d, out / "designs", "cmaes"),
-                                **fine_report(d, s.limits)})
+                                **fine_report(d, s)})
     return points
 
 
@@ -226,6 +240,9 @@ def chosen_designs(front, fine_b, out):
 
 def main(argv=None):
     parser = cli.parser(__doc__, "results/optimize_layout", "3 front points, short baselines")
+    parser.add_argument("--buildable", action="store_true", help=(
+        "every constraint of a buildable design (clearances, first frequency >= (b)'s with "
+        "the 2.752 kg payload) and the bounds from making"))
     args = parser.parse_args(argv)
     mech.batching.use_cpu_cores()   # one device per core, where the CPU backend has not started
     mech.enable_compilation_cache()   # on by default in experiments (HEXAFLEX_CACHE_DIR)
@@ -235,11 +252,11 @@ def main(argv=None):
     progress = not args.no_progress
     t_start = time.perf_counter()
 
-    s = setting()
+    s = setting(args.buildable)
     eps, sweep = gradient_front(s, plan, progress, out)
     single, single_wall, nsga, cma = equal_time_baselines(s, sweep, plan, progress, args.seed)
     points = fine_rescoring(s, eps, sweep, nsga, cma, plan, progress, out)
-    fine_b, fine_a = fine_report(s.b, s.limits), fine_report(s.a, s.limits)
+    fine_b, fine_a = fine_report(s.b, s), fine_report(s.a, s)
     reference_correction = 2.0 * fine_b["max_correction_mm"]
     fronts, hv = fronts_and_hypervolumes(points, reference_correction)
     chosen, fidelity_rows = chosen_designs(fronts["gradient"], fine_b, out)
@@ -283,9 +300,9 @@ def summarise(s: Setting, args, sweep, single, single_wall, nsga, cma, points, f
         "chosen": chosen, "fidelity": fidelity_rows,
         "estimator_agreement": estimator_agreement(
             [r for rows in points.values() for r in rows] + [fine_a, fine_b]),
-        "goals": goals(chosen, fine_b),
-        "quick": args.quick, "loop_estimator": objectives.LOOP.__dict__,
-        "fine_estimator": objectives.FINE.__dict__,
+        "goals": goals(chosen, fine_b, fronts["gradient"]),
+        "quick": args.quick, "buildable": args.buildable,
+        "loop_estimator": s.problem.estimator.__dict__, "fine_estimator": s.fine.__dict__,
         "paper_poses_max_correction_mm": {
             "b": float(objectives.paper_pose_corrections(s.b)[0].max()),
             **({"chosen": float(objectives.paper_pose_corrections(mech.load_design(
@@ -298,7 +315,9 @@ def write_outputs(out, summary, points, fronts, eps, sweep, fine_a, fine_b, b, m
     """pareto.json, summary.json, history.json, pareto.png and designs.png in `out`."""
     pareto_rows = [{**{k: r[k] for k in ("design_file", "workspace_mm3", "max_correction_mm",
                                           "rms_correction_mm", "max_hinge_stress_MPa",
-                                          "min_stiffness", "feasible")}, "method": method}
+                                          "min_stiffness", "feasible")},
+                    **{k: v for k, v in r.items() if k == "active_constraints"
+                       or k.startswith(("clearance_", "first_frequency"))}, "method": method}
                    for method, rows in points.items() for r in rows]
     (out / "pareto.json").write_text(json.dumps(pareto_rows, indent=1))
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=_json))
@@ -330,12 +349,17 @@ def _summary_table(summary, fine_b):
     cli.summary_table("Summary: the Pareto front (fine estimator)", table)
 
 
-def goals(chosen, fine_b):
+def goals(chosen, fine_b, front=()):
     """The optimiser's goals against (b) (a larger workspace at no more correction, less
-    correction at no less workspace), measured at the fine estimator."""
+    correction at no less workspace), measured at the fine estimator; and the buildable
+    study's: the largest workspace at half (b)'s correction, over (b)'s (goal >= 1; and >= 3
+    at (b)'s correction)."""
     wide = chosen["largest workspace, correction <= (b)"]
     precise = chosen["least correction, workspace >= (b)"]
+    half = [r for r in front if r["max_correction_mm"] <= 0.5 * fine_b["max_correction_mm"]]
     return {
+        "workspace_ratio_at_half_b_correction": max(r["workspace_mm3"] for r in half)
+        / fine_b["workspace_mm3"] if half else None,
         "workspace_ratio_at_correction_le_b": wide["workspace_mm3"] / fine_b["workspace_mm3"]
         if wide else None,
         "correction_ratio_at_workspace_ge_b": precise["max_correction_mm"]

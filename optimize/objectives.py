@@ -155,6 +155,20 @@ LOOP = Estimator()
 FINE = Estimator(n_theta=12, n_phi=24, n_samples=12, n_refine=3)
 """The reporting estimator: 288 rays, 12 samples and 3 refinements each, 576 checking poses."""
 
+GRAVITY = 9.81
+"""m/s^2: the weight of a payload (`PAYLOAD_KG`)."""
+
+PAYLOAD_KG = LOAD_N / GRAVITY
+"""The paper's 27 N read as a payload's mass, 2.752 kg: its weight is the measures' load."""
+
+BUILDABLE = Estimator(clearances=True, dynamics=True, payload_kg=PAYLOAD_KG)
+"""The loop estimator with every constraint of a buildable design: the clearances and the first
+frequency with the paper's payload (`reference_limits(estimator=BUILDABLE)` sets (b)'s)."""
+
+BUILDABLE_FINE = dataclasses.replace(FINE, clearances=True, dynamics=True,
+                                     payload_kg=PAYLOAD_KG)
+"""The fine estimator with the same constraints (576 modal solves per evaluation)."""
+
 
 class Measures(NamedTuple):
     """A design's measures (see the module docstring); units mm, mm^3, MPa, N/mm.
@@ -330,6 +344,31 @@ def _lowest_frequencies(design, eq, payload_kg):
     return m.frequencies_hz, m.converged
 
 
+def checking_poses(ws, estimator: Estimator = LOOP):
+    """The checking poses (rays x fractions, 6) [mm, rad] at zero orientation: the fractions
+    `estimator.fractions` of each ray of a stress-limited workspace `ws`
+    (`stress_limited_workspace` at the estimator's sizes)."""
+    fractions = jnp.asarray(estimator.fractions)
+    points = (fractions[:, None, None] * ws.radii[None, :, None]) * ws.directions[None]
+    return jnp.concatenate([points, jnp.zeros_like(points)], axis=-1).reshape(-1, 6)
+
+
+def design_checking_poses(design, estimator: Estimator = LOOP, load_n=LOAD_N) -> np.ndarray:
+    """`checking_poses` of `design`'s own stress-limited workspace under `load_n` N (compiled
+    once per estimator): the poses `measures` checks, for host-side studies."""
+    return np.asarray(_checking_jit(design, estimator, jnp.asarray(load_n, jnp.float64)))
+
+
+def _design_checking(design, estimator, load_n):
+    ws = stress_limited_workspace(design, load_wrench(load_n), allowable_stress(design),
+                                  n_theta=estimator.n_theta, n_phi=estimator.n_phi,
+                                  n_samples=estimator.n_samples, n_refine=estimator.n_refine)
+    return checking_poses(ws, estimator)
+
+
+_checking_jit = jax.jit(_design_checking, static_argnames=("estimator",))
+
+
 def measures(design, estimator: Estimator = LOOP, load_n=LOAD_N) -> Measures:
     """Every measure of `design` with `estimator` under `load_n` N along -z (see `Measures`).
 
@@ -340,9 +379,7 @@ def measures(design, estimator: Estimator = LOOP, load_n=LOAD_N) -> Measures:
     ws = stress_limited_workspace(design, load, allowable, n_theta=estimator.n_theta,
                                   n_phi=estimator.n_phi, n_samples=estimator.n_samples,
                                   n_refine=estimator.n_refine)
-    fractions = jnp.asarray(estimator.fractions)
-    points = (fractions[:, None, None] * ws.radii[None, :, None]) * ws.directions[None]
-    poses = jnp.concatenate([points, jnp.zeros_like(points)], axis=-1).reshape(-1, 6)
+    poses = checking_poses(ws, estimator)
     eq = mech.solve_inverse(design, poses, load)
     correction = jnp.sqrt(eq.corrected**2 + 1e-12)          # |c| smooth at 0 (1e-6 mm)
     stress = jnp.max(eq.hinge_stress)
@@ -445,12 +482,19 @@ def constraints(m: Measures, limits: Limits, gaps=mech_clearance.Gaps()):
     ]), -m.margins, *extra])
 
 
-def reference_limits(load_n=LOAD_N) -> Limits:
+def reference_limits(load_n=LOAD_N, estimator: Estimator | None = None) -> Limits:
     """The limits from structure (b) (`mechanism.paper_design("b")`): its scaled stiffness
-    eigenvalue and its home deflection under `load_n` N (neither depends on an estimator)."""
+    eigenvalue and its home deflection under `load_n` N (neither depends on an estimator); with
+    an `estimator` that measures the dynamics, also the least first frequency: (b)'s own
+    (`Measures.first_frequency` at that estimator, the smooth minimum over its checking poses
+    with the estimator's payload), so that a design must resonate no lower than (b)."""
     b = mech.paper_design("b")
     stiffness, deflection = jax.jit(home_stiffness)(b, load_wrench(load_n))
-    return Limits(float(allowable_stress(b)), float(stiffness), float(deflection))
+    limits = Limits(float(allowable_stress(b)), float(stiffness), float(deflection))
+    if estimator is not None and estimator.dynamics:
+        limits = limits._replace(min_frequency=float(evaluate(b, estimator,
+                                                              load_n).first_frequency))
+    return limits
 
 
 _measures_jit = jax.jit(measures, static_argnames=("estimator",))
@@ -460,6 +504,20 @@ def evaluate(design, estimator: Estimator = LOOP, load_n=LOAD_N) -> Measures:
     """`measures` compiled (one program per estimator), on concrete designs."""
     return _measures_jit(design, estimator, jnp.asarray(load_n, jnp.float64))
 
+
+def constraint_names(design, estimator: Estimator = LOOP) -> list:
+    """The label of each entry of `constraints` for measures at `estimator` (`CONSTRAINTS`, the
+    margins, then "micro_stroke", "first_frequency" and `CLEARANCE_CONSTRAINTS` where
+    measured)."""
+    return (list(CONSTRAINTS) + margin_names(design)
+            + (["micro_stroke"] if estimator.micro else [])
+            + (["first_frequency"] if estimator.dynamics else [])
+            + (list(CLEARANCE_CONSTRAINTS) if estimator.clearances else []))
+
+
+ACTIVE_TOL = 0.01
+"""A constraint is active (`report`'s "active_constraints") where its normalised value lies
+within 0.01 of its limit (1 % of a stress or frequency limit, 0.02 mm of a clearance)."""
 
 FEASIBLE_TOL = 1e-9
 """A design is feasible where every normalised constraint is <= this: (a) and (b) sit exactly on
@@ -478,7 +536,9 @@ def report(design, limits: Limits, estimator: Estimator = FINE, load_n=LOAD_N) -
         "min_stiffness" (N/mm), "home_deflection_mm", "max_condition", "kinematic_workspace_mm3",
         "worst_constraint", "feasible"}, and "first_frequency_Hz" where the estimator measures
         it (`Estimator.dynamics`), "clearance_<name>_mm" for each of
-        `mechanism.clearance.FIELDS` where it measures them (`Estimator.clearances`).
+        `mechanism.clearance.FIELDS` where it measures them (`Estimator.clearances`), and
+        "active_constraints": the names (`constraint_names`) of those within `ACTIVE_TOL` of
+        their limits.
     """
     m = evaluate(design, estimator, load_n)
     g = np.asarray(constraints(m, limits, estimator.gaps))
@@ -487,6 +547,8 @@ def report(design, limits: Limits, estimator: Estimator = FINE, load_n=LOAD_N) -
     if m.clearance is not None:
         optional.update({f"clearance_{name}_mm": float(c)
                          for name, c in zip(mech_clearance.FIELDS, m.clearance, strict=True)})
+    names = constraint_names(design, estimator)
+    optional["active_constraints"] = [n for n, v in zip(names, g, strict=True) if v > -ACTIVE_TOL]
     return {"workspace_mm3": float(m.workspace), "max_correction_mm": float(m.max_correction),
             "rms_correction_mm": float(m.rms_correction),
             "max_hinge_stress_MPa": float(m.max_hinge_stress),

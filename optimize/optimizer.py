@@ -103,11 +103,8 @@ class Problem:
 
     @property
     def constraint_names(self) -> list:
-        return (list(objectives.CONSTRAINTS) + objectives.margin_names(self.parametrization.base)
-                + (["micro_stroke"] if self.estimator.micro else [])
-                + (["first_frequency"] if self.estimator.dynamics else [])
-                + (list(objectives.CLEARANCE_CONSTRAINTS) if self.estimator.clearances else [])
-                + ["correction_eps"])
+        return objectives.constraint_names(self.parametrization.base, self.estimator) \
+            + ["correction_eps"]
 
     def _faulty(self, u):
         return self.fault is not None and bool(self.fault(np.asarray(u)))
