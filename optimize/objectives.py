@@ -140,6 +140,15 @@ class Estimator:
     gaps: mech_clearance.Gaps = mech_clearance.Gaps()
     carriage: mech_clearance.Carriage = mech_clearance.Carriage()
 
+    def __post_init__(self):
+        if not (math.isfinite(self.payload_kg) and self.payload_kg >= 0):
+            raise ValueError(f"Estimator.payload_kg must be finite and >= 0 (kg), got "
+                             f"{self.payload_kg!r}")
+        for name, value in (*self.gaps._asdict().items(), *self.carriage._asdict().items()):
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"Estimator gap or carriage size {name} must be finite and >= 0 "
+                                 f"(mm), got {value!r}")
+
     @property
     def rays(self) -> int:
         return self.n_theta * self.n_phi

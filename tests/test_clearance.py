@@ -220,3 +220,13 @@ def test_clearance_constraint_gradient_through_the_estimator():
     h = 1e-5
     fd = np.stack([(f(u + h * e) - f(u - h * e)) / (2 * h) for e in np.eye(len(u))], axis=1)
     assert np.max(np.abs(jac - fd)) < 1e-5 * max(1.0, np.max(np.abs(fd)))
+
+
+def test_estimator_refuses_bad_settings():
+    from optimize import objectives
+    with pytest.raises(ValueError, match="payload_kg"):
+        objectives.Estimator(dynamics=True, payload_kg=-1.0)
+    with pytest.raises(ValueError, match="limb_limb"):
+        objectives.Estimator(clearances=True, gaps=cl.Gaps(limb_limb=-2.0))
+    with pytest.raises(ValueError, match="width"):
+        objectives.Estimator(clearances=True, carriage=cl.Carriage(width=float("nan")))
