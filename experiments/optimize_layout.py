@@ -90,9 +90,11 @@ def _save(design, folder, name):
     return str(path.relative_to(folder.parent))
 
 
-def fidelity(design, label):
+def fidelity(design, label, modal=False):
     """Our inverse inputs applied in OpenSees at three poses of the design's workspace: the max
-    error ratio of the achieved pose (`fe.error_ratio`)."""
+    error ratio of the achieved pose (`fe.error_ratio`); with `modal`, also OpenSees' first
+    twelve frequencies there with the 2.752 kg payload (`fe.opensees_modes`) against ours in
+    the same model (`mech.PLAIN_COROTATIONAL`): their largest relative difference."""
     if not fe.opensees_available():
         return {"skipped": "openseespy not installed"}
     ws = mech.workspace.stress_limited_workspace(design, objectives.load_wrench(),
@@ -111,12 +113,24 @@ def fidelity(design, label):
             if sol.converged else None
         rows.append({"pose": pose.tolist(), "ours_converged": bool(ours.converged),
                      "opensees_converged": bool(sol.converged), "max_error_ratio": ratio})
+        if modal:
+            m = mech.modes_at(design, ours, objectives.PAYLOAD_KG)
+            theirs = fe.opensees_modes(design, np.asarray(ours.inputs),
+                                       np.asarray(objectives.load_wrench()), objectives.PAYLOAD_KG)
+            f = np.asarray(m.frequencies_hz)
+            rows[-1]["max_frequency_difference"] = float(np.max(np.abs(
+                theirs.frequencies_hz / f - 1))) if theirs.converged else None
         print(f"  OpenSees at {label} pose {np.round(pose[:3], 3)} mm: max error ratio "
               f"{ratio if ratio is None else f'{ratio:.2e}'}")
     ratios = [r["max_error_ratio"] for r in rows]
     worst = None if None in ratios else max(ratios)
-    return {"rows": rows, "max_error_ratio": worst,
-            "within_1e-3": worst is not None and worst <= 1e-3}
+    out = {"rows": rows, "max_error_ratio": worst,
+           "within_1e-3": worst is not None and worst <= 1e-3}
+    if modal:
+        diffs = [r["max_frequency_difference"] for r in rows]
+        out["max_frequency_difference"] = None if None in diffs else max(diffs)
+        out["frequencies_within_1%"] = None not in diffs and max(diffs) <= 0.01
+    return out
 
 
 class Setting(NamedTuple):
@@ -225,15 +239,16 @@ def fronts_and_hypervolumes(points, reference_correction):
     return fronts, hv
 
 
-def chosen_designs(front, fine_b, out):
-    """Step 4: the two chosen designs of the gradient front and their OpenSees check."""
+def chosen_designs(front, fine_b, out, modal=False):
+    """Step 4: the two chosen designs of the gradient front and their OpenSees check (static;
+    with `modal`, the frequencies too)."""
     wide = [r for r in front if r["max_correction_mm"] <= fine_b["max_correction_mm"]]
     precise = [r for r in front if r["workspace_mm3"] >= fine_b["workspace_mm3"]]
     chosen = {"largest workspace, correction <= (b)":
               max(wide, key=lambda r: r["workspace_mm3"]) if wide else None,
               "least correction, workspace >= (b)":
               min(precise, key=lambda r: r["max_correction_mm"]) if precise else None}
-    checks = {name: fidelity(mech.load_design(out / row["design_file"]), name)
+    checks = {name: fidelity(mech.load_design(out / row["design_file"]), name, modal)
               for name, row in chosen.items() if row is not None}
     return chosen, checks
 
@@ -259,7 +274,7 @@ def main(argv=None):
     fine_b, fine_a = fine_report(s.b, s), fine_report(s.a, s)
     reference_correction = 2.0 * fine_b["max_correction_mm"]
     fronts, hv = fronts_and_hypervolumes(points, reference_correction)
-    chosen, fidelity_rows = chosen_designs(fronts["gradient"], fine_b, out)
+    chosen, fidelity_rows = chosen_designs(fronts["gradient"], fine_b, out, args.buildable)
 
     summary, main_row = summarise(s, args, sweep, single, single_wall, nsga, cma, points, fronts,
                                   hv, chosen, fidelity_rows, fine_a, fine_b, out, t_start)
