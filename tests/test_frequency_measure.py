@@ -56,7 +56,8 @@ def test_first_frequency_constraint_is_normalised_and_needs_its_limit():
     n_margins = len(objectives.margin_names(mech.paper_design("b")))
     fields = {name: jnp.asarray(1.0) for name in objectives.Measures._fields}
     m = objectives.Measures(**{**fields, "margins": jnp.zeros(n_margins),
-                               "micro_stroke": None, "first_frequency": jnp.asarray(72.0)})
+                               "micro_stroke": None, "first_frequency": jnp.asarray(72.0),
+                               "clearance": None})
     limits = objectives.Limits(500.0, 1.0, 1.0)
     with pytest.raises(ValueError, match="min_frequency"):
         objectives.constraints(m, limits)
