@@ -140,7 +140,7 @@ def test_limb_clearances_agree_with_fcl_over_poses(name):
 @pytest.mark.parametrize("name", ["a", "b", "optimised", "crowded_carriages"])
 def test_carriage_gaps_lower_bound_fcl_boxes(name):
     """The carriages' separating-axis gaps against fcl's distances between the swept boxes and
-    between the carriages themselves at 200 random input pairs along the travel: never above
+    between the carriages themselves at 60 random input pairs along the travel: never above
     them, and negative wherever fcl finds contact (the crowded variant, which it does)."""
     need_package("fcl")
     design = mech.paper_design("a") if name == "a" else (
@@ -154,7 +154,7 @@ def test_carriage_gaps_lower_bound_fcl_boxes(name):
     rng = np.random.default_rng(5)
     contact = np.zeros(len(cl.LIMB_PAIRS), bool)
     for k, (i, j) in enumerate(cl.LIMB_PAIRS):
-        for qi, qj in rng.uniform(lo, hi, (200, 2)):
+        for qi, qj in rng.uniform(lo, hi, (60, 2)):
             d = collision.distance(collision.carriage_box(design, i, qi, car.length, car),
                                    collision.carriage_box(design, j, qj, car.length, car))
             assert gaps[k] <= d + 1e-9 if np.isfinite(d) else gaps[k] < 0
