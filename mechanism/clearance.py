@@ -178,7 +178,7 @@ def _disc_distance(local, radius, half):
     return _safe_norm(jnp.maximum(q, 0.0)) + jnp.minimum(jnp.max(q, axis=-1), 0.0)
 
 
-def _segment_disc(p0, p1, radius, half, iterations=48):
+def segment_disc_distance(p0, p1, radius, half, iterations=48):
     """Least signed distance of the segments p0-p1 (platform frame) from the disc: a golden-section
     search of the convex distance along each segment (48 steps: the interval 1e-10 of the
     segment), differentiable at the minimiser held fixed."""
@@ -204,7 +204,7 @@ def _platform(design, nodes, radii, centre, rotation):
     local = (nodes - centre[None, None, :]) @ rotation                              # platform frame
     half = 0.5 * design.platform_thickness
     a, b = local[:, :-1 - nh], local[:, 1:-nh]                         # all but the last nh
-    d = _segment_disc(a, b, design.platform_radius, half) - radii[None, :-nh]
+    d = segment_disc_distance(a, b, design.platform_radius, half) - radii[None, :-nh]
     junction = local[:, -1 - nh]
     rim = local[:, -1]
     outward = rim[:, :2] / _safe_norm(rim[:, :2])[:, None]

@@ -472,7 +472,7 @@ def calculix_forward(design: Design, inputs, load=None, workdir=None,
     and reads the platform nodes back. Not converged where ccx reports an error.
     """
     geo = _geometry(design) if geo is None else geo
-    ok, dat, seconds = _run_ccx(calculix_deck(design, inputs, load, geo=geo,
+    ok, dat, seconds = run_ccx(calculix_deck(design, inputs, load, geo=geo,
                                               extensions=extensions), workdir)
     u = _read_displacements(dat)
     n_e = len(geo.fractions) - 1
@@ -486,7 +486,7 @@ def calculix_forward(design: Design, inputs, load=None, workdir=None,
                       float("nan"), seconds)
 
 
-def _run_ccx(deck: str, workdir=None):
+def run_ccx(deck: str, workdir=None):
     """Runs a deck as `hexaflex.inp` in `workdir` (default a temporary folder, removed after):
     (ok, .dat text, seconds). Not ok where ccx fails or reports an error."""
     folder = tempfile.mkdtemp(prefix="hexaflex_ccx_") if workdir is None else str(workdir)
@@ -546,7 +546,7 @@ def calculix_hinge_gap(design: Design) -> dict:
         size = 1e-2 if dof < 4 else 1e-2 * r
         deck = base + ["*CLOAD", f"{tip}, {dof}, {size:.12g}", "*NODE PRINT, NSET=NALL", "U",
                        "*END STEP"]
-        ok, dat, _ = _run_ccx("\n".join(deck) + "\n")
+        ok, dat, _ = run_ccx("\n".join(deck) + "\n")
         u = _read_displacements(dat)
         if not ok or tip not in u:
             raise RuntimeError(f"CalculiX failed on the hinge cantilever ({case})")

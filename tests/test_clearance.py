@@ -80,7 +80,7 @@ def test_segment_disc_distance_matches_dense_sampling():
     rng = np.random.default_rng(6)
     p0 = np.array([22.0, 0.0, -3.0]) + rng.normal(size=(40, 3)) * [4, 4, 4]
     p1 = p0 + np.array([20.0, 3.0, -30.0]) + rng.normal(size=(40, 3)) * 10
-    ours = np.asarray(cl._segment_disc(jnp.asarray(p0), jnp.asarray(p1), 20.0, 5.0))
+    ours = np.asarray(cl.segment_disc_distance(jnp.asarray(p0), jnp.asarray(p1), 20.0, 5.0))
     s = np.linspace(0.0, 1.0, 200_001)[:, None]
     for k in range(40):
         x = p0[k] + s * (p1[k] - p0[k])
