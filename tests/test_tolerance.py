@@ -77,6 +77,7 @@ def test_budget_reports_and_shares():
 
 
 @pytest.mark.slow
+@pytest.mark.heavy   # 1000 machines' compliant solves: 230 s on a shared 2-core machine
 def test_monte_carlo_agrees_with_first_order():
     """1000 machines, each solved in the rigid loop closure and the compliant forward model: the
     RMS position and rotation errors within 5 % of the first-order budget's at every pose (the
