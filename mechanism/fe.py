@@ -608,5 +608,3 @@ def fe_inverse(forward: Callable[..., FESolution], design: Design, pose, load=No
     # The inputs returned are those of the returned pose and residual.
     return FESolution(fe.pose, inputs, converged, it, error, seconds)
 
-
-_run_ccx = run_ccx  # TEMP: the solid-limb helper imports the old name; removed on integration
