@@ -607,4 +607,3 @@ def fe_inverse(forward: Callable[..., FESolution], design: Design, pose, load=No
         inputs = inputs - jac @ diff
     # The inputs returned are those of the returned pose and residual.
     return FESolution(fe.pose, inputs, converged, it, error, seconds)
-
