@@ -6,6 +6,7 @@ that do collide."""
 
 import dataclasses
 import functools
+import pathlib
 
 import jax
 import jax.numpy as jnp
@@ -205,24 +206,43 @@ def test_smooth_clearances_derivatives_match_finite_differences(name):
     assert not wrong, wrong     # (zero derivatives: ad 1e-29 against fd 9e-12 of round-off)
 
 
+_ESTIMATOR_GRADIENT = """
+import json, jax, jax.numpy as jnp, numpy as np
+jax.config.update("jax_enable_x64", True)
+import mechanism as mech
+from optimize import objectives
+from optimize.parametrization import Parametrization
+p = Parametrization(mech.paper_design("b"))
+f = jax.jit(lambda u: objectives.measures(p.to_design(u), objectives.Estimator(clearances=True))
+            .clearance)
+u = jnp.asarray(p.from_design(mech.paper_design("b")))
+jac = np.asarray(jax.jacfwd(f)(u))
+h = 1e-5
+fd = np.stack([(f(u + h * e) - f(u - h * e)) / (2 * h) for e in np.eye(len(u))], axis=1)
+print(json.dumps({"jac": jac.tolist(), "fd": fd.tolist()}))
+"""
+
+
 @pytest.mark.heavy
-@pytest.mark.xfail(strict=True, reason=(
-    "open bug found at the end of the session that built it: a NaN in the Jacobian or its "
-    "finite differences (the same check as a script gave 2.7e-7 earlier); the optimiser treats "
-    "a non-finite gradient as a failed evaluation, not silently. See issue 25's note."))
 def test_clearance_constraint_gradient_through_the_estimator():
     """`Measures.clearance` at the loop estimator (the checking poses' compliant equilibria,
     implicit derivatives), its Jacobian in the optimiser's u against central differences, at (b)
-    (measured: 2.7e-7 worst against entries up to 15)."""
-    from optimize import objectives
-    from optimize.parametrization import Parametrization
-    estimator = objectives.Estimator(clearances=True)
-    p = Parametrization(mech.paper_design("b"))
-    f = jax.jit(lambda u: objectives.measures(p.to_design(u), estimator).clearance)
-    u = jnp.asarray(p.from_design(mech.paper_design("b")))
-    jac = np.asarray(jax.jacfwd(f)(u))
-    h = 1e-5
-    fd = np.stack([(f(u + h * e) - f(u - h * e)) / (2 * h) for e in np.eye(len(u))], axis=1)
+    (measured: 2.7e-7 worst against entries up to 15).
+
+    Run in a fresh Python with XLA's default flags, as a user's: under the suite's
+    `TEST_XLA_FLAGS` together (opt level 0 and no fusion emitters; either alone is fine) XLA:CPU
+    (jaxlib 0.10.2) compiles this program's limb-platform row to NaN, while the same primitives run
+    one by one (jax_debug_nans) give finite numbers: a miscompile, not our NaN."""
+    import json
+    import os
+    import subprocess
+    import sys
+    env = {**os.environ, "XLA_FLAGS": ""}
+    out = subprocess.run([sys.executable, "-c", _ESTIMATOR_GRADIENT], capture_output=True,
+                         text=True, env=env, check=True, cwd=pathlib.Path(__file__).parents[1])
+    data = json.loads(out.stdout.splitlines()[-1])
+    jac, fd = np.asarray(data["jac"]), np.asarray(data["fd"])
+    assert np.all(np.isfinite(jac)) and np.all(np.isfinite(fd))
     assert np.max(np.abs(jac - fd)) < 1e-5 * max(1.0, np.max(np.abs(fd)))
 
 
