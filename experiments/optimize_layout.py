@@ -26,6 +26,7 @@ experiments/README.md. Exits with status 1 where the quick run does not beat (b)
 objectives.
 """
 
+import dataclasses
 import json
 import math
 import pathlib
@@ -258,12 +259,25 @@ def main(argv=None):
     parser.add_argument("--buildable", action="store_true", help=(
         "every constraint of a buildable design (clearances, first frequency >= (b)'s with "
         "the 2.752 kg payload) and the bounds from making"))
+    parser.add_argument("--points", type=int, default=None, help=(
+        "front points of the sweep (default: the plan's, 12; 3 quick)"))
+    parser.add_argument("--steps", type=int, nargs=2, default=None, metavar=("OUTER", "INNER"),
+                        help="outer iterations and L-BFGS steps per point (default 4 10; 3 6 quick)")
     args = parser.parse_args(argv)
+    if args.points is not None and args.points < 2:
+        parser.error(f"--points must be at least 2, got {args.points}")
+    if args.steps is not None and min(args.steps) < 1:
+        parser.error(f"--steps must be positive, got {args.steps}")
     mech.batching.use_cpu_cores()   # one device per core, where the CPU backend has not started
     mech.enable_compilation_cache()   # on by default in experiments (HEXAFLEX_CACHE_DIR)
     out = pathlib.Path(args.out)
     (out / "designs").mkdir(parents=True, exist_ok=True)
-    plan = QUICK if args.quick else FULL
+    plan = dict(QUICK if args.quick else FULL)
+    if args.points is not None:
+        plan["points"] = args.points
+    if args.steps is not None:
+        plan["settings"] = dataclasses.replace(plan["settings"], outer=args.steps[0],
+                                               inner_steps=args.steps[1])
     progress = not args.no_progress
     t_start = time.perf_counter()
 
@@ -278,6 +292,7 @@ def main(argv=None):
 
     summary, main_row = summarise(s, args, sweep, single, single_wall, nsga, cma, points, fronts,
                                   hv, chosen, fidelity_rows, fine_a, fine_b, out, t_start)
+    summary["steps"] = [plan["settings"].outer, plan["settings"].inner_steps]
     write_outputs(out, summary, points, fronts, eps, sweep, fine_a, fine_b, s.b, main_row)
     _summary_table(summary, fine_b)
     if args.quick and not summary["goals"]["beats_b_on_both"]:
@@ -316,7 +331,7 @@ def summarise(s: Setting, args, sweep, single, single_wall, nsga, cma, points, f
         "estimator_agreement": estimator_agreement(
             [r for rows in points.values() for r in rows] + [fine_a, fine_b]),
         "goals": goals(chosen, fine_b, fronts["gradient"]),
-        "quick": args.quick, "buildable": args.buildable,
+        "quick": args.quick, "buildable": args.buildable, "points": len(sweep.runs),
         "loop_estimator": s.problem.estimator.__dict__, "fine_estimator": s.fine.__dict__,
         "paper_poses_max_correction_mm": {
             "b": float(objectives.paper_pose_corrections(s.b)[0].max()),
