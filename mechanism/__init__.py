@@ -46,6 +46,10 @@ Module map (module: the concept it holds):
     cache          the persistent caches: compiled programs (`enable_compilation_cache`)
                    and traced ones, stored by jax.export under their names (`stored`)
     fe             the mechanism in OpenSees and CalculiX (independent checks)
+    solid_mesh     one limb as a 3D solid: hinge shafts, fillets, strut, clamp bosses, meshed
+                   into second-order tetrahedra (gmsh)
+    solid          that solid in CalculiX (C3D10, NLGEOM) against the beam model: end
+                   stiffness, stress concentration at the fillets, mesh and fillet studies
     collision      the parts' distances by python-fcl (the clearances' independent check)
     export         the mechanism as a solid model: STL (trimesh), STEP (build123d)
     plot           the library's figures: designs, the deformed mechanism, workspaces and

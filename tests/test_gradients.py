@@ -90,6 +90,7 @@ def test_compliant_gradients_match_finite_differences():
 
 
 @pytest.mark.slow
+@pytest.mark.heavy
 def test_gradient_through_vmap_equals_per_pose_gradients():
     # The design gradient of sum_k |corrected_k|^2 over a batch of 64 poses (reverse mode through
     # vmap, chunks and jit: the benchmark's gradient) equals the sum of the 64 single-pose

@@ -74,6 +74,7 @@ def test_micro_motion_is_the_jacobian_times_the_extension_to_second_order():
 ROTATED_POSE = mech.pose_from_degrees([0, 0, 0, 3, 3, 3])       # the paper's rotated pose
 
 
+@pytest.mark.heavy
 def test_prbm_is_good_enough_at_the_worst_paper_pose():
     # The library's stated criterion (`prbm.GOOD_ENOUGH`, 1 %: the PRBM's extensions for a
     # micro motion within 1 % of the beam model's, 0.16 um of the +-16 um stacks), by the
@@ -178,6 +179,7 @@ def _fd4(fn, h):
 
 
 @pytest.mark.slow
+@pytest.mark.heavy
 def test_micro_stage_gradients_match_finite_differences():
     # Reverse mode through the macro-micro extensions (rigid law: solve_micro at rigid IK) and
     # the optimisation's micro-stroke measure, in the design and the pose, against fourth-order

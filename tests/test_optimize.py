@@ -130,6 +130,7 @@ def test_every_objective_and_constraint_gradient_against_finite_differences():
 
 
 @pytest.mark.slow
+@pytest.mark.heavy
 def test_a_run_lowers_its_objective_keeps_margins_and_resumes_bit_for_bit(tmp_path):
     """One L-BFGS step (weak Wolfe line search) lowers the augmented Lagrangian; a short run keeps
     every design margin >= 0 and records every step; a run stopped after 3 steps and resumed

@@ -34,6 +34,7 @@ def test_reproduce_paper_writes_its_files(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.heavy
 def test_benchmark_small_variant(tmp_path):
     # 8 poses, the batch size of most of the suite's solves (their programs are shared), for the
     # timings and for the gradient and its central differences (2 x 35 objectives)

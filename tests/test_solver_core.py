@@ -270,6 +270,7 @@ def test_compilation_cache_is_off_on_import_and_on_when_asked(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.heavy
 def test_stored_programs_match_the_traced_ones_and_survive_a_bad_file(tmp_path):
     # With the caches on, concrete calls run the program stored by jax.export; a second process
     # reads it back, and an unreadable file is traced and written again. Each process compares
