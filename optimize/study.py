@@ -33,7 +33,16 @@ class Study(NamedTuple):
     front: list
 
 
-def committed_study() -> Study:
-    """The full study's chosen design and its re-scored front (`Study`), read afresh."""
+def committed_study(buildable: bool = False) -> Study:
+    """The full study's chosen design and its re-scored front (`Study`), read afresh.
+
+    `buildable`: the buildable-design study's instead (`optimize_layout --buildable`: every
+    constraint, clearances and the first frequency included, within the bounds from making;
+    `data/buildable.json`, `data/buildable_pareto.json`), whose rows also name their
+    "active_constraints" and hold the clearances ("clearance_*_mm") and the first frequency
+    ("first_frequency_Hz"), and end with (a)'s and (b)'s ("method" "paper (a)", "paper (b)")."""
+    if buildable:
+        return Study(load_design(DATA / "buildable.json"),
+                     json.loads((DATA / "buildable_pareto.json").read_text()))
     return Study(load_design(DATA / "optimised.json"),
                  json.loads((DATA / "pareto.json").read_text()))
