@@ -1,8 +1,8 @@
 """Clearances (`mechanism.clearance`) against python-fcl, an independent collision library (its
 analytic capsule distances, GJK for the capsule against the platform's cylinder and for boxes):
 the exact clearances agree with fcl's, and the smooth ones never report clearance where fcl
-finds contact, over dense poses of (a), (b), the committed optimised design and crowded variants
-that do collide."""
+finds contact, over dense poses of (a), (b), the committed optimised design, the buildable
+study's chosen design and crowded variants that do collide."""
 
 import dataclasses
 import functools
@@ -35,7 +35,9 @@ def _crowded_carriages():
 
 
 DESIGNS = {"a": lambda: mech.paper_design("a"), "b": lambda: mech.paper_design("b"),
-           "optimised": lambda: committed_study().design, "crowded_limbs": _crowded_limbs}
+           "optimised": lambda: committed_study().design,
+           "buildable": lambda: committed_study(buildable=True).design,
+           "crowded_limbs": _crowded_limbs}
 
 
 @functools.lru_cache(maxsize=None)
@@ -138,7 +140,7 @@ def test_limb_clearances_agree_with_fcl_over_poses(name):
         assert np.all(limb_fcl.min(axis=1) > cl.LIMB_GAP_MM)
 
 
-@pytest.mark.parametrize("name", ["a", "b", "optimised", "crowded_carriages"])
+@pytest.mark.parametrize("name", ["a", "b", "optimised", "buildable", "crowded_carriages"])
 def test_carriage_gaps_lower_bound_fcl_boxes(name):
     """The carriages' separating-axis gaps against fcl's distances between the swept boxes and
     between the carriages themselves at 60 random input pairs along the travel: never above

@@ -160,6 +160,7 @@ def test_a_run_lowers_its_objective_keeps_margins_and_resumes_bit_for_bit(tmp_pa
 
 
 @pytest.mark.slow
+@pytest.mark.heavy
 def test_a_new_eps_or_method_compiles_nothing():
     # Compile once: after one run of each method, runs at another eps (a sweep's next point) and
     # from another start trace and compile no program (JAX's compile events, counted).
@@ -186,6 +187,7 @@ def test_a_new_eps_or_method_compiles_nothing():
 
 
 @pytest.mark.slow
+@pytest.mark.heavy
 def test_a_failed_solve_mid_run_is_rejected_without_a_nan():
     """Trial designs beyond a plane in u report a failed solve (the `fault` hook). L-BFGS: the
     line search never accepts one, no design or memory entry is non-finite. Adam (fixed steps):
