@@ -1,6 +1,8 @@
 """The hinge as a solid: one limb of the chosen design in CalculiX (C3D10, NLGEOM), worst pose.
 
-Run `python -m experiments.solid_hinge [--quick] [--out results/solid_hinge]`.
+Run `python -m experiments.solid_hinge [--quick] [--out results/solid_hinge] [--design FILE]`
+(default the committed optimised design; `--design optimize/data/buildable.json`: the buildable
+study's).
 
 1. The worst pose: of the chosen design's (`optimize.study.committed_study`) 64 workspace
    checking poses (`optimize.objectives.design_checking_poses`) under the 27 N load, the one
@@ -31,6 +33,7 @@ import time
 import numpy as np
 from matplotlib.figure import Figure
 
+import mechanism as mech
 from mechanism import fe, solid
 from optimize import objectives
 from optimize.study import committed_study
@@ -118,6 +121,8 @@ def main(argv=None):
     parser = cli.parser(__doc__, "results/solid_hinge",
                         "two coarse meshes, two fillets on a coarse mesh without the "
                         "stiffness runs")
+    parser.add_argument("--design", default=None,
+                        help="a design file (default: the committed optimised design)")
     args = parser.parse_args(argv)
     out = cli.start(args)
     if not (solid.calculix_solid_available() and fe.calculix_available()):
@@ -125,7 +130,7 @@ def main(argv=None):
         return 1
     plan = QUICK if args.quick else FULL
     t0 = time.perf_counter()
-    design = committed_study().design
+    design = committed_study().design if args.design is None else mech.load_design(args.design)
     load = objectives.load_wrench()
     allowable = float(objectives.allowable_stress(design))
 
@@ -179,7 +184,7 @@ def main(argv=None):
     finest = convergence[-1]
     excess = _axial_excess(design, finest)
     summary = {
-        "design": "optimize.study.committed_study (gradient_03)",
+        "design": args.design or "optimize.study.committed_study (gradient_03)",
         "worst_pose": {"index": worst.index, "pose_mm_rad": worst.pose.tolist(),
                        "limb": worst.limb, "hinge": ["base", "platform"][worst.hinge],
                        "beam_hinge_stress_MPa": worst.hinge_stress,

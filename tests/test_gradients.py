@@ -47,6 +47,7 @@ def test_stencils_are_exact_to_their_order():
 
 
 @pytest.mark.slow
+@pytest.mark.heavy
 def test_workspace_volume_gradient_matches_finite_differences():
     # 10 random designs, every design group; the strokes move the boundary.
     for i, (design, _, _) in enumerate(study.cases(10, seed=1)):

@@ -218,6 +218,7 @@ def test_a_failed_solve_mid_run_is_rejected_without_a_nan():
 
 
 @pytest.mark.slow
+@pytest.mark.heavy
 def test_baselines_run_on_the_shared_evaluator():
     """NSGA-II and CMA-ES (optional extra) run for a short budget on the same evaluator and
     return evaluations with objectives, constraints and times."""
