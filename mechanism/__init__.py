@@ -8,9 +8,11 @@ Module map (module: the concept it holds):
     units          unit system, degree conversions at the edges
     reference      the seed paper's published tables (reference values, never model outputs)
     pytree         frozen dataclasses as JAX pytrees (designs, results)
-    design         `Material`, `Design`, the paper's designs, `design_margins` (validity rules)
+    design         `Material`, `Design` (with its as-built error fields), the paper's designs,
+                   `design_margins` (validity rules)
     design_file    designs as JSON files with units (`save_design`, `load_design`)
-    geometry       design -> attachment points, slider directions, home height
+    geometry       design -> attachment points (as built), slider directions, limb lengths,
+                   home height
     rotation       rotation matrices, exp/log maps of SO(3)
     section        beam cross-sections
     beam           one 3D beam element: linear and corotational, its consistent mass,
@@ -33,6 +35,9 @@ Module map (module: the concept it holds):
     maps           correction, hinge-stress, PZT-stroke and first-frequency maps over
                    workspace sections
     tolerance      manufacturing tolerances, the as-built pose error: first order, Monte Carlo
+    measurements   measured poses of a built machine as JSON files with units
+    calibration    the as-built machine identified from measurements (Levenberg-Marquardt,
+                   optimistix), its identifiability; which poses to measure (D-optimal)
     clearance      clearances and collisions of the parts (limbs, platform, base, carriages):
                    smooth, differentiable, conservative
     newton         the one Newton-Raphson driver and `SolverConfig`
@@ -68,6 +73,7 @@ from . import (  # noqa: E402, F401
     batching,
     beam,
     cache,
+    calibration,
     clearance,
     condensation,
     design,
@@ -85,6 +91,7 @@ from . import (  # noqa: E402, F401
     macro_micro,
     maps,
     mass,
+    measurements,
     modes,
     newton,
     prbm,
@@ -99,6 +106,11 @@ from . import (  # noqa: E402, F401
 )
 from .beam import PLAIN_COROTATIONAL as PLAIN_COROTATIONAL, BeamModel as BeamModel  # noqa: E402
 from .cache import enable_compilation_cache as enable_compilation_cache  # noqa: E402
+from .calibration import (  # noqa: E402
+    Calibration as Calibration,
+    calibrate as calibrate,
+    calibration_poses as calibration_poses,
+)
 from .design import (  # noqa: E402
     Design as Design,
     Material as Material,
@@ -127,6 +139,11 @@ from .kinematics import (  # noqa: E402
     within_stroke as within_stroke,
 )
 from .linear_model import linear_forward as linear_forward, linear_inverse as linear_inverse  # noqa: E402,E501
+from .measurements import (  # noqa: E402
+    Measurements as Measurements,
+    load_measurements as load_measurements,
+    save_measurements as save_measurements,
+)
 from .macro_micro import MacroMicro as MacroMicro, solve_macro_micro as solve_macro_micro  # noqa: E402,E501
 from .modes import (  # noqa: E402
     Modes as Modes,

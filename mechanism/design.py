@@ -52,6 +52,18 @@ def _as_float(obj, name, shape, allow_inf=False, allow_nan=False):
     return array
 
 
+def _broadcast_scalar(obj, name, shape):
+    """Field `name` broadcast to `shape` where it is a concrete scalar (a default)."""
+    value = getattr(obj, name)
+    if _is_concrete(value) and np.ndim(value) == 0:
+        object.__setattr__(obj, name, np.full(shape, float(value)))
+
+
+ERROR_FIELDS = {"base_point_errors": (N_LIMBS, 3), "platform_point_errors": (N_LIMBS, 3),
+                "limb_length_errors": (N_LIMBS,), "slider_offsets": (N_LIMBS,)}
+"""The as-built error fields of `Design` and their shapes (mm)."""
+
+
 @pytree.dataclass
 class Material:
     """Isotropic linear-elastic material.
@@ -123,8 +135,24 @@ class Design:
         platform_thickness: Thickness t of the moving platform in mm, a rigid disc of radius
             `platform_radius` in the strut material, its mid-plane through the attachment points
             (its mass and inertia: `mechanism.mass.platform_mass`); default 10 mm.
+        base_point_errors: (6, 3) as-built errors of the base points B_i, mm, base frame.
+        platform_point_errors: (6, 3) as-built errors of the platform points M_i, mm, platform
+            frame.
+        limb_length_errors: (6,) as-built errors of each strut's length, mm (the hinges keep
+            theirs): limb i is L + limb_length_errors[i] long.
+        slider_offsets: (6,) as-built zero offsets of the sliders, mm: a slider at input q_i sits
+            at B_i + (q_i + slider_offsets[i]) a_i.
+            The four error fields are zero by default (the drawing; a scalar is broadcast). Each
+            limb is straight and stress-free between its as-built ends at the as-built home, the
+            rigid pose of the as-built geometry at the drawing's home inputs (zero for the
+            paper's designs); poses stay relative to the drawing's home (`geometry`).
         elements_per_hinge: Static: beam elements per hinge in compliant models.
         elements_per_strut: Static: beam elements per strut in compliant models.
+        as_built: Static: whether the models carry the error fields. True where some error field
+            is nonzero (or traced), whatever is given; a drawing (False) runs the models without
+            them, so its numbers are those of the toolkit before they existed, bit for bit. Give
+            True to differentiate with respect to zero error fields (calibration from the
+            drawing).
     """
 
     platform_radius: jax.Array
@@ -144,8 +172,13 @@ class Design:
     extension_min: jax.Array = -0.5 * PZT_STROKE
     extension_max: jax.Array = 0.5 * PZT_STROKE
     platform_thickness: jax.Array = 10.0
+    base_point_errors: jax.Array = 0.0
+    platform_point_errors: jax.Array = 0.0
+    limb_length_errors: jax.Array = 0.0
+    slider_offsets: jax.Array = 0.0
     elements_per_hinge: int = pytree.static_field(2)
     elements_per_strut: int = pytree.static_field(1)
+    as_built: bool = pytree.static_field(None)
 
     def __post_init__(self):
         scalars = {}
@@ -159,6 +192,15 @@ class Design:
             name: _as_float(self, name, (N_LIMBS,))
             for name in ("platform_offsets", "slider_angles", "slider_tilts")
         }
+        errors = []
+        for name, shape in ERROR_FIELDS.items():
+            _broadcast_scalar(self, name, shape)
+            errors.append(_as_float(self, name, shape))
+        if self.as_built is not None and not isinstance(self.as_built, bool):
+            raise ValueError(f"Design.as_built must be True, False or None, got {self.as_built!r}")
+        # never False with errors (dataclasses.replace copies a drawing's False)
+        object.__setattr__(self, "as_built", bool(self.as_built) or any(
+            e is None or np.any(e != 0) for e in errors))
         for name in ("hinge_material", "strut_material"):
             if not isinstance(getattr(self, name), Material):
                 raise ValueError(f"Design.{name} must be a Material, got {type(getattr(self, name))}")
@@ -183,6 +225,44 @@ class Design:
     def limb_length(self):
         """Limb length L = 2 l_f + l_s in mm (straight, unloaded)."""
         return 2.0 * self.hinge_length + self.strut_length
+
+
+def _rebuilt(design: Design, **fields) -> Design:
+    """`design` with `fields` replaced, by the pytree's own unflattening (as JAX rebuilds
+    designs: no validation, traceable)."""
+    out = object.__new__(Design)
+    for name, value in {**vars(design), **fields}.items():
+        object.__setattr__(out, name, value)
+    return out
+
+
+def with_leaves(design: Design, values: dict) -> Design:
+    """`design` with the leaves at the dotted paths of `values` replaced ("hinge_radius",
+    "hinge_material.youngs_modulus"; the pytree's own unflattening, as JAX rebuilds designs: no
+    validation, traceable, the static fields kept)."""
+    paths, treedef = jax.tree_util.tree_flatten_with_path(design)
+    names = [jax.tree_util.keystr(path, simple=True, separator=".") for path, _ in paths]
+    unknown = set(values) - set(names)
+    if unknown:
+        raise ValueError(f"with_leaves: no design leaves {sorted(unknown)}")
+    return jax.tree_util.tree_unflatten(treedef, [values.get(n, leaf) for n, (_, leaf)
+                                                  in zip(names, paths, strict=True)])
+
+
+def drawing(design: Design) -> Design:
+    """`design` as drawn: its error fields zero and `as_built` False (traceable)."""
+    return _rebuilt(design, as_built=False, **{
+        name: jnp.zeros_like(jnp.asarray(getattr(design, name))) for name in ERROR_FIELDS})
+
+
+def with_errors(design: Design, **errors) -> Design:
+    """`design` with `as_built` True and the error fields given (mm, arrays of their shapes,
+    `ERROR_FIELDS`) replaced (traceable, no validation; the others kept): `with_errors(design)`
+    is the drawing as an as-built machine with zero errors, differentiable in them."""
+    unknown = set(errors) - set(ERROR_FIELDS)
+    if unknown:
+        raise ValueError(f"unknown error fields {sorted(unknown)}; expected {list(ERROR_FIELDS)}")
+    return _rebuilt(design, as_built=True, **errors)
 
 
 def attachment_angles(alpha, xp=jnp):
@@ -346,6 +426,10 @@ def stack_designs(designs) -> Design:
     designs = list(designs)
     if not designs:
         raise ValueError("stack_designs needs at least one design")
+    statics = {(d.elements_per_hinge, d.elements_per_strut, d.as_built) for d in designs}
+    if len(statics) > 1:
+        raise ValueError("stack_designs needs equal static fields (elements_per_hinge, "
+                         f"elements_per_strut, as_built), got {sorted(statics)}")
     return jax.tree_util.tree_map(lambda *leaves: jnp.stack(leaves), *designs)
 
 

@@ -18,8 +18,9 @@ densities are written in deg and kg/m^3 chosen so that they convert back to exac
 and t/mm^3 (in rad, t/mm^3 where no such number exists), so that a saved design loads bit for
 bit. A yield strength or density of null means none is given (inf, NaN in `Material`). Loading
 rejects unknown, missing and mistyped fields and units. Files of an earlier version load with the
-defaults of what they lack: version 1 (before the PZT extension limits) and 2 (before the
-platform thickness and the densities: 10 mm, none given).
+defaults of what they lack: version 1 (before the PZT extension limits), 2 (before the
+platform thickness and the densities: 10 mm, none given) and 3 (before the as-built error fields:
+zero). A design's `as_built` flag is not written: it loads True where some error is nonzero.
 """
 
 import json
@@ -33,9 +34,11 @@ from .design import N_LIMBS, Design, Material
 from .units import KG_PER_M3
 
 
-VERSION = 3
-_OPTIONAL_BEFORE = {1: ("extension_min", "extension_max", "platform_thickness", "density"),
-                    2: ("platform_thickness", "density")}
+VERSION = 4
+_ERRORS = ("base_point_errors", "platform_point_errors", "limb_length_errors", "slider_offsets")
+_OPTIONAL_BEFORE = {1: ("extension_min", "extension_max", "platform_thickness", "density",
+                        *_ERRORS),
+                    2: ("platform_thickness", "density", *_ERRORS), 3: _ERRORS}
 """Fields (and the materials' "density") that files of an older version lack; they load with
 `Design`'s and `Material`'s defaults."""
 _ANGLE_UNITS = {"deg": math.pi / 180.0, "rad": 1.0}
@@ -47,7 +50,9 @@ _FIELDS = {
     "slider_tilts": ("deg", (N_LIMBS,)), "hinge_radius": ("mm", ()), "hinge_length": ("mm", ()),
     "strut_radius": ("mm", ()), "strut_length": ("mm", ()), "stroke_min": ("mm", ()),
     "stroke_max": ("mm", ()), "extension_min": ("mm", ()), "extension_max": ("mm", ()),
-    "platform_thickness": ("mm", ()), "elements_per_hinge": ("1", None),
+    "platform_thickness": ("mm", ()), "base_point_errors": ("mm", (N_LIMBS, 3)),
+    "platform_point_errors": ("mm", (N_LIMBS, 3)), "limb_length_errors": ("mm", (N_LIMBS,)),
+    "slider_offsets": ("mm", (N_LIMBS,)), "elements_per_hinge": ("1", None),
     "elements_per_strut": ("1", None),
 }
 _MATERIAL = {"youngs_modulus": "MPa", "poisson_ratio": "1", "yield_strength": "MPa",
@@ -99,7 +104,7 @@ def load_design(path) -> Design:
 
     Raises:
         ValueError: unknown, missing or mistyped fields, a unit other than the field's, a
-            format version other than 3, 2 or 1, non-finite numbers, or a design that fails `Design`
+            format version other than 4, 3, 2 or 1, non-finite numbers, or a design that fails `Design`
             validation.
     """
     text = pathlib.Path(path).read_text()
@@ -166,7 +171,8 @@ def _read(path, name, entry, unit, shape, null=None):
     array = np.asarray(value, dtype=object)
     if array.shape != shape or not all(isinstance(v, int | float) and not isinstance(v, bool)
                                        for v in array.reshape(-1)):
-        wanted = "a number" if shape == () else f"{shape[0]} numbers"
+        wanted = ("a number" if shape == () else f"{shape[0]} numbers" if len(shape) == 1
+                  else f"{shape[0]} lists of {shape[1]} numbers")
         raise ValueError(f"{path}: {name} must be {wanted}, got {value!r}")
     try:
         array = np.asarray(value, dtype=np.float64)

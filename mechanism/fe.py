@@ -33,8 +33,8 @@ import numpy as np
 
 from . import beam, limb
 from .design import N_LIMBS, Design
-from .kinematics import jacobian, rigid_ik
-from .rotation import matrix_to_euler
+from .kinematics import as_built_home, home_inputs, jacobian, rigid_ik
+from .rotation import euler_to_matrix, matrix_to_euler
 from .units import KG
 
 
@@ -90,13 +90,15 @@ def calculix_available() -> bool:
 class _Geometry(NamedTuple):
     """The limb meshes as numpy arrays (computed once per design, outside the FE timings)."""
 
-    fractions: np.ndarray   # (n_e + 1,) node positions along a limb
+    fractions: np.ndarray   # (6, n_e + 1) node positions along each limb (as built)
     axes: np.ndarray        # (6, 3, 3) limb frames
     dirs: np.ndarray        # (6, 3) slider directions
-    s0: np.ndarray          # (6,) rigid-IK inputs of home, mm
+    s0: np.ndarray          # (6,) rigid-IK inputs of the drawing's home, mm
     starts: np.ndarray      # (6, 3) slider ends at home, mm
-    ends: np.ndarray        # (6, 3) platform ends at home, mm
-    z0: float               # home height of the platform centre, mm
+    ends: np.ndarray        # (6, 3) platform ends at (as-built) home, mm
+    z0: float               # the drawing's home height of the platform centre, mm
+    centre: np.ndarray      # (3,) the platform centre at (as-built) home, mm
+    home_rotation: np.ndarray  # (3, 3) the platform's rotation there
     area: np.ndarray        # (n_e,) mm^2
     inertia: np.ndarray     # (n_e,) mm^4
     torsion: np.ndarray     # (n_e,) mm^4
@@ -104,26 +106,38 @@ class _Geometry(NamedTuple):
 
 
 def _geometry(design: Design) -> _Geometry:
+    """The limbs straight between their ends at (as-built) home, each strut l_s + dL_i long
+    (`Design.limb_length_errors`: the FE model draws the as-built strut, with its own
+    stiffness)."""
     mesh = limb.limb_mesh(design, beam.PLAIN_COROTATIONAL)
     dirs = np.asarray(mesh.slider_directions)
-    s0 = np.asarray(rigid_ik(design, np.zeros(6))[0])
+    s0 = np.asarray(home_inputs(design))
     z0 = float(mesh.home_height)
+    home = np.asarray(as_built_home(design))
+    rotation = np.asarray(euler_to_matrix(home[3:]))
+    centre = home[:3] + np.array([0.0, 0.0, z0])
     nh = design.elements_per_hinge
-    n_e = len(mesh.fractions) - 1
+    lengths = np.asarray(mesh.props.length)
+    n_e = lengths.size
     hinge = np.array([e < nh or e >= n_e - nh for e in range(n_e)])
-    return _Geometry(np.asarray(mesh.fractions), np.asarray(mesh.axes), dirs, s0,
+    errors = np.asarray(design.limb_length_errors) if design.as_built else np.zeros(N_LIMBS)
+    per_limb = lengths[None, :] + errors[:, None] * np.where(hinge, 0.0, 1.0 / (n_e - 2 * nh))
+    fractions = np.concatenate([np.zeros((N_LIMBS, 1)), np.cumsum(per_limb, axis=1)], axis=1)
+    fractions = (fractions / fractions[:, -1:] if design.as_built
+                 else np.broadcast_to(np.asarray(mesh.fractions), fractions.shape))
+    return _Geometry(fractions, np.asarray(mesh.axes), dirs, s0,
                      np.asarray(mesh.base_points) + s0[:, None] * dirs,
-                     np.asarray(mesh.platform_points) + np.array([0.0, 0.0, z0]), z0,
-                     np.asarray(mesh.props.area), np.asarray(mesh.props.inertia),
+                     centre + np.asarray(mesh.platform_points) @ rotation.T, z0, centre,
+                     rotation, np.asarray(mesh.props.area), np.asarray(mesh.props.inertia),
                      np.asarray(mesh.props.torsion), hinge)
 
 
 def _fit_pose(geo: _Geometry, centre, ends):
     """Pose [mm from home, rad] from the displaced centre node (3,) and platform ends (6, 3)."""
-    m = geo.ends - np.array([0.0, 0.0, geo.z0])
+    m = geo.ends - geo.centre
     u, _, vt = np.linalg.svd((ends - centre).T @ m)
     fix = np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))])
-    rot = u @ fix @ vt
+    rot = u @ fix @ vt @ geo.home_rotation
     return np.concatenate([centre - np.array([0.0, 0.0, geo.z0]),
                            np.asarray(matrix_to_euler(rot))])
 
@@ -177,16 +191,16 @@ def _opensees_commands(design: Design, geo: _Geometry, inputs, load, steps: int,
     the limb elements carry consistent masses (`-mass`, `-cMass`; the stiff spokes none) and node
     1 the platform's nodal mass (ignored by the static analysis)."""
     hinge, strut = _materials(design)
-    n_e = len(geo.fractions) - 1
+    n_e = geo.fractions.shape[1] - 1
     cmds = [("wipe", ()), ("model", ("basic", "-ndm", 3, "-ndf", 6)),
-            ("node", (1, 0.0, 0.0, geo.z0))]
+            ("node", (1, *map(float, geo.centre)))]
     if masses is not None:
         cmds.append(("mass", (1, *map(float, masses.centre))))
     tag, element, ends, sliders = 2, 1, [], []
     for i in range(N_LIMBS):
         cmds.append(("geomTransf", ("Corotational", i + 1, *map(float, geo.axes[i][:, 2]))))
         first = tag
-        for f in geo.fractions:
+        for f in geo.fractions[i]:
             cmds.append(("node", (tag, *map(float, geo.starts[i] + f * (geo.ends[i] -
                                                                           geo.starts[i])))))
             tag += 1
@@ -205,7 +219,7 @@ def _opensees_commands(design: Design, geo: _Geometry, inputs, load, steps: int,
     a, i_s, j_s = (float(geo.area[strut_e]), float(geo.inertia[strut_e]),
                    float(geo.torsion[strut_e]))
     for i, end in enumerate(ends):
-        vec = np.cross(geo.ends[i] - np.array([0.0, 0.0, geo.z0]), [0.0, 0.0, 1.0])
+        vec = np.cross(geo.ends[i] - geo.centre, [0.0, 0.0, 1.0])
         unit = vec / np.linalg.norm(vec)
         cmds.append(("geomTransf", ("Corotational", 100 + i, *map(float, unit))))
         cmds.append(("element", ("elasticBeamColumn", element, 1, end, a, k * strut[0],
@@ -330,7 +344,7 @@ def opensees_modes(design: Design, inputs, load=None, payload_kg: float = 0.0,
     load = np.zeros(6) if load is None else np.asarray(load, float)
     geo = _geometry(design) if geo is None else geo
     masses = _masses(design, geo, payload_kg)
-    free = 6 * (1 + N_LIMBS * (len(geo.fractions) - 1))  # the sliders' nodes are clamped
+    free = 6 * (1 + N_LIMBS * (geo.fractions.shape[1] - 1))  # the sliders' nodes are clamped
     if not 1 <= n_modes < free:
         raise ValueError(f"n_modes must lie in 1 .. {free - 1} (the model has {free} free "
                          f"dofs), got {n_modes}")
@@ -374,11 +388,11 @@ def calculix_deck(design: Design, inputs, load=None, name: str = "hexaflex",
     load = np.zeros(6) if load is None else np.asarray(load, float)
     geo = _geometry(design) if geo is None else geo
     hinge, strut = _materials(design)
-    n_e = len(geo.fractions) - 1
-    fine = np.interp(np.arange(2 * n_e + 1) / 2.0, np.arange(n_e + 1), geo.fractions)
-    nodes, elements, ends, sliders = [(1, (0.0, 0.0, geo.z0))], [], [], []
+    n_e = geo.fractions.shape[1] - 1
+    nodes, elements, ends, sliders = [(1, geo.centre)], [], [], []
     for i in range(N_LIMBS):
         base = 1000 * (i + 1)
+        fine = np.interp(np.arange(2 * n_e + 1) / 2.0, np.arange(n_e + 1), geo.fractions[i])
         for k, f in enumerate(fine):
             nodes.append((base + k, geo.starts[i] + f * (geo.ends[i] - geo.starts[i])))
         sliders.append(base)
@@ -387,7 +401,7 @@ def calculix_deck(design: Design, inputs, load=None, name: str = "hexaflex",
             kind = "H" if geo.hinge[e] else "S"
             elements.append((f"{kind}{i + 1}", base * 10 + e + 1,
                              (base + 2 * e, base + 2 * e + 1, base + 2 * e + 2)))
-        nodes.append((10 + i, 0.5 * (np.array([0.0, 0.0, geo.z0]) + geo.ends[i])))
+        nodes.append((10 + i, 0.5 * (geo.centre + geo.ends[i])))
         elements.append((f"P{i + 1}", 100 + i, (1, 10 + i, ends[-1])))
         # A short unloaded stub across the slider end makes it a rigid "knot": a lone beam end's
         # rotations are held by mean-rotation constraints, which under NLGEOM let the platform of
@@ -409,7 +423,8 @@ def calculix_deck(design: Design, inputs, load=None, name: str = "hexaflex",
     out += ["*NSET, NSET=PLATFORM", ", ".join(map(str, [1] + ends))]
     spoke_e = SPOKE_STIFFNESS["calculix"] * strut[0]
     strain = (np.zeros(N_LIMBS) if extensions is None
-              else np.asarray(extensions, float) / float(design.strut_length))
+              else np.asarray(extensions, float) / (float(design.strut_length) + (
+                  np.asarray(design.limb_length_errors) if design.as_built else 0.0)))
     materials = [("HINGE", hinge), ("SPOKE", (spoke_e, 0, 0.3))]
     materials += [(f"STRUT{i + 1}", strut) for i in range(N_LIMBS)]
     for mat, (e_mod, _, nu) in materials:
@@ -419,7 +434,7 @@ def calculix_deck(design: Design, inputs, load=None, name: str = "hexaflex",
     d_h, d_s = 2 * float(design.hinge_radius), 2 * float(design.strut_radius)
     for i in range(N_LIMBS):
         normal = fmt(geo.axes[i][:, 1])
-        radial = geo.ends[i] - np.array([0.0, 0.0, geo.z0])
+        radial = geo.ends[i] - geo.centre
         spoke_normal = fmt(np.cross(radial / np.linalg.norm(radial), [0.0, 0.0, 1.0]))
         # SECTION=CIRC takes the diameter, twice.
         for elset, mat, d, n in ((f"H{i + 1}", "HINGE", d_h, normal),
@@ -475,12 +490,12 @@ def calculix_forward(design: Design, inputs, load=None, workdir=None,
     ok, dat, seconds = run_ccx(calculix_deck(design, inputs, load, geo=geo,
                                               extensions=extensions), workdir)
     u = _read_displacements(dat)
-    n_e = len(geo.fractions) - 1
+    n_e = geo.fractions.shape[1] - 1
     end_nodes = [1000 * (i + 1) + 2 * n_e for i in range(N_LIMBS)]
     if not (ok and all(n in u for n in [1] + end_nodes)):
         nan = np.full(6, np.nan)
         return FESolution(nan, np.asarray(inputs, float), False, 1, float("inf"), seconds)
-    centre = np.array([0.0, 0.0, geo.z0]) + u[1]
+    centre = geo.centre + u[1]
     moved = geo.ends + np.stack([u[n] for n in end_nodes])
     return FESolution(_fit_pose(geo, centre, moved), np.asarray(inputs, float), True, 1,
                       float("nan"), seconds)

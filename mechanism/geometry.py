@@ -26,6 +26,11 @@ were worked out from its text and tables, and reproduce its rigid Table II numbe
   [0 2 0 0 0 1] (y = 2 mm, rz = 1 deg) under this convention; no other reading within +-2 mm and
   +-2 deg fits. `reference.paper_tables` holds both ("pose_printed", "pose").
 - Table II's "input motions" are rigid IK plus the "corrected values", entry by entry.
+
+As built (`Design`'s error fields, zero for the drawing): B_i and M_i carry their errors
+(`base_points`, `platform_points`), the slider's zero offset is folded into B_i (the slider end at
+input q_i is B_i + q_i a_i with B_i = B_i,drawn + dB_i + o_i a_i), limb i is L + dL_i long
+(`limb_lengths`). The home height z0 and so the poses stay the drawing's.
 """
 
 import jax.numpy as jnp
@@ -45,14 +50,37 @@ def _on_circle(radius, angles):
                       jnp.zeros_like(angles)], axis=-1)
 
 
-def base_points(design: Design):
-    """Home positions B_i of the slider ends of the limbs in the base frame, mm, shape (6, 3)."""
+def _drawn_base_points(design):
     return _on_circle(design.base_radius, attachment_angles(design))
 
 
-def platform_points(design: Design):
-    """Platform attachment points M_i in the platform frame, mm, shape (6, 3)."""
+def _drawn_platform_points(design):
     return _on_circle(design.platform_radius, attachment_angles(design) + design.platform_offsets)
+
+
+def base_points(design: Design):
+    """The slider ends of the limbs at zero input, base frame, mm, shape (6, 3): the drawing's
+    B_i, plus (`design.as_built`) the `base_point_errors` and the `slider_offsets` along a_i."""
+    if not design.as_built:
+        return _drawn_base_points(design)
+    return (_drawn_base_points(design) + design.base_point_errors
+            + design.slider_offsets[..., None] * slider_directions(design))
+
+
+def platform_points(design: Design):
+    """Platform attachment points M_i in the platform frame, mm, shape (6, 3), with the
+    `platform_point_errors` where `design.as_built`."""
+    if not design.as_built:
+        return _drawn_platform_points(design)
+    return _drawn_platform_points(design) + design.platform_point_errors
+
+
+def limb_lengths(design: Design):
+    """Each limb's length L + dL_i = 2 l_f + l_s + `limb_length_errors`, mm: shape (6,), or the
+    drawing's L, shape (), where not `design.as_built`."""
+    if not design.as_built:
+        return design.limb_length
+    return design.limb_length + design.limb_length_errors
 
 
 def slider_directions(design: Design):
@@ -63,11 +91,12 @@ def slider_directions(design: Design):
 
 
 def home_height(design: Design):
-    """Height z0 of the platform centre above the base at home, mm.
+    """Height z0 of the platform centre above the base at the drawing's home, mm (the as-built
+    error fields leave it alone: poses stay relative to the drawing's home).
 
     z0 = sqrt(L^2 - mean_i |B_i - M_i|_xy^2). For designs whose limbs all have the same horizontal
     gap (the paper's, and every three-fold symmetric one) every limb is then exactly L long at zero
     slider inputs; the paper's designs give z0 = 71.0303 mm.
     """
-    gap = base_points(design)[:, :2] - platform_points(design)[:, :2]
+    gap = _drawn_base_points(design)[:, :2] - _drawn_platform_points(design)[:, :2]
     return jnp.sqrt(design.limb_length**2 - jnp.mean(jnp.sum(gap**2, axis=-1)))

@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 
 from . import batching, geometry, implicit, pytree
-from .design import Design
+from .design import Design, drawing
 from .newton import SolverConfig, newton
 from .rotation import euler_to_matrix
 from .solution import Result, Solution, combine, flag
@@ -46,7 +46,7 @@ def ik_one(design: Design, pose):
     w = geometry.base_points(design) - platform_points_world(design, pose)
     a = geometry.slider_directions(design)
     b = jnp.sum(a * w, axis=-1)
-    c = jnp.sum(w * w, axis=-1) - design.limb_length**2
+    c = jnp.sum(w * w, axis=-1) - geometry.limb_lengths(design)**2
     disc = b * b - c
     real = (disc >= 0) & jnp.isfinite(disc)
     root = jnp.sqrt(jnp.where(real, disc, 0.0))
@@ -58,10 +58,47 @@ def ik_one(design: Design, pose):
 
 
 def limb_length_error(design: Design, inputs, pose):
-    """|limb_i| - L in mm (6,) for slider inputs (mm) and a pose: the rigid FK residual."""
+    """|limb_i| - L_i in mm (6,) for slider inputs (mm) and a pose: the rigid FK residual."""
     ends = geometry.base_points(design) + inputs[:, None] * geometry.slider_directions(design)
     vectors = platform_points_world(design, pose) - ends
-    return jnp.sqrt(jnp.sum(vectors**2, axis=-1)) - design.limb_length
+    return jnp.sqrt(jnp.sum(vectors**2, axis=-1)) - geometry.limb_lengths(design)
+
+
+def home_inputs(design: Design):
+    """The drawing's home inputs (6,) mm: rigid IK of the drawing (`design.drawing`) at pose 0
+    (zero for the paper's designs)."""
+    return ik_one(drawing(design), jnp.zeros(6))[0]
+
+
+def _home_residual(pose, args):
+    design, inputs, offset = args
+    return limb_length_error(design, inputs, pose) - offset
+
+
+def as_built_home(design: Design, iterations: int = 6):
+    """The as-built home: the rigid pose (6,) [mm, rad] of the as-built geometry at the drawing's
+    home inputs (`home_inputs`), where every limb is straight and stress-free (`limb`).
+
+    Solved as limb_length_error(as built, q0, pose) = limb_length_error(drawing, q0, 0) (the
+    drawing's own round-off at home, ~1e-15 mm) by `iterations` Newton steps from 0 (quadratic
+    from errors of 0.01 mm: 1e-16 mm after 3), differentiable by the implicit function theorem;
+    exactly 0 for zero error fields (and zero, untraced, for a drawing: `design.as_built`).
+    """
+    if not design.as_built:
+        return jnp.zeros(6)
+    nominal = drawing(design)
+    inputs = home_inputs(design)
+    offset = limb_length_error(nominal, inputs, jnp.zeros(6))
+    fixed = jax.lax.stop_gradient((design, inputs, offset))
+
+    def step(pose, _):
+        r = _home_residual(pose, fixed)
+        jac = jax.jacfwd(lambda p: _home_residual(p, fixed))(pose)
+        return pose - jnp.linalg.solve(jac, r), None
+
+    pose = jax.lax.scan(step, jnp.zeros(6), None, length=iterations)[0]
+    return implicit.implicit_root(_home_residual, pose, implicit.dense_tangent_solve,
+                                  (design, inputs, offset), jnp.asarray(True))
 
 
 def stroke_flag(design: Design, inputs):

@@ -8,6 +8,13 @@ rotations. The interior nodes are free. Each strut carries a PZT: its extension 
 imposed on the strut's elements as a stretch, e_i / n_s each (`beam.ElementProperties.
 imposed_stretch`); zero extensions are the plain macro model.
 
+As built (`Design`'s error fields): the points are the as-built ones (`geometry`), home is the
+as-built home (`kinematics.as_built_home`, rotation R_h: the platform clamp's triad is
+E_i = R_h^T A_i for the straight limb's frame A_i), and a strut length error dL_i is a stretch
+imposed on the strut like the PZT's: the strut is stress-free at l_s + dL_i and keeps the drawn
+strut's stiffness (a relative error dL_i / l_s, 2.5e-4 at 0.02 mm, in a part some 100 times
+stiffer axially than the hinges).
+
 Per limb and state this module gives the element forces and tangents assembled over the limb's
 nodes; `equilibrium` condenses the interior nodes and solves for the platform or the sliders.
 """
@@ -19,8 +26,8 @@ import jax.numpy as jnp
 
 from . import beam, geometry, pytree
 from .design import N_LIMBS, Design
-from .kinematics import ik_one
-from .rotation import align, exp_so3, log_so3
+from .kinematics import as_built_home, home_inputs, platform_points_world
+from .rotation import align, euler_to_matrix, exp_so3, log_so3
 from .section import circular
 
 
@@ -31,6 +38,9 @@ class LimbMesh(NamedTuple):
         props: `beam.ElementProperties` of the elements of one limb (n_e,), shared by all limbs.
         fractions: (n_e + 1,) node positions along the limb as fractions of its length.
         axes: (6, 3, 3) reference limb frames, columns x (base to platform), y, z.
+        platform_axes: (6, 3, 3) the platform clamps' triads in the platform frame, R_h^T axes
+            (R_h the as-built home's rotation); None for a drawing (`Design.as_built` False:
+            then `axes`, and the two below are zero).
         base_points: (6, 3) B_i in mm (slider end at zero input).
         slider_directions: (6, 3) unit a_i.
         platform_points: (6, 3) M_i in the platform frame, mm.
@@ -38,6 +48,9 @@ class LimbMesh(NamedTuple):
         yield_strength: (n_e,) yield strength of each element's material, MPa.
         strut_share: (n_e,) each element's share of its limb's strut extension: 1 / n_s on the
             strut's elements, 0 on the hinges'.
+        length_errors: (6,) the struts' as-built length errors dL_i, mm (imposed stretches), or
+            None.
+        home_pose: (6,) the as-built home [mm, rad], or None.
     """
 
     props: beam.ElementProperties
@@ -49,6 +62,9 @@ class LimbMesh(NamedTuple):
     home_height: jax.Array
     yield_strength: jax.Array
     strut_share: jax.Array
+    platform_axes: jax.Array
+    length_errors: jax.Array
+    home_pose: jax.Array
 
 
 @pytree.serializable
@@ -86,12 +102,18 @@ def limb_mesh(design: Design, model: beam.BeamModel = beam.BeamModel()) -> LimbM
     base = geometry.base_points(design)
     dirs = geometry.slider_directions(design)
     plat = geometry.platform_points(design)
-    s0 = ik_one(design, jnp.zeros(6))[0]
-    ends = plat + jnp.array([0.0, 0.0, 1.0])[None, :] * z0
-    starts = base + s0[:, None] * dirs
-    axes = jax.vmap(beam.element_axes)(starts, ends)
+    s0 = home_inputs(design)
     share = jnp.concatenate([jnp.zeros(nh), jnp.full(ns, 1.0 / ns), jnp.zeros(nh)])
-    return LimbMesh(props, fractions, axes, base, dirs, plat, z0, yields, share)
+    starts = base + s0[:, None] * dirs
+    if not design.as_built:   # the drawing's code as before the error fields (bit for bit)
+        ends = plat + jnp.array([0.0, 0.0, 1.0])[None, :] * z0
+        axes = jax.vmap(beam.element_axes)(starts, ends)
+        return LimbMesh(props, fractions, axes, base, dirs, plat, z0, yields, share, None, None,
+                        None)
+    home = as_built_home(design)
+    axes = jax.vmap(beam.element_axes)(starts, platform_points_world(design, home))
+    return LimbMesh(props, fractions, axes, base, dirs, plat, z0, yields, share,
+                    euler_to_matrix(home[3:]).T @ axes, design.limb_length_errors, home)
 
 
 def slider_end(mesh: LimbMesh, inputs):
@@ -112,10 +134,14 @@ def _element_nodes(mesh: LimbMesh, state: LimbState, inputs, centre, rotation):
                                jnp.broadcast_to(centre, (n_limbs, 1, 3))], axis=1)
     levers = jnp.concatenate([zero, jnp.zeros_like(state.positions),
                               (mesh.platform_points @ rotation.T)[:, None]], axis=1)
-    rotations = jnp.concatenate([
-        jnp.broadcast_to(jnp.eye(3), (n_limbs, 1, 3, 3)), state.rotations,
-        jnp.broadcast_to(rotation, (n_limbs, 1, 3, 3))], axis=1)
-    triads = rotations @ mesh.axes[:, None]
+    if mesh.platform_axes is None:
+        rotations = jnp.concatenate([
+            jnp.broadcast_to(jnp.eye(3), (n_limbs, 1, 3, 3)), state.rotations,
+            jnp.broadcast_to(rotation, (n_limbs, 1, 3, 3))], axis=1)
+        triads = rotations @ mesh.axes[:, None]
+    else:
+        triads = jnp.concatenate([mesh.axes[:, None], state.rotations @ mesh.axes[:, None],
+                                  (rotation @ mesh.platform_axes)[:, None]], axis=1)
     node = (anchors, levers, triads)
     first = jax.tree_util.tree_map(lambda x: x[:, :-1], node)
     second = jax.tree_util.tree_map(lambda x: x[:, 1:], node)
@@ -127,8 +153,11 @@ _LIMB_AXES = beam.ElementProperties(*([None] * (len(beam.ElementProperties._fiel
 
 
 def limb_props(mesh: LimbMesh, extensions):
-    """The elements' properties with each limb's strut extension (6,) mm imposed:
+    """The elements' properties with each limb's strut extension (6,) mm imposed, and its as-built
+    length error:
     `imposed_stretch` (6, n_e), the rest shared (n_e, ...); vmap it with `_LIMB_AXES`."""
+    if mesh.length_errors is not None:
+        extensions = extensions + mesh.length_errors
     return mesh.props._replace(imposed_stretch=extensions[:, None] * mesh.strut_share[None, :])
 
 
@@ -225,6 +254,8 @@ def bent_state(mesh: LimbMesh, inputs, centre, rotation, n_hinge: int,
     a strut along the slider-to-platform chord.
     """
     start, end = slider_end(mesh, inputs), platform_end(mesh, centre, rotation)
+    if mesh.home_pose is not None:
+        rotation = rotation @ euler_to_matrix(mesh.home_pose[3:]).T  # the clamps' turn from home
     h = mesh.fractions[n_hinge]
     n_strut = mesh.fractions.shape[0] - 1 - 2 * n_hinge
     mids = 0.5 * (mesh.fractions[1:] + mesh.fractions[:-1])

@@ -1,6 +1,7 @@
 """The paper's linear stiffness model (its Eq. 1-7): small displacements about home.
 
-The limbs are straight home limbs with the linear 12x12 beam matrices (`beam.linear_stiffness`),
+The limbs are straight home limbs (about the as-built home for an as-built design) with the
+linear 12x12 beam matrices (`beam.linear_stiffness`),
 condensed limb by limb (`condensation`) onto the platform and the slider inputs. The platform
 displacement is [x, y, z in mm, rotation vector in rad]. Compared with exact rigid IK this
 reproduces what the paper reports as "corrected values" (see experiments/README.md).
@@ -15,7 +16,7 @@ from . import batching, beam, condensation, limb as limb_mod
 from .beam import BeamModel
 from .design import Design
 from .equilibrium import batch_with_load
-from .kinematics import ik_one
+from .kinematics import as_built_home, ik_one
 from .rotation import euler_to_matrix, log_so3, skew
 
 
@@ -32,7 +33,10 @@ def linear_system(design: Design, model: BeamModel = BeamModel()):
         t = jnp.eye(12).at[6:9, 9:12].set(-skew(lever))
         return h.at[-1].set(t.T @ h[-1] @ t)
 
-    h = jax.vmap(limb_matrices)(mesh.axes, mesh.platform_points)
+    levers = mesh.platform_points                           # about the (as-built) home
+    if mesh.home_pose is not None:
+        levers = levers @ euler_to_matrix(mesh.home_pose[3:]).T
+    h = jax.vmap(limb_matrices)(mesh.axes, levers)
     columns = jax.vmap(condensation.slider_column)(h, mesh.slider_directions)
     condensed = jax.vmap(condensation.condense)(h, columns)
     return jnp.sum(condensed.k_pp, axis=0), condensed.k_pa.T
@@ -42,10 +46,20 @@ def _small_displacement(pose):
     return jnp.concatenate([pose[:3], log_so3(euler_to_matrix(pose[3:]))])
 
 
+def _from_home(design, pose):
+    """The platform displacement from the as-built home (`kinematics.as_built_home`)."""
+    home = as_built_home(design)
+    return jnp.concatenate([pose[:3] - home[:3],
+                            log_so3(euler_to_matrix(pose[3:]) @ euler_to_matrix(home[3:]).T)])
+
+
 @functools.partial(batching.jit, static_argnames=("model",))
 def _linear_inverse(design, poses, loads, model):
     k_pp, k_ps = linear_system(design, model)
-    dp = jax.vmap(_small_displacement)(poses)
+    if design.as_built:
+        dp = jax.vmap(lambda p: _from_home(design, p))(poses)
+    else:
+        dp = jax.vmap(_small_displacement)(poses)
     inputs = jnp.linalg.solve(k_ps, (loads - dp @ k_pp.T).T).T
     rigid = jax.vmap(lambda p: ik_one(design, p)[0])(poses)
     return inputs, inputs - rigid
@@ -70,6 +84,7 @@ def linear_inverse(design: Design, pose, load=None, model: BeamModel = BeamModel
 
 def linear_forward(design: Design, inputs, load=None, model: BeamModel = BeamModel()):
     """Linear stiffness model: slider inputs (mm) and load (N, N*mm) -> platform displacement
-    [dx, dy, dz in mm, rotation vector in rad], shape (..., 6)."""
+    [dx, dy, dz in mm, rotation vector in rad] from home (the as-built home,
+    `kinematics.as_built_home`, for an as-built design), shape (..., 6)."""
     flat, load, lead = batch_with_load("inputs", inputs, load)
     return batching.unbatch(_linear_forward(design, flat, load, model), lead)

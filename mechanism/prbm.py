@@ -94,35 +94,43 @@ class PRBMSolution(Solution):
 
 
 def _geometry(design):
+    """Per limb: the base clamp's triad, the platform clamp's (platform frame), the base and
+    platform points (mm) and the strut's length error (mm; None for a drawing); and the home
+    height z0 (mm)."""
     mesh = limb_mod.limb_mesh(design)
-    return mesh.axes, mesh.base_points, mesh.slider_directions, mesh.platform_points, \
-        mesh.home_height
+    if mesh.platform_axes is None:
+        return (mesh.axes, mesh.axes, mesh.base_points, mesh.slider_directions,
+                mesh.platform_points, None, mesh.home_height)
+    return (mesh.axes, mesh.platform_axes, mesh.base_points, mesh.slider_directions,
+            mesh.platform_points, mesh.length_errors, mesh.home_height)
 
 
 def _energy(design, state, inputs, load):
     """Total potential (N*mm) of the PRBM at state = (centre (3) mm, rotation (3, 3), twists (6)
     rad, extensions (6) mm) with the sliders at `inputs` (mm)."""
     centre, rotation, twists, extensions = state
-    axes, base, dirs, plat, z0 = _geometry(design)
+    axes, platform_axes, base, dirs, plat, length_errors, z0 = _geometry(design)
     k = springs(design)
     half = 0.5 * design.hinge_length
     rest = design.strut_length + design.hinge_length
     stiff = jnp.stack([k.torsion, k.bending, k.bending])
 
-    def limb(e, b, a, m, s, psi, ext):
+    def limb(e, ep, b, a, m, s, psi, ext):
         x = e[:, 0]
         p1 = b + s * a + half * x
-        p2 = centre + rotation @ m - half * (rotation @ x)
+        p2 = centre + rotation @ m - half * (rotation @ ep[:, 0])
         chord = p2 - p1
         length = jnp.linalg.norm(chord)
         u = chord / length
         link = exp_so3(psi * u) @ align(x, u) @ e
         phi1 = log_so3(e.T @ link)
-        phi2 = log_so3(link.T @ rotation @ e)
+        phi2 = log_so3(link.T @ rotation @ ep)
         return (0.5 * k.axial * (length - rest - ext) ** 2
                 + 0.5 * phi1 @ (stiff * phi1) + 0.5 * phi2 @ (stiff * phi2))
 
-    energy = jnp.sum(jax.vmap(limb)(axes, base, dirs, plat, inputs, twists,
+    if length_errors is not None:
+        extensions = extensions + length_errors
+    energy = jnp.sum(jax.vmap(limb)(axes, platform_axes, base, dirs, plat, inputs, twists,
                                     extensions))
     home = jnp.array([0.0, 0.0, 1.0]) * z0
     return energy - load[:3] @ (centre - home) - load[3:] @ log_so3(rotation)

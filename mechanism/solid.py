@@ -45,8 +45,8 @@ from . import beam, frame as frame_mod, limb
 from .design import Design
 from .fe import CALCULIX_TIMEOUT_S, run_ccx
 from .frame_solve import solve_frame
-from .kinematics import ik_one
-from .rotation import exp_so3, log_so3
+from .kinematics import as_built_home, home_inputs
+from .rotation import euler_to_matrix, exp_so3, log_so3
 from .solid_mesh import (
     FILLET_SIZE,
     HINGE_MATERIAL,
@@ -103,14 +103,17 @@ def limb_motion(design: Design, inputs, centre, rotation, limb_index: int) -> Li
     mesh = limb.limb_mesh(design)
     i = int(limb_index)
     axes = np.asarray(mesh.axes[i])
-    s0 = np.asarray(ik_one(design, jnp.zeros(6))[0])[i]
+    s0 = np.asarray(home_inputs(design))[i]
     a = np.asarray(mesh.slider_directions[i])
     m = np.asarray(mesh.platform_points[i])
-    z0 = float(mesh.home_height)
+    home = np.asarray(as_built_home(design))      # zero for a drawing
+    home_rotation = np.asarray(euler_to_matrix(home[3:]))
+    home_centre = home[:3] + np.array([0.0, 0.0, float(mesh.home_height)])
     rotation = np.asarray(rotation, np.float64)
     slider = (float(np.asarray(inputs)[i]) - s0) * a
-    platform = np.asarray(centre, np.float64) + rotation @ m - (m + np.array([0.0, 0.0, z0]))
-    turn = np.asarray(log_so3(jnp.asarray(axes.T @ rotation @ axes)))
+    platform = (np.asarray(centre, np.float64) + rotation @ m
+                - (home_centre + home_rotation @ m))
+    turn = np.asarray(log_so3(jnp.asarray(axes.T @ rotation @ home_rotation.T @ axes)))
     return LimbMotion(np.stack([axes.T @ slider, axes.T @ platform]),
                       np.stack([np.zeros(3), turn]), axes, i)
 

@@ -18,7 +18,9 @@ flagged as not physical):
     OVER_STRESS          a hinge or strut is above its material's yield strength;
     UNSTABLE             the tangent stiffness at the equilibrium is not positive definite (a
                          modal solve found a mode of zero or negative stiffness: a buckled,
-                         unstable equilibrium).
+                         unstable equilibrium);
+    UNIDENTIFIABLE       a calibration's measurements cannot identify some combinations of its
+                         freed parameters (`calibration.Calibration.unidentifiable`).
 
 The model is optimistix's `RESULTS` (`optimistix/_solution.py`); a bit set instead of an
 enumeration because the physics conditions are independent of each other.
@@ -45,6 +47,7 @@ class Result(enum.IntFlag):
     OVER_STRESS = 32
     OUTSIDE_EXTENSION = 64
     UNSTABLE = 128
+    UNIDENTIFIABLE = 256
 
 
 SOLVER_FAILURES = Result.MAX_ITERATIONS | Result.NONFINITE | Result.LINE_SEARCH_STALLED
@@ -62,6 +65,8 @@ _SENTENCES = {
                               "cannot make it)",
     Result.UNSTABLE: "the tangent stiffness is not positive definite: the equilibrium is "
                      "unstable (a mode of zero or negative stiffness)",
+    Result.UNIDENTIFIABLE: "the measurements cannot identify some combinations of the freed "
+                           "parameters (`Calibration.unidentifiable` names them)",
 }
 
 

@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import geometry
-from .design import N_LIMBS, Design
+from .design import N_LIMBS, Design, with_leaves
 from .equilibrium import solve_forward, solve_inverse
 from .kinematics import ik_one
 from .rotation import euler_to_matrix, log_so3
@@ -111,7 +111,7 @@ def closure(design: Design, inputs, pose, g):
     centre, rotation = _frame(design, pose)
     ends = centre[None, :] + (geometry.platform_points(design) + plat) @ rotation.T
     starts = geometry.base_points(design) + base + inputs[:, None] * a
-    lengths = design.limb_length + jnp.sum(hinges, axis=-1) + struts
+    lengths = geometry.limb_lengths(design) + jnp.sum(hinges, axis=-1) + struts
     return jnp.sqrt(jnp.sum((ends - starts) ** 2, axis=-1)) - lengths
 
 
@@ -132,17 +132,8 @@ def _geometric_sensitivity_one(design, target):
     return de @ dpose
 
 
-def _with_leaves(design, values: dict):
-    """`design` with the leaves at the dotted paths of `values` replaced (the pytree's own
-    unflattening: no validation, as JAX rebuilds designs under tracing)."""
-    paths, treedef = jax.tree_util.tree_flatten_with_path(design)
-    leaves = [values.get(jax.tree_util.keystr(path, simple=True, separator="."), leaf)
-              for path, leaf in paths]
-    return jax.tree_util.tree_unflatten(treedef, leaves)
-
-
 def _compliance_design(design, c):
-    return _with_leaves(design, {
+    return with_leaves(design, {
         "hinge_radius": design.hinge_radius + c[0],
         "hinge_material.youngs_modulus": design.hinge_material.youngs_modulus * (1.0 + c[1]),
         "strut_material.youngs_modulus": design.strut_material.youngs_modulus * (1.0 + c[2])})

@@ -271,3 +271,25 @@ def test_timoshenko_corotational_against_opensees():
         assert gaps[-1] < 0.01 * effects[-1], (g, ours, theirs, effect)
     assert effects[0] > 0.04 * 3.0                              # 5 % of uy = 3.29 mm
     assert gaps[1] < gaps[0] / 8 and effects[1] > effects[0] / 6, (gaps, effects)
+
+
+def test_opensees_reaches_our_inverse_pose_on_an_as_built_machine():
+    """Every as-built error field in the FE model too: a machine built to the tolerance table
+    (+-0.01 mm points and offsets, +-0.02 mm struts; OpenSees draws each strut at its built
+    length, we impose its error as a stretch) reaches the target in OpenSees with our as-built
+    inputs to 0.1 %, while the drawing's inputs miss it by far more than that."""
+    _need(fe.opensees_available(), "openseespy (with libblas3/liblapack3)")
+    rng = np.random.default_rng(7)
+    design = dataclasses.replace(
+        mech.paper_design("a"), base_point_errors=rng.uniform(-0.01, 0.01, (6, 3)),
+        platform_point_errors=rng.uniform(-0.01, 0.01, (6, 3)),
+        limb_length_errors=rng.uniform(-0.02, 0.02, 6), slider_offsets=rng.uniform(-0.01, 0.01, 6))
+    pose = POSES["a"]
+    ours = mech.solve_inverse(design, pose, load=LOAD, model=mech.PLAIN_COROTATIONAL)
+    drawn = mech.solve_inverse(mech.paper_design("a"), pose, load=LOAD,
+                               model=mech.PLAIN_COROTATIONAL)
+    achieved = fe.opensees_forward(design, np.asarray(ours.inputs), LOAD)
+    missed = fe.opensees_forward(design, np.asarray(drawn.inputs), LOAD)
+    assert achieved.converged and missed.converged and bool(ours.converged)
+    assert _error_ratio(achieved.pose, pose) <= 1e-3
+    assert _error_ratio(missed.pose, pose) > 30 * _error_ratio(achieved.pose, pose)
