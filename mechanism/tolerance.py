@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import geometry
-from .design import N_LIMBS, Design, with_leaves
+from .design import N_LIMBS, Design, with_errors, with_leaves
 from .equilibrium import solve_forward, solve_inverse
 from .kinematics import ik_one
 from .rotation import euler_to_matrix, log_so3
@@ -310,3 +310,24 @@ def monte_carlo(design: Design, poses, load=None, tolerances: Tolerances = Toler
                       np.sqrt(np.mean(rot**2, axis=0)), np.percentile(pos, 99, axis=0),
                       np.percentile(rot, 99, axis=0), float(np.max(closure_res)),
                       bool(np.all(ok)))
+
+
+def built_machine(design: Design, deviations, slider_offsets=None) -> Design:
+    """The machine built with `deviations` (69,) (`GROUPS` order, e.g. a row of `draw`) as an
+    as-built `Design`: its base and platform point errors, each limb's hinge and strut length
+    deviations summed into its `limb_length_errors` (their geometric effect; their effect on
+    each hinge's compliance, 0.3 % for 0.02 mm of a 7 mm hinge, is left out: a design has one
+    hinge length), slider angles and tilts moved, the hinge radius moved and both moduli scaled;
+    `slider_offsets` (6,) mm, zero by default (no tolerance of the table: an encoder's zero)."""
+    g = jnp.asarray(deviations, jnp.float64)
+    if g.shape != (N_GEOMETRIC + 3,):
+        raise ValueError(f"deviations must have shape ({N_GEOMETRIC + 3},) (GROUPS), got "
+                         f"{g.shape}")
+    base, plat, hinges, struts, angles = _split(g[:N_GEOMETRIC])
+    offsets = jnp.zeros(N_LIMBS) if slider_offsets is None else jnp.asarray(slider_offsets)
+    built = with_errors(design, base_point_errors=base, platform_point_errors=plat,
+                        limb_length_errors=jnp.sum(hinges, axis=-1) + struts,
+                        slider_offsets=offsets)
+    return with_leaves(_compliance_design(built, g[N_GEOMETRIC:]), {
+        "slider_angles": design.slider_angles + angles[:, 0],
+        "slider_tilts": design.slider_tilts + angles[:, 1]})

@@ -57,7 +57,8 @@ def test_file_is_readable_with_units(tmp_path):
 def test_version_2_files_load_without_thickness_and_densities(tmp_path):
     data = json.loads(mech.save_design(mech.paper_design("b"), tmp_path / "b.json").read_text())
     data["hexaflex_design"] = 2
-    del data["platform_thickness"]
+    for name in ("platform_thickness", *mech.design.ERROR_FIELDS):
+        del data[name]
     for name in ("hinge_material", "strut_material"):
         del data[name]["density"]
     (tmp_path / "v2.json").write_text(json.dumps(data))
@@ -65,6 +66,18 @@ def test_version_2_files_load_without_thickness_and_densities(tmp_path):
     assert float(old.platform_thickness) == 10.0
     assert np.isnan(float(old.hinge_material.density))
     assert np.isnan(float(old.strut_material.density))
+
+
+def test_version_3_files_load_as_drawings(tmp_path):
+    # Files written before the as-built error fields (format 3): every error zero, a drawing.
+    data = json.loads(mech.save_design(mech.paper_design("a"), tmp_path / "a.json").read_text())
+    data["hexaflex_design"] = 3
+    for name in mech.design.ERROR_FIELDS:
+        del data[name]
+    (tmp_path / "v3.json").write_text(json.dumps(data))
+    old = mech.load_design(tmp_path / "v3.json")
+    assert not old.as_built
+    assert _leaves_equal(old, mech.paper_design("a"))
 
 
 def test_angles_in_radians_are_read(tmp_path):
@@ -117,7 +130,8 @@ def test_version_1_files_load_with_the_default_pzt_stroke(tmp_path):
                                                 extension_max=0.02), tmp_path / "v2.json")
     data = json.loads(path.read_text())
     assert data["extension_max"] == {"value": 0.02, "unit": "mm"}
-    for name in ("extension_min", "extension_max", "platform_thickness"):
+    for name in ("extension_min", "extension_max", "platform_thickness",
+                 *mech.design.ERROR_FIELDS):
         del data[name]
     for name in ("hinge_material", "strut_material"):
         del data[name]["density"]
