@@ -76,8 +76,11 @@ their modulus acts nearly as the radius, E r^4 in bending, and is left to the dr
 RIGID_CONFIG = SolverConfig(tol=1e-13, max_iterations=50, max_backtracks=12, refresh="always")
 """Rigid FK's numerics in a calibration: loop closures to 1e-13 mm (the default's 1e-11 mm, over
 a measurement noise of 2e-5 mm, would cap a noise-free recovery near 1e-6 of the tolerances)."""
-COMPLIANT_CONFIG = SolverConfig(tol=1e-10)
-"""The forward solve's numerics in a calibration: out-of-balance forces to 1e-10 N."""
+COMPLIANT_CONFIG = SolverConfig(tol=3e-8, refresh="always")
+"""The forward solve's numerics in a calibration: full Newton, out-of-balance forces to 3e-8 N
+(the default's 1e-7 N is a few hundred times above what Newton reaches in 3-5 steps; below about
+1e-8 N round-off stalls it: measured, 1e-9 N converged at 25 % of 20 poses, 3e-8 N at all of 300,
+2 and 8 elements per hinge)."""
 
 UNIDENTIFIABLE_RTOL = 1e-8
 
