@@ -51,6 +51,8 @@ Module map (module: the concept it holds):
     solid          that solid in CalculiX (C3D10, NLGEOM) against the beam model: end
                    stiffness, stress concentration at the fillets, mesh and fillet studies
     collision      the parts' distances by python-fcl (the clearances' independent check)
+    realtime       corrected inverse kinematics for controllers: rigid IK plus a fitted
+                   correction, a numpy evaluator, JSON files and generated C
     export         the mechanism as a solid model: STL (trimesh), STEP (build123d)
     plot           the library's figures: designs, the deformed mechanism, workspaces and
                    sections, section maps, home deflection, Newton's convergence, mode

@@ -1,0 +1,148 @@
+"""The corrected-IK artifact (`mechanism.realtime`): against solve_inverse (the reference for the
+fit), its C source against the numpy evaluator (the reference for C), files, region and errors."""
+
+import ctypes
+import json
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import mechanism as mech
+from mechanism import realtime
+
+from helpers import reference_design
+
+
+LOAD = mech.reference.paper_load()
+# A small region (strokes +-1 mm, orientations +-0.5 deg) so that the fit stays a few seconds.
+REGION = realtime.Region(max_rotation=np.radians(0.5), stroke_min=-1.0, stroke_max=1.0)
+
+
+@pytest.fixture(scope="module")
+def cik():
+    return realtime.fit(reference_design("b"), LOAD, REGION, degrees=(2, 3, 4), samples=1500,
+                        validation=300, seed=1)
+
+
+@pytest.fixture(scope="module")
+def poses(cik):
+    return realtime.sample_region(cik, 300, 2)
+
+
+def test_rigid_part_is_kinematics_rigid_ik(cik, poses):
+    ours, real = cik.rigid(poses)
+    theirs, real_theirs = mech.rigid_ik(reference_design("b"), poses)
+    assert np.all(real) and np.all(np.asarray(real_theirs))
+    np.testing.assert_allclose(ours, np.asarray(theirs), rtol=0, atol=1e-12)
+
+
+def test_held_out_poses_against_solve_inverse(cik, poses):
+    eq = mech.solve_inverse(reference_design("b"), poses, LOAD)
+    assert np.all(np.asarray(eq.converged))
+    reference = np.asarray(eq.inputs)
+    ours, status = cik.evaluate(poses)
+    assert np.all(status == 0)
+    error = np.max(np.abs(ours - reference))
+    corrected = np.max(np.abs(np.asarray(eq.corrected)))
+    # Validation measured 3.2 nm at degree 3 (84 terms) on this region, the corrected values
+    # ~1e-2 mm; degree 2 misses the 5 nm tolerance, so fit() goes on to degree 3.
+    assert cik.info["degree"] == 3 and cik.info["tried"][0]["validation_max_mm"] > 5e-6
+    assert error < 1e-5 and corrected > 1e-3
+    one = np.array([cik(p) for p in poses[:20]])
+    np.testing.assert_allclose(one, ours[:20], rtol=0, atol=1e-12)
+
+
+def _compiler():
+    return shutil.which("cc") or shutil.which("gcc")
+
+
+def test_c_source_gives_the_numpy_evaluators_numbers(cik, poses, tmp_path):
+    compiler = _compiler()
+    if compiler is None:
+        pytest.skip("no C compiler (cc or gcc) on PATH")
+    cik.write_c(tmp_path / "cik.c")
+    subprocess.run([compiler, "-std=c99", "-O2", "-Wall", "-Werror", "-pedantic", "-shared",
+                    "-fPIC", str(tmp_path / "cik.c"), "-o", str(tmp_path / "cik.so"), "-lm"],
+                   check=True)
+    function = ctypes.CDLL(str(tmp_path / "cik.so")).hexaflex_cik
+    function.restype = ctypes.c_int
+    double6 = ctypes.c_double * 6
+    outside = np.array([[0.0, 0.0, 0.0, np.radians(0.6), 0.0, 0.0],    # orientation: 2
+                        [50.0, 0.0, 0.0, 0.0, 0.0, 0.0],                 # box: 3
+                        [np.nan, 0.0, 0.0, 0.0, 0.0, 0.0]])              # non-finite: 1
+    trial = np.concatenate([poses, outside])
+    ours, status = cik.evaluate(trial)
+    for pose, inputs, code in zip(trial, ours, status, strict=True):
+        out = double6()
+        assert function(double6(*pose), out) == code
+        np.testing.assert_allclose(np.array(out), inputs, rtol=0, atol=1e-12)
+    assert list(status[-3:]) == [2, 3, 1]
+
+
+def test_save_load_round_trip_and_the_stand_alone_evaluator(cik, poses, tmp_path):
+    path = tmp_path / "cik.json"
+    cik.save(path)
+    data = json.loads(path.read_text())
+    assert data["base"]["unit"] == "mm" and data["max_rotation"]["unit"] == "rad"
+    again = realtime.load(path)
+    assert np.array_equal(again.evaluate(poses)[0], cik.evaluate(poses)[0])
+    assert np.array_equal(again(poses[0]), cik(poses[0]))
+    cik.write_evaluator(tmp_path / "cik_eval.py")
+    code = ("import sys, json, numpy as np, cik_eval\n"
+            f"a = cik_eval.load({str(path)!r})\n"
+            f"p = np.array(json.loads(sys.stdin.read()))\n"
+            "print(json.dumps(cik_eval.evaluate(a, p)[0].tolist()))\n"
+            "assert not any(m.startswith('mechanism') for m in sys.modules)\n")
+    run = subprocess.run([sys.executable, "-c", code], input=json.dumps(poses[:50].tolist()),
+                         capture_output=True, text=True, cwd=tmp_path, check=True,
+                         env={"PATH": "/usr/bin:/bin"})
+    assert np.array_equal(np.array(json.loads(run.stdout)), cik.evaluate(poses[:50])[0])
+
+
+def test_outside_the_region_is_flagged_never_extrapolated(cik):
+    rng = np.random.default_rng(3)
+    box = rng.uniform(cik.arrays["lower"], cik.arrays["upper"], (2000, 6))
+    inputs, status = cik.evaluate(box)
+    beyond = box[status == 5][0]                  # in the box, a rigid input beyond +-1 mm
+    assert np.any(np.abs(cik.rigid(beyond)[0]) > 1.0)
+    assert np.all(np.isnan(inputs[status != 0])) and not cik.in_region(beyond)
+    with pytest.raises(ValueError, match="beyond the strokes"):
+        cik(beyond)
+    turned = np.array([0.0, 0.0, 0.0, 0.0, np.radians(0.6), 0.0])
+    assert not cik.in_region(turned)
+    with pytest.raises(ValueError, match="ry"):
+        cik(turned)
+    assert cik.evaluate_one(turned) == (None, 2)
+    assert cik.in_region(np.zeros(6))
+
+
+def test_bad_poses_give_clear_errors(cik):
+    with pytest.raises(ValueError, match="rz not finite"):
+        cik([0.0, 0.0, 0.0, 0.0, 0.0, np.nan])
+    with pytest.raises(ValueError, match="shape"):
+        cik(np.zeros(5))
+    with pytest.raises(ValueError, match="shape"):
+        cik.evaluate(np.zeros((3, 7)))
+    assert not cik.in_region([np.inf, 0, 0, 0, 0, 0])
+
+
+def test_regions_the_fit_cannot_cover():
+    design = reference_design("b")
+    with pytest.raises(ValueError, match="region is empty"):
+        realtime.fit(design, LOAD, realtime.Region(max_translation=0.01, stroke_min=1.0,
+                                                   stroke_max=2.0), samples=10, validation=5)
+    with pytest.raises(ValueError, match="solve_inverse failed"):
+        realtime.fit(design, LOAD, REGION, degrees=(1,), samples=20, validation=5,
+                     config=mech.SolverConfig(max_iterations=1))
+    with pytest.raises(ValueError, match="stroke_min"):
+        realtime.fit(design, LOAD, realtime.Region(stroke_min=1.0, stroke_max=0.0))
+
+
+def test_c_source_is_c99_with_libm_only(cik):
+    source = cik.c_source()
+    includes = [line for line in source.splitlines() if line.startswith("#include")]
+    assert includes == ["#include <math.h>"]
+    assert "int hexaflex_cik(const double pose[6], double inputs[6])" in source
