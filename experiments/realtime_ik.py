@@ -32,7 +32,7 @@ from . import cli  # noqa: E402
 
 
 FULL = {"degrees": (4, 5, 6, 7), "samples": 20_000, "validation": 4_000, "held_out": 10_000,
-        "calls": 2_000, "repeats": 5, "c_loops": 200}
+        "calls": 2_000, "repeats": 5, "c_loops": 20}
 QUICK = {"degrees": (4, 5), "samples": 3_000, "validation": 1_000, "held_out": 1_000,
          "calls": 500, "repeats": 3, "c_loops": 50}
 
@@ -93,7 +93,7 @@ def c_rate(cik, poses, loops, folder, name):
     source = folder / f"cik_{name}.c"
     cik.write_c(source)
     bench = folder / f"bench_{name}.c"
-    bench.write_text(f'#include "{source.name}"\n' + _BENCH_MAIN)
+    bench.write_text(f'#define _POSIX_C_SOURCE 199309L\n#include "{source.name}"\n' + _BENCH_MAIN)
     data = folder / f"poses_{name}.bin"
     data.write_bytes(np.int32(len(poses)).tobytes() + np.ascontiguousarray(poses).tobytes())
     out = {}

@@ -9,11 +9,10 @@ import sys
 
 import numpy as np
 import pytest
+from helpers import reference_design
 
 import mechanism as mech
 from mechanism import realtime
-
-from helpers import reference_design
 
 
 LOAD = mech.reference.paper_load()
