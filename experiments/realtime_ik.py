@@ -31,10 +31,10 @@ from mechanism import realtime  # noqa: E402
 from . import cli  # noqa: E402
 
 
-FULL = {"degrees": (4, 5, 6, 7), "samples": 20_000, "validation": 4_000, "held_out": 10_000,
+FULL = {"bases": realtime.BASES, "samples": 40_000, "validation": 4_000, "held_out": 10_000,
         "calls": 2_000, "repeats": 5, "c_loops": 20}
-QUICK = {"degrees": (4, 5), "samples": 3_000, "validation": 1_000, "held_out": 1_000,
-         "calls": 500, "repeats": 3, "c_loops": 50}
+QUICK = {"bases": ((1, 4, 4, 4), (2, 4, 4, 4)), "samples": 4_000, "validation": 1_000,
+         "held_out": 1_000, "calls": 500, "repeats": 3, "c_loops": 50}
 
 _BENCH_MAIN = r"""
 #include <stdio.h>
@@ -113,7 +113,8 @@ def c_rate(cik, poses, loops, folder, name):
 
 def main(argv=None):
     parser = cli.parser(__doc__, "results/realtime_ik",
-                        "degrees 4-5, 3000 fit samples, 1000 held-out poses, fewer timing loops")
+                        "bases (1|2 cells, degree 4), 4000 fit samples, 1000 held-out poses, "
+                        "fewer timing loops")
     args = parser.parse_args(argv)
     out = cli.start(args)
     plan = QUICK if args.quick else FULL
@@ -122,7 +123,7 @@ def main(argv=None):
     for name in ("a", "b"):
         design = mech.paper_design(name)
         t0 = time.perf_counter()
-        cik = realtime.fit(design, degrees=plan["degrees"], samples=plan["samples"],
+        cik = realtime.fit(design, bases=plan["bases"], samples=plan["samples"],
                            validation=plan["validation"], seed=args.seed)
         fit_time = time.perf_counter() - t0
         cik.save(out / f"cik_{name}.json")
@@ -133,7 +134,7 @@ def main(argv=None):
         rate = numpy_rate(cik, poses, plan["calls"], plan["repeats"])
         c = c_rate(cik, poses, plan["c_loops"], out, name)
         errors_of[name] = per_pose
-        record = {"degree": cik.info["degree"], "terms": cik.info["terms"],
+        record = {"basis": cik.info["basis"], "terms": cik.info["terms"],
                   "tried": cik.info["tried"], "fit_time_s": fit_time,
                   "solve_time_s": cik.info["solve_time_s"],
                   "least_squares_time_s": cik.info["least_squares_time_s"],
@@ -147,7 +148,10 @@ def main(argv=None):
                   "box_upper": cik.arrays["upper"].tolist(),
                   "numpy_calls_per_s": rate, "c_seconds_per_evaluation": c}
         summary["designs"][name] = record
-        rows += [(f"({name}) degree / terms", f"{record['degree']} / {record['terms']}"),
+        b = record["basis"]
+        rows += [(f"({name}) cells^3, degrees t/r/total, terms",
+                  f"{b['cells']}, {b['translation']}/{b['rotation']}/{b['total']}, "
+                  f"{record['terms']}"),
                  (f"({name}) max error nm", 1e6 * record["max_error_mm"]),
                  (f"({name}) p99.9 error nm", 1e6 * record["p999_error_mm"]),
                  (f"({name}) worst: stroke margin mm", record["worst_stroke_margin_mm"]),

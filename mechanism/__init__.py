@@ -52,7 +52,8 @@ Module map (module: the concept it holds):
                    stiffness, stress concentration at the fillets, mesh and fillet studies
     collision      the parts' distances by python-fcl (the clearances' independent check)
     realtime       corrected inverse kinematics for controllers: rigid IK plus a fitted
-                   correction, a numpy evaluator, JSON files and generated C
+                   correction per cell of the translation box, a numpy evaluator, JSON files
+    realtime_c     the generated C99 source of a fitted corrected inverse (libm only)
     export         the mechanism as a solid model: STL (trimesh), STEP (build123d)
     plot           the library's figures: designs, the deformed mechanism, workspaces and
                    sections, section maps, home deflection, Newton's convergence, mode

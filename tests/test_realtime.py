@@ -22,8 +22,8 @@ REGION = realtime.Region(max_rotation=np.radians(0.5), stroke_min=-1.0, stroke_m
 
 @pytest.fixture(scope="module")
 def cik():
-    return realtime.fit(reference_design("b"), LOAD, REGION, degrees=(2, 3, 4), samples=1500,
-                        validation=300, seed=1)
+    return realtime.fit(reference_design("b"), LOAD, REGION, bases=((1, 2, 2, 2), (2, 3, 3, 3)),
+                        samples=2000, validation=300, seed=1)
 
 
 @pytest.fixture(scope="module")
@@ -46,9 +46,10 @@ def test_held_out_poses_against_solve_inverse(cik, poses):
     assert np.all(status == 0)
     error = np.max(np.abs(ours - reference))
     corrected = np.max(np.abs(np.asarray(eq.corrected)))
-    # Validation measured 3.2 nm at degree 3 (84 terms) on this region, the corrected values
-    # ~1e-2 mm; degree 2 misses the 5 nm tolerance, so fit() goes on to degree 3.
-    assert cik.info["degree"] == 3 and cik.info["tried"][0]["validation_max_mm"] > 5e-6
+    # One polynomial of degree 2 misses the tolerance (~0.2 um), so fit() goes on to 2 x 2 x 2
+    # cells of degree 3 (84 terms each); the corrected values are ~1e-2 mm.
+    assert cik.info["basis"]["cells"] == 2 and cik.info["basis"]["total"] == 3
+    assert cik.info["tried"][0]["validation_max_mm"] > 4e-6
     assert error < 1e-5 and corrected > 1e-3
     one = np.array([cik(p) for p in poses[:20]])
     np.testing.assert_allclose(one, ours[:20], rtol=0, atol=1e-12)
@@ -79,6 +80,19 @@ def test_c_source_gives_the_numpy_evaluators_numbers(cik, poses, tmp_path):
         assert function(double6(*pose), out) == code
         np.testing.assert_allclose(np.array(out), inputs, rtol=0, atol=1e-12)
     assert list(status[-3:]) == [2, 3, 1]
+    assert len(set(realtime._cells(cik.arrays, poses)[0])) == 8    # every cell exercised
+    # A cell without samples is outside the region, in numpy and in C alike.
+    arrays = dict(cik.arrays, covered=np.array(cik.arrays["covered"]))
+    arrays["covered"][realtime._cells(arrays, poses[:1])[0]] = 0
+    hole = realtime.CorrectedIK(arrays, cik.info)
+    hole.write_c(tmp_path / "hole.c")
+    subprocess.run([compiler, "-std=c99", "-O2", "-shared", "-fPIC", str(tmp_path / "hole.c"),
+                    "-o", str(tmp_path / "hole.so"), "-lm"], check=True)
+    out = double6()
+    assert ctypes.CDLL(str(tmp_path / "hole.so")).hexaflex_cik(double6(*poses[0]), out) == 3
+    assert hole.evaluate(poses[:1])[1][0] == 3 and hole.evaluate_one(poses[0]) == (None, 3)
+    with pytest.raises(ValueError, match="no samples in"):
+        hole(poses[0])
 
 
 def test_save_load_round_trip_and_the_stand_alone_evaluator(cik, poses, tmp_path):
@@ -145,3 +159,4 @@ def test_c_source_is_c99_with_libm_only(cik):
     includes = [line for line in source.splitlines() if line.startswith("#include")]
     assert includes == ["#include <math.h>"]
     assert "int hexaflex_cik(const double pose[6], double inputs[6])" in source
+    assert "static double" not in source.split("hexaflex_cik_status")[0]   # no mutable state
