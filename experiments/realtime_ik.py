@@ -90,6 +90,7 @@ def c_rate(cik, poses, loops, folder, name):
     compiler = shutil.which("gcc") or shutil.which("cc")
     if compiler is None:
         return None
+    folder = folder.resolve()          # the compiler runs in it: no relative paths
     source = folder / f"cik_{name}.c"
     cik.write_c(source)
     bench = folder / f"bench_{name}.c"

@@ -82,7 +82,8 @@ def test_c_source_gives_the_numpy_evaluators_numbers(cik, poses, tmp_path):
     assert list(status[-3:]) == [2, 3, 1]
     assert len(set(realtime._cells(cik.arrays, poses)[0])) == 8    # every cell exercised
     # A cell without samples is outside the region, in numpy and in C alike.
-    arrays = dict(cik.arrays, covered=np.array(cik.arrays["covered"]))
+    arrays = {k: v for k, v in cik.arrays.items() if not k.startswith("_")}   # not the cache
+    arrays["covered"] = np.array(arrays["covered"])
     arrays["covered"][realtime._cells(arrays, poses[:1])[0]] = 0
     hole = realtime.CorrectedIK(arrays, cik.info)
     hole.write_c(tmp_path / "hole.c")
@@ -148,7 +149,7 @@ def test_regions_the_fit_cannot_cover():
         realtime.fit(design, LOAD, realtime.Region(max_translation=0.01, stroke_min=1.0,
                                                    stroke_max=2.0), samples=10, validation=5)
     with pytest.raises(ValueError, match="solve_inverse failed"):
-        realtime.fit(design, LOAD, REGION, degrees=(1,), samples=20, validation=5,
+        realtime.fit(design, LOAD, REGION, bases=((1, 1, 1, 1),), samples=20, validation=5,
                      config=mech.SolverConfig(max_iterations=1))
     with pytest.raises(ValueError, match="stroke_min"):
         realtime.fit(design, LOAD, realtime.Region(stroke_min=1.0, stroke_max=0.0))
