@@ -31,7 +31,7 @@ from mechanism import realtime  # noqa: E402
 from . import cli  # noqa: E402
 
 
-FULL = {"bases": realtime.BASES, "samples": 40_000, "validation": 4_000, "held_out": 10_000,
+FULL = {"bases": realtime.BASES, "samples": 80_000, "validation": 4_000, "held_out": 10_000,
         "calls": 2_000, "repeats": 5, "c_loops": 20}
 QUICK = {"bases": ((1, 4, 4, 4), (2, 4, 4, 4)), "samples": 4_000, "validation": 1_000,
          "held_out": 1_000, "calls": 500, "repeats": 3, "c_loops": 50}
@@ -98,7 +98,7 @@ def c_rate(cik, poses, loops, folder, name):
     data = folder / f"poses_{name}.bin"
     data.write_bytes(np.int32(len(poses)).tobytes() + np.ascontiguousarray(poses).tobytes())
     out = {}
-    for flags in ("-O2", "-O3 -march=native"):
+    for flags in ("-O2", "-O3", "-O3 -march=native"):
         exe = folder / f"bench_{name}"
         subprocess.run([compiler, "-std=c99", *flags.split(), str(bench), "-o", str(exe), "-lm"],
                        check=True, cwd=folder)

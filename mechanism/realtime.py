@@ -274,7 +274,8 @@ def _split_basis(exponents):
     """Index tables of `_evaluate_one`'s basis. The terms run over rotation parts r (graded),
     each with a prefix of the graded translation parts t: term = R_r T_t, R_r and T_t products
     of three Chebyshev values, gathered from the (3, degree + 1) tables by `rotation_parts`,
-    `translation_parts` (flat indices) and combined by `left` (t) and `right` (r)."""
+    `translation_parts` (flat indices) and combined by `left` (t) and `right` (r), or as
+    `flat` indices into their outer product (rotation x translation)."""
     degree = int(exponents.max()) if exponents.size else 0
     terms = exponents.tolist()
     translation = list(dict.fromkeys(tuple(e[:3]) for e in terms))
@@ -286,8 +287,19 @@ def _split_basis(exponents):
     return {"translation_parts": np.array(flat[0]), "rotation_parts": np.array(flat[1]),
             "left": np.array([tw[tuple(e[:3])] for e in terms]),
             "right": np.array([rw[tuple(e[3:])] for e in terms]), "counts": counts,
+            "flat": np.array([rw[tuple(e[3:])] * len(translation) + tw[tuple(e[:3])]
+                              for e in terms], np.int64),
             "translation_exponents": np.array(translation, np.int64).reshape(-1, 3),
             "rotation_exponents": np.array(rotation, np.int64).reshape(-1, 3)}
+
+
+def _solve6(matrix, vector):
+    """`np.linalg.solve` of one (6, 6) system through numpy's own gufunc where reachable: the
+    public wrapper's checks cost ~5x the solve (measured 10.7 us against 1.9 us, numpy 2.4)."""
+    fast = getattr(getattr(np.linalg, "_umath_linalg", None), "solve1", None)
+    if fast is None:
+        return np.linalg.solve(matrix, vector)
+    return fast(matrix, vector, signature="dd->d")
 
 
 def _evaluate_one(arrays, pose):
@@ -311,9 +323,9 @@ def _evaluate_one(arrays, pose):
     translation = half[0] * half[1] * half[2]
     half = np.take(table[3:], k["rotation_parts"])
     rotation = half[0] * half[1] * half[2]
-    basis = np.take(translation, k["left"]) * np.take(rotation, k["right"])
-    change = np.linalg.solve(np.array(lines).reshape(6, 6).T,
-                             arrays["coefficients"][cell] @ basis).tolist()
+    basis = np.outer(rotation, translation).take(k["flat"])
+    change = _solve6(np.array(lines).reshape(6, 6).T, arrays["coefficients"][cell] @ basis)
+    change = change.tolist()
     out = []
     for i in range(6):
         length = k["lengths"][i] + change[i]
@@ -340,7 +352,7 @@ def _arrays_from_json(data):
 
 
 _EVALUATOR = (_rotation, _root, _rigid, _status, _lines, _cells, _basis, _polynomial, _inputs_at,
-              _evaluate, _scalars, _rigid_one, _cell_one, _split_basis, _evaluate_one,
+              _evaluate, _scalars, _rigid_one, _cell_one, _split_basis, _solve6, _evaluate_one,
               _arrays_from_json)
 
 
@@ -664,7 +676,7 @@ def _fit_cells(arrays, poses, targets, least):
 
 
 def fit(design: Design, load=None, region: Region | None = None, bases=BASES,
-        samples: int = 40_000, validation: int = 4_000, tolerance: float = 4e-6, seed: int = 0,
+        samples: int = 80_000, validation: int = 4_000, tolerance: float = 4e-6, seed: int = 0,
         config: SolverConfig = SolverConfig(),  # noqa: B008 (frozen, hashable)
         model: BeamModel = BeamModel()) -> CorrectedIK:  # noqa: B008
     """Fits a corrected inverse to `equilibrium.solve_inverse` over a region of the workspace.

@@ -5,7 +5,9 @@ of `realtime._evaluate`: rigid IK, the region check (status codes as `realtime.S
 cell of the translation box, the Chebyshev tables, the basis (one rotation value times a
 contiguous run of translation values per rotation part), W as six dot products over the cell's
 contiguous coefficient rows, dL = G^-T W by Gaussian elimination, the rigid root with L + dL.
-cos, sin and sqrt are the only libm calls (three, three, twelve per pose).
+The region's first checks (status 1-3) come before any arithmetic; sqrt (18 per pose) and
+floor (3) are the libm calls, sin and cos (3 each) too where the region's max_rotation exceeds
+0.25 rad, else a series; no divisions in the loops but the rigid roots' six.
 """
 
 import numpy as np
@@ -35,21 +37,30 @@ def _parents(parts):
 
 
 _C_BODY = r"""
-static int hexaflex_cik_status(const double pose[6], const double s[6], int real, int covered)
+static int hexaflex_cik_fail(int status, double inputs[6])
 {
-    int k;
-    for (k = 0; k < 6; k++)
-        if (!isfinite(pose[k])) return 1;
-    for (k = 0; k < 3; k++)
-        if (fabs(pose[3 + k]) > MAX_ROTATION[k]) return 2;
-    for (k = 0; k < 3; k++)
-        if (pose[k] < LOWER[k] || pose[k] > UPPER[k]) return 3;
-    if (!covered) return 3;
-    if (!real) return 4;
-    for (k = 0; k < 6; k++)
-        if (s[k] < STROKE_MIN || s[k] > STROKE_MAX) return 5;
-    return 0;
+    int i;
+    for (i = 0; i < 6; i++) inputs[i] = NAN;
+    return status;
 }
+
+#if SERIES
+/* |angle| <= 0.25 rad: Taylor series to x^11 / x^12 (remainders below 1e-17 relative). */
+static double hexaflex_cik_sin(double x)
+{
+    double q = x * x;
+    return x * (1 - q / 6 * (1 - q / 20 * (1 - q / 42 * (1 - q / 72 * (1 - q / 110)))));
+}
+
+static double hexaflex_cik_cos(double x)
+{
+    double q = x * x;
+    return 1 - q / 2 * (1 - q / 12 * (1 - q / 30 * (1 - q / 56 * (1 - q / 90 * (1 - q / 132)))));
+}
+#else
+#define hexaflex_cik_sin sin
+#define hexaflex_cik_cos cos
+#endif
 
 static double hexaflex_cik_root(double b, double c, int *real)
 {
@@ -62,29 +73,45 @@ static double hexaflex_cik_root(double b, double c, int *real)
 
 static double hexaflex_cik_dot(const double *a, const double *b)
 {
-    /* Four partial sums: independent chains the compiler can keep in vector registers. */
-    double s0 = 0, s1 = 0, s2 = 0, s3 = 0;
-    int t = 0;
-    for (; t + 4 <= TERMS; t += 4) {
-        s0 += a[t] * b[t]; s1 += a[t + 1] * b[t + 1];
-        s2 += a[t + 2] * b[t + 2]; s3 += a[t + 3] * b[t + 3];
-    }
-    for (; t < TERMS; t++) s0 += a[t] * b[t];
-    return (s0 + s1) + (s2 + s3);
+    /* 16 partial sums over rows zero-padded to PADDED: independent chains (the lanes of four
+       AVX registers), so that the sum runs at the multiply-add throughput, not its latency. */
+    double s[16] = {0}, total = 0;
+    int t, l;
+    for (t = 0; t < PADDED; t += 16)
+        for (l = 0; l < 16; l++) s[l] += a[t + l] * b[t + l];
+    for (l = 0; l < 16; l++) total += s[l];
+    return total;
 }
 
 int hexaflex_cik(const double pose[6], double inputs[6])
 {
-    double cx = cos(pose[3]), cy = cos(pose[4]), cz = cos(pose[5]);
-    double sx = sin(pose[3]), sy = sin(pose[4]), sz = sin(pose[5]);
-    double R[3][3] = {{cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx},
-                      {sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx},
-                      {-sy, cy * sx, cy * cx}};
-    double c[3] = {pose[0], pose[1], pose[2] + HOME_HEIGHT};
+    double cx, cy, cz, sx, sy, sz, R[3][3], c[3];
     double P[6][3], b[6], ww[6], s[6], G[6][7], T[6][DEGREE + 1], W[6], x[6];
-    double TP[TRANSLATION_PARTS], RP[ROTATION_PARTS], E[TERMS];
+    double TP[TRANSLATION_PARTS], RP[ROTATION_PARTS], E[PADDED];
     const double *q;
-    int i, j, k, t, r, real = 1, status, cell = 0, covered = 0;
+    int i, j, k, t, r, real = 1, cell = 0;
+    /* The region's first checks (status 1-3, in that order), before any arithmetic. */
+    for (k = 0; k < 6; k++)
+        if (!isfinite(pose[k])) return hexaflex_cik_fail(1, inputs);
+    for (k = 0; k < 3; k++)
+        if (fabs(pose[3 + k]) > MAX_ROTATION[k]) return hexaflex_cik_fail(2, inputs);
+    for (k = 0; k < 3; k++)
+        if (pose[k] < LOWER[k] || pose[k] > UPPER[k]) return hexaflex_cik_fail(3, inputs);
+    /* The pose scaled onto the box, then onto its cell (translations). */
+    for (j = 0; j < 6; j++) x[j] = (2.0 * pose[j] - MID[j]) / SPAN[j];
+    for (j = 0; j < 3; j++) {
+        int n = (int)floor((x[j] + 1.0) * (0.5 * CELLS[j]));
+        n = n < 0 ? 0 : (n > CELLS[j] - 1 ? CELLS[j] - 1 : n);
+        x[j] = (x[j] + 1.0) * CELLS[j] - (2.0 * n + 1.0);
+        cell = cell * CELLS[j] + n;
+    }
+    if (!COVERED[cell]) return hexaflex_cik_fail(3, inputs);
+    cx = hexaflex_cik_cos(pose[3]); cy = hexaflex_cik_cos(pose[4]); cz = hexaflex_cik_cos(pose[5]);
+    sx = hexaflex_cik_sin(pose[3]); sy = hexaflex_cik_sin(pose[4]); sz = hexaflex_cik_sin(pose[5]);
+    R[0][0] = cz * cy; R[0][1] = cz * sy * sx - sz * cx; R[0][2] = cz * sy * cx + sz * sx;
+    R[1][0] = sz * cy; R[1][1] = sz * sy * sx + cz * cx; R[1][2] = sz * sy * cx - cz * sx;
+    R[2][0] = -sy; R[2][1] = cy * sx; R[2][2] = cy * cx;
+    c[0] = pose[0]; c[1] = pose[1]; c[2] = pose[2] + HOME_HEIGHT;
     for (i = 0; i < 6; i++) {
         double w[3];
         for (j = 0; j < 3; j++) {
@@ -96,32 +123,19 @@ int hexaflex_cik(const double pose[6], double inputs[6])
         ww[i] = w[0] * w[0] + w[1] * w[1] + w[2] * w[2];
         s[i] = hexaflex_cik_root(b[i], ww[i] - LENGTHS[i] * LENGTHS[i], &real);
     }
-    /* The pose scaled onto the box, then onto its cell (translations). */
-    for (j = 0; j < 6; j++) x[j] = (2.0 * pose[j] - (LOWER[j] + UPPER[j])) / (UPPER[j] - LOWER[j]);
-    if (x[0] >= -1 && x[0] <= 1 && x[1] >= -1 && x[1] <= 1 && x[2] >= -1 && x[2] <= 1) {
-        for (j = 0; j < 3; j++) {
-            int n = (int)floor((x[j] + 1.0) * (0.5 * CELLS[j]));
-            n = n < 0 ? 0 : (n > CELLS[j] - 1 ? CELLS[j] - 1 : n);
-            x[j] = (x[j] + 1.0) * CELLS[j] - (2.0 * n + 1.0);
-            cell = cell * CELLS[j] + n;
-        }
-        covered = COVERED[cell];
-    }
-    status = hexaflex_cik_status(pose, s, real, covered);
-    if (status) {
-        for (i = 0; i < 6; i++) inputs[i] = NAN;
-        return status;
-    }
+    if (!real) return hexaflex_cik_fail(4, inputs);
+    for (k = 0; k < 6; k++)
+        if (s[k] < STROKE_MIN || s[k] > STROKE_MAX) return hexaflex_cik_fail(5, inputs);
     /* The limbs' unit lines [u_i, (P_i - c) x u_i / r], stored transposed: G^T dL = W. */
     for (i = 0; i < 6; i++) {
         double u[3], arm[3], n;
         for (j = 0; j < 3; j++) u[j] = P[i][j] - (BASE[i][j] + s[i] * DIRECTIONS[i][j]);
-        n = sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2]);
-        for (j = 0; j < 3; j++) { u[j] /= n; arm[j] = P[i][j] - c[j]; }
+        n = 1.0 / sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2]);
+        for (j = 0; j < 3; j++) { u[j] *= n; arm[j] = P[i][j] - c[j]; }
         G[0][i] = u[0]; G[1][i] = u[1]; G[2][i] = u[2];
-        G[3][i] = (arm[1] * u[2] - arm[2] * u[1]) / MOMENT_SCALE;
-        G[4][i] = (arm[2] * u[0] - arm[0] * u[2]) / MOMENT_SCALE;
-        G[5][i] = (arm[0] * u[1] - arm[1] * u[0]) / MOMENT_SCALE;
+        G[3][i] = (arm[1] * u[2] - arm[2] * u[1]) * INVERSE_MOMENT_SCALE;
+        G[4][i] = (arm[2] * u[0] - arm[0] * u[2]) * INVERSE_MOMENT_SCALE;
+        G[5][i] = (arm[0] * u[1] - arm[1] * u[0]) * INVERSE_MOMENT_SCALE;
     }
     for (j = 0; j < 6; j++) {
         T[j][0] = 1.0;
@@ -137,23 +151,25 @@ int hexaflex_cik(const double pose[6], double inputs[6])
         for (j = 0; j < RUNS[r]; j++) E[t + j] = v * TP[j];
         t += RUNS[r];
     }
+    for (; t < PADDED; t++) E[t] = 0.0;
     q = COEFFICIENTS[cell][0];
-    for (k = 0; k < 6; k++) W[k] = hexaflex_cik_dot(E, q + k * TERMS);
+    for (k = 0; k < 6; k++) W[k] = hexaflex_cik_dot(E, q + k * PADDED);
     /* dL = G^-T W by Gaussian elimination with partial pivoting on [G^T | W]. */
     for (i = 0; i < 6; i++) G[i][6] = W[i];
     for (k = 0; k < 6; k++) {
         int p = k;
         for (i = k + 1; i < 6; i++) if (fabs(G[i][k]) > fabs(G[p][k])) p = i;
         if (p != k) for (j = k; j < 7; j++) { double h = G[k][j]; G[k][j] = G[p][j]; G[p][j] = h; }
+        G[k][k] = 1.0 / G[k][k];                    /* kept inverted for the back substitution */
         for (i = k + 1; i < 6; i++) {
-            double f = G[i][k] / G[k][k];
-            for (j = k; j < 7; j++) G[i][j] -= f * G[k][j];
+            double f = G[i][k] * G[k][k];
+            for (j = k + 1; j < 7; j++) G[i][j] -= f * G[k][j];
         }
     }
     for (k = 5; k >= 0; k--) {
         double v = G[k][6];
         for (j = k + 1; j < 6; j++) v -= G[k][j] * W[j];
-        W[k] = v / G[k][k];
+        W[k] = v * G[k][k];
     }
     for (i = 0; i < 6; i++) {
         double length = LENGTHS[i] + W[i];
@@ -181,6 +197,9 @@ def c_source(arrays, status) -> str:
     degree = int(arrays["exponents"].max()) if len(exponents) else 0
     cells = [int(v) for v in arrays["cells"]]
     coefficients = np.asarray(arrays["coefficients"])
+    padded = -(-len(exponents) // 16) * 16
+    coefficients = np.concatenate([coefficients, np.zeros(coefficients.shape[:2]
+                                                          + (padded - len(exponents),))], axis=2)
     head = (f"/* Corrected inverse kinematics of a hexaflex 6-PSS platform, generated by\n"
             f"   mechanism.realtime ({cells[0]} x {cells[1]} x {cells[2]} cells, {len(exponents)}"
             f" terms each, degree <= {degree}). C99, libm only; reentrant.\n"
@@ -191,20 +210,26 @@ def c_source(arrays, status) -> str:
             "   (inputs then NaN). */\n"
             "#include <math.h>\n\n"
             f"#define TERMS {len(exponents)}\n"
+            f"#define PADDED {padded}  /* TERMS rounded up to a multiple of 16 */\n"
             f"#define DEGREE {degree}\n"
             f"#define TRANSLATION_PARTS {len(translation)}\n"
             f"#define ROTATION_PARTS {len(rotation)}\n"
             f"static const double HOME_HEIGHT = {arrays['home_height']!r};   /* mm */\n"
-            f"static const double MOMENT_SCALE = {arrays['moment_scale']!r};  /* mm */\n"
+            f"#define SERIES {int(np.max(arrays['max_rotation']) <= 0.25)}"
+            "  /* sin, cos by series (|angles| <= 0.25 rad), else libm */\n"
+            f"static const double INVERSE_MOMENT_SCALE = {1.0 / arrays['moment_scale']!r};"
+            "  /* 1/mm */\n"
             f"static const double STROKE_MIN = {arrays['stroke_min']!r}, "
             f"STROKE_MAX = {arrays['stroke_max']!r};  /* mm */\n")
     tables = [("BASE[6][3]", arrays["base"], "mm"), ("DIRECTIONS[6][3]", arrays["directions"], ""),
               ("PLATFORM[6][3]", arrays["platform"], "mm"), ("LENGTHS[6]", arrays["lengths"], "mm"),
               ("MAX_ROTATION[3]", arrays["max_rotation"], "rad"),
-              ("LOWER[6]", arrays["lower"], "mm, rad"), ("UPPER[6]", arrays["upper"], "mm, rad")]
+              ("LOWER[6]", arrays["lower"], "mm, rad"), ("UPPER[6]", arrays["upper"], "mm, rad"),
+              ("MID[6]", arrays["lower"] + arrays["upper"], "mm, rad"),
+              ("SPAN[6]", arrays["upper"] - arrays["lower"], "mm, rad")]
     text = head + "".join(f"static const double {name} = {_c_array(v)};  /* {unit} */\n"
                           for name, v, unit in tables)
-    text += (f"static const double COEFFICIENTS[{len(coefficients)}][6][TERMS] = {{\n"
+    text += (f"static const double COEFFICIENTS[{len(coefficients)}][6][PADDED] = {{\n"
              + ",\n".join(_c_array(c) for c in coefficients) + "};  /* mm */\n")
     text += f"static const int CELLS[3] = {_c_array(cells)};\n"
     text += f"static const int COVERED[{len(coefficients)}] = {_c_array(arrays['covered'])};\n"

@@ -160,4 +160,5 @@ def test_c_source_is_c99_with_libm_only(cik):
     includes = [line for line in source.splitlines() if line.startswith("#include")]
     assert includes == ["#include <math.h>"]
     assert "int hexaflex_cik(const double pose[6], double inputs[6])" in source
-    assert "static double" not in source.split("hexaflex_cik_status")[0]   # no mutable state
+    # Reentrant: every static double is a constant or a function, none a buffer.
+    assert all("(" in line for line in source.splitlines() if line.startswith("static double"))
