@@ -44,17 +44,21 @@ int main(int argc, char **argv)
 {
     int n, loops = atoi(argv[2]), k, l, bad = 0;
     double *poses, out[6], sum = 0, t;
-    struct timespec a, b;
+    struct timespec a, b, ca, cb;
     FILE *f = fopen(argv[1], "rb");
     if (!f || fread(&n, sizeof n, 1, f) != 1) return 2;
     poses = malloc(sizeof(double) * 6 * n);
     if (fread(poses, sizeof(double), 6 * (size_t)n, f) != 6 * (size_t)n) return 2;
     clock_gettime(CLOCK_MONOTONIC, &a);
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ca);
     for (l = 0; l < loops; l++)
         for (k = 0; k < n; k++) { bad += hexaflex_cik(poses + 6 * k, out) != 0; sum += out[l % 6]; }
     clock_gettime(CLOCK_MONOTONIC, &b);
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &cb);
     t = (b.tv_sec - a.tv_sec) + 1e-9 * (b.tv_nsec - a.tv_nsec);
-    printf("%.6e %d %.17g\n", t / ((double)loops * n), bad, sum);
+    printf("%.6e %d %.17g ", t / ((double)loops * n), bad, sum);
+    t = (cb.tv_sec - ca.tv_sec) + 1e-9 * (cb.tv_nsec - ca.tv_nsec);
+    printf("%.6e\n", t / ((double)loops * n));
     return 0;
 }
 """
@@ -74,19 +78,22 @@ def held_out_errors(design, cik, n, seed):
 
 
 def numpy_rate(cik, poses, calls, repeats):
-    """Median one-pose calls per second of `cik(pose)` (in_region check included)."""
-    rates = []
+    """Median one-pose calls per second of `cik(pose)` (in_region check included): by the wall
+    clock and by the process's CPU time (the latter leaves out the time the shared core spent on
+    other jobs)."""
+    wall, cpu = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for pose in poses[:calls]:
             cik(pose)
-        rates.append(calls / (time.perf_counter() - t0))
-    return statistics.median(rates)
+        wall.append(calls / (time.perf_counter() - t0))
+        cpu.append(calls / (time.process_time() - c0))
+    return statistics.median(wall), statistics.median(cpu)
 
 
 def c_rate(cik, poses, loops, folder, name):
     """Seconds per evaluation of the generated C in a compiled loop, per compiler flag set
-    ({flags: s}), or None without gcc/cc."""
+    ({flags: [wall s, CPU s]}, the best of 3 runs each), or None without gcc/cc."""
     compiler = shutil.which("gcc") or shutil.which("cc")
     if compiler is None:
         return None
@@ -102,10 +109,9 @@ def c_rate(cik, poses, loops, folder, name):
         exe = folder / f"bench_{name}"
         subprocess.run([compiler, "-std=c99", *flags.split(), str(bench), "-o", str(exe), "-lm"],
                        check=True, cwd=folder)
-        times = [float(subprocess.run([str(exe), str(data), str(loops)], check=True,
-                                      capture_output=True, text=True).stdout.split()[0])
-                 for _ in range(3)]
-        out[flags] = min(times)
+        runs = [subprocess.run([str(exe), str(data), str(loops)], check=True,
+                               capture_output=True, text=True).stdout.split() for _ in range(3)]
+        out[flags] = [min(float(r[0]) for r in runs), min(float(r[3]) for r in runs)]
         exe.unlink()
     data.unlink()
     bench.unlink()
@@ -132,7 +138,7 @@ def main(argv=None):
                                                            args.seed + 1000)
         per_pose = errors.max(axis=1)
         worst = int(np.argmax(per_pose))
-        rate = numpy_rate(cik, poses, plan["calls"], plan["repeats"])
+        rate, cpu_rate = numpy_rate(cik, poses, plan["calls"], plan["repeats"])
         c = c_rate(cik, poses, plan["c_loops"], out, name)
         errors_of[name] = per_pose
         record = {"basis": cik.info["basis"], "terms": cik.info["terms"],
@@ -147,7 +153,8 @@ def main(argv=None):
                   "max_corrected_mm": float(np.max(np.abs(corrected))),
                   "box_lower": cik.arrays["lower"].tolist(),
                   "box_upper": cik.arrays["upper"].tolist(),
-                  "numpy_calls_per_s": rate, "c_seconds_per_evaluation": c}
+                  "numpy_calls_per_s": rate, "numpy_calls_per_cpu_s": cpu_rate,
+                  "c_seconds_per_evaluation_wall_cpu": c}
         summary["designs"][name] = record
         b = record["basis"]
         rows += [(f"({name}) cells^3, degrees t/r/total, terms",
@@ -158,12 +165,14 @@ def main(argv=None):
                  (f"({name}) worst: stroke margin mm", record["worst_stroke_margin_mm"]),
                  (f"({name}) worst pose [mm, deg]",
                   str(np.round(mech.pose_to_degrees(poses[worst]), 3).tolist())),
-                 (f"({name}) numpy kHz (median)", rate / 1e3),
+                 (f"({name}) numpy kHz (median; wall / CPU time)",
+                  f"{rate / 1e3:.2f} / {cpu_rate / 1e3:.2f}"),
                  (f"({name}) fit s (solves + lstsq)",
                   f"{fit_time:.1f} ({cik.info['solve_time_s']:.1f} + "
                   f"{cik.info['least_squares_time_s']:.1f})")]
         if c is not None:
-            rows += [(f"({name}) C MHz {flags}", 1e-6 / s) for flags, s in c.items()]
+            rows += [(f"({name}) C MHz {flags} (wall / CPU)", f"{1e-6 / s[0]:.3f} / "
+                      f"{1e-6 / s[1]:.3f}") for flags, s in c.items()]
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     fig = Figure(figsize=(8, 3.5))
     for k, (name, e) in enumerate(errors_of.items()):
