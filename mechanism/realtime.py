@@ -525,7 +525,8 @@ BASES = (Basis(2, 4, 4, 5), Basis(2, 5, 4, 5), Basis(2, 5, 4, 6), Basis(2, 6, 4,
 """`fit`'s default candidates, cheapest first. Measured on the paper's (a), 50 000 samples,
 10 000 held-out poses: rotation degree 3 stalls at 20-30 nm whatever the translation degree;
 (2, 6, 4, 6) (812 terms a cell) 3.7 nm against 4.4 nm for one global (1, 7, 4, 7) (1358 terms)
-and 5.8 nm for total degree 7 (1716 terms)."""
+and 5.8 nm for total degree 7 (1716 terms, 20 000 samples); 3 x 3 x 3 cells at (5, 4, 5) 8 nm.
+With 80 000 samples (a) takes (2, 5, 4, 6) (784 terms, 3.7 nm), (b) (2, 4, 4, 5) (420, 1.6 nm)."""
 
 
 def _graded(degree: int) -> list:
@@ -676,7 +677,8 @@ def _fit_cells(arrays, poses, targets, least):
 
 
 def fit(design: Design, load=None, region: Region | None = None, bases=BASES,
-        samples: int = 80_000, validation: int = 4_000, tolerance: float = 4e-6, seed: int = 0,
+        samples: int = 80_000, validation: int = 4_000, tolerance: float = 2.5e-6,
+        seed: int = 0,
         config: SolverConfig = SolverConfig(),  # noqa: B008 (frozen, hashable)
         model: BeamModel = BeamModel()) -> CorrectedIK:  # noqa: B008
     """Fits a corrected inverse to `equilibrium.solve_inverse` over a region of the workspace.
@@ -691,8 +693,9 @@ def fit(design: Design, load=None, region: Region | None = None, bases=BASES,
             within `tolerance` is kept, else the one with the smallest. A candidate is skipped
             where a cell holding samples holds fewer than twice its terms.
         samples, validation: Solved poses for the least squares and for choosing the basis.
-        tolerance: Target max error on the validation poses, mm (below the 5 nm goal: the max
-            over more poses comes out larger).
+        tolerance: Target max error on the validation poses, mm: half the 5 nm goal, since
+            the max over more poses comes out larger (paper's (a): 1.7 nm over the 4 000
+            validation poses, 3.7 nm over 10 000 held-out ones).
         seed: Seed of the sampled poses.
         config, model: The solves' numerics and element theory (`solve_inverse`).
 
