@@ -61,16 +61,14 @@ class Region:
 
 def _rigid_geometry(design: Design) -> dict:
     """The rigid geometry the evaluator needs, numpy float64: base points B_i (6, 3) mm (slider
-    ends at zero input), slider directions a_i (6, 3), platform points M_i (6, 3) mm, home
-    height z0 mm, the six limb lengths (6,) mm (per limb, as built, where `geometry` has
-    `limb_lengths`; else the design's one `limb_length`)."""
-    lengths = getattr(geometry, "limb_lengths", None)
+    ends at zero input, as built), slider directions a_i (6, 3), platform points M_i (6, 3) mm,
+    home height z0 mm, the six limb lengths (6,) mm (as built)."""
     return {"base": np.asarray(geometry.base_points(design), np.float64),
             "directions": np.asarray(geometry.slider_directions(design), np.float64),
             "platform": np.asarray(geometry.platform_points(design), np.float64),
             "home_height": float(geometry.home_height(design)),
-            "lengths": np.array(np.broadcast_to(np.asarray(lengths(design) if lengths else
-                                                           design.limb_length, np.float64), (6,)))}
+            "lengths": np.array(np.broadcast_to(np.asarray(geometry.limb_lengths(design),
+                                                           np.float64), (6,)))}
 
 
 # ---- the evaluator: numpy only (its source is also written out by `evaluator_source`) --------

@@ -12,10 +12,10 @@ import pytest
 
 NOTEBOOKS = sorted((pathlib.Path(__file__).resolve().parent.parent / "notebooks").glob("*.ipynb"))
 EXPECTED = {"01_paper_walkthrough", "02_design_explorer", "03_optimisation", "04_micro_stage",
-            "05_gradients", "06_dynamics"}
+            "05_gradients", "06_dynamics", "07_bench"}
 
 
-def test_the_six_notebooks_are_there():
+def test_the_seven_notebooks_are_there():
     assert {p.stem for p in NOTEBOOKS} == EXPECTED
 
 
