@@ -102,3 +102,21 @@ def test_bad_tolerances_and_poses_are_refused():
         tol.error_budget(mech.paper_design("b"), np.zeros((2, 5)))
     with pytest.raises(ValueError, match="n_machines"):
         tol.draw(0)
+
+
+def test_a_built_machine_closes_its_loops_as_the_deviations_say():
+    """`tolerance.built_machine` (the deviations as an as-built Design) against `closure` (the
+    deviations applied to the rigid loop on their own): the same limb length errors at any
+    inputs and pose, to round-off."""
+    design = mech.paper_design("a")
+    deviations = tol.draw(3, seed=4)
+    poses = np.array([[0.0] * 6, [1.0, -0.5, 0.3, 0.01, 0.0, -0.01]])
+    for g in deviations:
+        built = tol.built_machine(design, g)
+        assert built.as_built
+        for pose in poses:
+            q = np.asarray(mech.rigid_ik(design, pose)[0])
+            ours = np.asarray(mech.kinematics.limb_length_error(built, q, pose))
+            theirs = np.asarray(tol.closure(design, q, pose, g[:tol.N_GEOMETRIC]))
+            np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-12)
+        assert float(built.hinge_radius) == float(design.hinge_radius) + g[-3]
