@@ -29,8 +29,8 @@ from . import geometry
 from .design import Design, with_errors, with_leaves
 from .equilibrium import solve_forward, solve_inverse
 from .kinematics import rigid_fk, rigid_ik, within_stroke
-from .newton import SolverConfig
 from .measurements import DEFAULT_POSITION_STD, DEFAULT_ROTATION_STD, Measurements
+from .newton import SolverConfig
 from .solution import Result, describe
 from .tolerance import Tolerances, pose_error
 from .units import DEG

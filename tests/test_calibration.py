@@ -120,7 +120,8 @@ def rigid_fit():
     poses = cal.calibration_poses(_drawn(), 24, candidates=_poses(CANDIDATES, seed=2),
                                   model="rigid").poses
     inputs = np.asarray(mech.rigid_ik(built, poses)[0])
-    measured = ms.measurements(inputs, np.asarray(mech.rigid_fk(built, inputs, config=cal.RIGID_CONFIG).pose))
+    measured = ms.measurements(inputs, np.asarray(
+        mech.rigid_fk(built, inputs, config=cal.RIGID_CONFIG).pose))
     return built, measured, cal.calibrate(_drawn(), measured, model="rigid")
 
 
