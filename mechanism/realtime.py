@@ -456,6 +456,11 @@ class CorrectedIK:
         inputs, status = _evaluate_one(self.arrays, pose)
         return (None if inputs is None else np.array(inputs)), status
 
+    def cells(self, poses) -> np.ndarray:
+        """The translation cell (n,) of each pose (n, 6) [mm, rad] (row-major over the fitted
+        box's grid, `arrays["cells"]` per axis)."""
+        return _cells(self.arrays, np.atleast_2d(np.asarray(poses, np.float64)))[0]
+
     def rigid(self, poses):
         """Rigid IK of poses (n, 6) from the stored geometry: inputs (n, 6) mm, real flags."""
         return _rigid(self.arrays, np.atleast_2d(np.asarray(poses, np.float64)))[:2]

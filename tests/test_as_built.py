@@ -5,6 +5,7 @@ them, and their derivatives match finite differences."""
 import dataclasses
 import os
 import pathlib
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -49,20 +50,49 @@ def _numbers(design):
             "linear_corrected": lin_corrected, "prbm_pose": pr.pose, "d_corrected_d_radius": grad}
 
 
+def host() -> str:
+    """This machine as XLA compiles for it: architecture, CPU model and flags, jaxlib."""
+    import hashlib
+    import platform
+    import re
+
+    import jaxlib
+
+    try:
+        cpu = pathlib.Path("/proc/cpuinfo").read_text()
+    except OSError:
+        cpu = ""
+    model = re.search(r"^model name\s*:\s*(.*)$", cpu, re.M)
+    flags = re.search(r"^flags\s*:\s*(.*)$", cpu, re.M)
+    digest = hashlib.sha256((flags.group(1) if flags else "").encode()).hexdigest()[:12]
+    return (f"{platform.machine()} {model.group(1) if model else '?'} flags {digest} "
+            f"jaxlib {jaxlib.__version__}")
+
+
 def test_zero_error_fields_reproduce_the_drawings_numbers_bit_for_bit():
     """Reference: the numbers of the toolkit before the error fields existed (commit 4b60f81,
     written by this test with HEXAFLEX_WRITE_DRAWING_NUMBERS=1 under the suite's XLA flags): a
-    regression check, the physics is checked elsewhere."""
+    regression check, the physics is checked elsewhere. Bits are XLA's for one CPU and jaxlib
+    (the file records them, `host`); on another the old code's own bits differ, so there the
+    check is to 1e-9 relative, with a warning."""
     got = {f"{name}/{key}": np.asarray(value) for name, design in _designs().items()
            for key, value in _numbers(design).items()}
     if os.environ.get("HEXAFLEX_WRITE_DRAWING_NUMBERS") == "1":
         GOLDEN.parent.mkdir(exist_ok=True)
-        np.savez(GOLDEN, **got)
+        np.savez(GOLDEN, _host=np.array(host()), **got)
         pytest.skip(f"wrote {GOLDEN}")
     stored = np.load(GOLDEN)
-    assert sorted(stored.files) == sorted(got)
+    assert sorted(set(stored.files) - {"_host"}) == sorted(got)
+    same_host = str(stored["_host"]) == host()
+    if not same_host:
+        warnings.warn(f"drawing numbers written on {stored['_host']}, checked on {host()}: "
+                      "to 1e-9 relative, not bit for bit", stacklevel=1)
     for key, value in got.items():
-        np.testing.assert_array_equal(value, stored[key], err_msg=key, strict=True)
+        if same_host:
+            np.testing.assert_array_equal(value, stored[key], err_msg=key, strict=True)
+        else:
+            np.testing.assert_allclose(value, stored[key], rtol=1e-9,
+                                       atol=1e-9 * np.abs(stored[key]).max(), err_msg=key)
 
 
 # ---------------------------------------------------------------------------------------------

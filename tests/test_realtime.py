@@ -80,11 +80,11 @@ def test_c_source_gives_the_numpy_evaluators_numbers(cik, poses, tmp_path):
         assert function(double6(*pose), out) == code
         np.testing.assert_allclose(np.array(out), inputs, rtol=0, atol=1e-12)
     assert list(status[-3:]) == [2, 3, 1]
-    assert len(set(realtime._cells(cik.arrays, poses)[0])) == 8    # every cell exercised
+    assert len(set(cik.cells(poses))) == 8    # every cell exercised
     # A cell without samples is outside the region, in numpy and in C alike.
     arrays = {k: v for k, v in cik.arrays.items() if not k.startswith("_")}   # not the cache
     arrays["covered"] = np.array(arrays["covered"])
-    arrays["covered"][realtime._cells(arrays, poses[:1])[0]] = 0
+    arrays["covered"][realtime.CorrectedIK(arrays, {}).cells(poses[:1])] = 0
     hole = realtime.CorrectedIK(arrays, cik.info)
     hole.write_c(tmp_path / "hole.c")
     subprocess.run([compiler, "-std=c99", "-O2", "-shared", "-fPIC", str(tmp_path / "hole.c"),
