@@ -99,6 +99,7 @@ from . import (  # noqa: E402, F401
     newton,
     prbm,
     progress,
+    realtime,
     reference,
     rotation,
     section,
