@@ -205,6 +205,7 @@ def _as_built_outputs(design, poses):
             "rigid_ik": mech.rigid_ik(design, poses)[0]}
 
 
+@pytest.mark.heavy   # 40 s cold: the default run stays under its 10 minutes (562 s with it)
 def test_derivatives_by_the_error_fields_match_finite_differences():
     """Through the compliant inverse (the as-built home and clamps, the struts' stretch: the
     forward solve shares that mesh and the implicit rule) and rigid IK."""
