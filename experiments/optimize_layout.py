@@ -40,7 +40,7 @@ import mechanism as mech
 import mechanism.plot  # noqa: F401
 from mechanism import fe
 from mechanism.progress import progress_bar
-from optimize import baselines, objectives, pareto, plot as optimize_plot
+from optimize import baselines, certification, objectives, pareto, plot as optimize_plot
 from optimize.optimizer import Problem, Settings, optimize
 from optimize.parametrization import BOUNDS, BUILDABLE_BOUNDS, Parametrization
 
@@ -54,14 +54,48 @@ QUICK = {"points": 3, "settings": Settings(outer=3, inner_steps=6), "cma_cap_s":
 FIDELITY_POSES = ((0.5, 0.2), (0.9, 0.6), (0.9, 1.3))   # (fraction of a boundary ray, polar angle)
 
 
-def fine_report(design, s: "Setting"):
+POSE_DEPENDENT = {"stress", "condition", "first_frequency", "strut_stress", "pose_stiffness",
+                  "reduced_validity", *(f"clearance_{n}" for n in mech.clearance.FIELDS
+                                        if n != "carriage")}
+"""The loop's constraints that depend on the pose: a buildable row's certificate decides them
+(`optimize.certification.certify`), the fine estimator the rest."""
+
+
+def fine_report(design, s: "Setting", name=None):
     """`objectives.report` at the setting's fine estimator and limits (the pareto.json keys),
-    with the loop estimator's workspace and corrections beside it."""
-    loop = objectives.evaluate(design, s.problem.estimator)
-    return {**objectives.report(design, s.fine_limits, s.fine),
-            "loop_workspace_mm3": float(loop.workspace),
-            "loop_smooth_max_correction_mm": float(loop.smooth_max_correction),
-            "loop_max_correction_mm": float(loop.max_correction)}
+    with the loop estimator's workspace and corrections beside it; for the buildable problem also
+    the certificate (`certification.certify`: "certificate", "certified_margins"), and
+    "feasible" is then the certificate's and the fine estimator's design-only constraints'."""
+    loop = objectives.evaluate(design, s.problem.estimator, active=s.problem.active)
+    row = {**objectives.report(design, s.fine_limits, s.fine),
+           "loop_workspace_mm3": float(loop.workspace),
+           "loop_smooth_max_correction_mm": float(loop.smooth_max_correction),
+           "loop_max_correction_mm": float(loop.max_correction)}
+    if s.certified is not None:
+        t0 = time.perf_counter()
+        cert = certification.certify(design, s.certified_limits, s.certified, name=name)
+        CERTIFICATION_S.append(time.perf_counter() - t0)
+        m = objectives.evaluate(design, s.fine)
+        g = np.asarray(objectives.constraints(m, s.fine_limits, s.fine.gaps,
+                                              objectives.strut_allowable(design)))
+        names = objectives.constraint_names(design, s.fine)
+        design_only = [v for n, v in zip(names, g, strict=True) if n not in POSE_DEPENDENT]
+        row.update(fine_feasible=row["feasible"], certificate=cert.as_dict(),
+                   first_frequency_Hz=cert.values.get("first_frequency"),
+                   feasible=bool(m.converged) and cert.feasible
+                   and bool(np.all(np.asarray(design_only) <= objectives.FEASIBLE_TOL)),
+                   certified_worst=cert.worst_constraint,
+                   certified_margin=cert.margins[cert.worst_constraint])
+        print(f"  certified {name}: {'feasible' if row['feasible'] else 'infeasible'}, worst "
+              f"{cert.worst_constraint} margin {row['certified_margin']:.4f} "
+              f"({cert.seconds:.0f} s)", flush=True)
+    return row
+
+
+CERTIFICATION_S = []
+"""Wall time of each certification of this run, s."""
+GRADIENT_CERTIFICATION_S = [0.0]
+"""The part of it spent on the gradient sweep's rows, s."""
 
 
 def estimator_agreement(rows):
@@ -146,6 +180,8 @@ class Setting(NamedTuple):
     u_b: np.ndarray
     fine: objectives.Estimator
     fine_limits: objectives.Limits
+    certified: objectives.Estimator | None = None       # the certification's (buildable)
+    certified_limits: objectives.Limits | None = None
 
 
 def setting(buildable: bool = False) -> Setting:
@@ -154,18 +190,27 @@ def setting(buildable: bool = False) -> Setting:
     2.752 kg payload no lower than (b)'s) and the bounds from making
     (`parametrization.BUILDABLE_BOUNDS`)."""
     b, a = mech.paper_design("b"), mech.paper_design("a")
-    loop, fine = ((objectives.BUILDABLE, objectives.BUILDABLE_FINE) if buildable
-                  else (objectives.LOOP, objectives.FINE))
     par = Parametrization(b, bounds=dict(BUILDABLE_BOUNDS if buildable else BOUNDS))
-    limits = objectives.reference_limits(estimator=loop)
-    fine_limits = objectives.reference_limits(estimator=fine)
+    certified = certified_limits = None
+    if buildable:
+        loop, certified = objectives.BUILDABLE, certification.CERTIFIED
+        fine = dataclasses.replace(objectives.FINE, clearances=True, pose_stiffness=True)
+        t0 = time.perf_counter()
+        limits = fine_limits = certified_limits = certification.certified_limits(b, certified)
+        print(f"(b) certified: first frequency >= {limits.min_frequency:.2f} Hz, platform "
+              f"stiffness >= {limits.min_pose_stiffness:.1f} N/mm over its region "
+              f"({time.perf_counter() - t0:.0f} s)")
+    else:
+        loop, fine = objectives.LOOP, objectives.FINE
+        limits = objectives.reference_limits(estimator=loop)
+        fine_limits = objectives.reference_limits(estimator=fine)
     loop_b = objectives.evaluate(b, loop)
     c_ref = float(loop_b.smooth_max_correction)
     print(f"(b), loop estimator ({loop.rays} rays): workspace "
           f"{float(loop_b.workspace):.1f} mm^3, smooth max correction {1e3 * c_ref:.2f} um; "
           f"limits {limits}")
     return Setting(a, b, par, limits, Problem(par, limits, float(loop_b.workspace), loop),
-                   c_ref, par.from_design(b), fine, fine_limits)
+                   c_ref, par.from_design(b), fine, fine_limits, certified, certified_limits)
 
 
 def gradient_front(s: Setting, plan, progress, out):
@@ -207,7 +252,8 @@ def fine_rescoring(s: Setting, eps, sweep, nsga, cma, plan, progress, out):
         d = s.par.to_design(run.u)
         points["gradient"].append({"design_file": _save(d, out / "designs", f"gradient_{k:02d}"),
                                    "eps_mm": float(eps[k]), "loop_feasible": run.feasible,
-                                   **fine_report(d, s)})
+                                   **fine_report(d, s, f"gradient_{k:02d}")})
+    GRADIENT_CERTIFICATION_S[0] = float(sum(CERTIFICATION_S))
     nu, nf, ng, nok, _ = nsga.arrays()
     good = nok & np.all(ng <= 0, axis=1) if len(nu) else np.zeros(0, bool)
     candidates = np.flatnonzero(good)
@@ -219,12 +265,12 @@ def fine_rescoring(s: Setting, eps, sweep, nsga, cma, plan, progress, out):
     for j, i in enumerate(progress_bar(candidates, progress, desc="fine re-scoring (NSGA-II)")):
         d = s.par.to_design(nu[i])
         points["nsga2"].append({"design_file": _save(d, out / "designs", f"nsga2_{j:02d}"),
-                                **fine_report(d, s)})
+                                **fine_report(d, s, f"nsga2_{j:02d}")})
     best = baselines.feasible_best(cma, s.c_ref)
     if best is not None:
         d = s.par.to_design(cma.u[best])
         points["cmaes"].append({"design_file": _save(d, out / "designs", "cmaes"),
-                                **fine_report(d, s)})
+                                **fine_report(d, s, "cmaes")})
     return points
 
 
@@ -285,7 +331,7 @@ def main(argv=None):
     eps, sweep = gradient_front(s, plan, progress, out)
     single, single_wall, nsga, cma = equal_time_baselines(s, sweep, plan, progress, args.seed)
     points = fine_rescoring(s, eps, sweep, nsga, cma, plan, progress, out)
-    fine_b, fine_a = fine_report(s.b, s), fine_report(s.a, s)
+    fine_b, fine_a = fine_report(s.b, s, "paper (b)"), fine_report(s.a, s, "paper (a)")
     reference_correction = 2.0 * fine_b["max_correction_mm"]
     fronts, hv = fronts_and_hypervolumes(points, reference_correction)
     chosen, fidelity_rows = chosen_designs(fronts["gradient"], fine_b, out, args.buildable)
@@ -293,12 +339,27 @@ def main(argv=None):
     summary, main_row = summarise(s, args, sweep, single, single_wall, nsga, cma, points, fronts,
                                   hv, chosen, fidelity_rows, fine_a, fine_b, out, t_start)
     summary["steps"] = [plan["settings"].outer, plan["settings"].inner_steps]
+    if args.buildable:
+        summary["evaluation_cost"] = evaluation_cost(s)
     write_outputs(out, summary, points, fronts, eps, sweep, fine_a, fine_b, s.b, main_row)
     _summary_table(summary, fine_b)
     if args.quick and not summary["goals"]["beats_b_on_both"]:
         print("the quick run did not beat (b) on both objectives", file=sys.stderr)
         return 1
     return 0
+
+
+def evaluation_cost(s: Setting, repeats: int = 5):
+    """One evaluation (value and gradient) of the plain problem and of this run's loop problem
+    at (b), warm medians on this machine in this run (`experiments.design_cost.cost`), s, and
+    their ratio (the goal: at most 3)."""
+    from .design_cost import cost
+
+    plain = cost(objectives.LOOP, repeats)
+    loop = cost(s.problem.estimator, repeats, s.limits)
+    return {"plain_s": plain["value_and_gradient_s"], "loop_s": loop["value_and_gradient_s"],
+            "ratio": loop["value_and_gradient_s"] / plain["value_and_gradient_s"],
+            "plain": plain, "loop": loop}
 
 
 def summarise(s: Setting, args, sweep, single, single_wall, nsga, cma, points, fronts, hv,
@@ -317,7 +378,12 @@ def summarise(s: Setting, args, sweep, single, single_wall, nsga, cma, points, f
         "hypervolume": hv, "hypervolume_reference": [0.0, reference_correction],
         "wall_s": {"gradient": sweep.wall_s, "nsga2": float(nsga.seconds[-1]) if nsga.seconds
                    else 0.0, "cmaes": float(cma.seconds[-1]) if cma.seconds else 0.0,
-                   "gradient_single_eps": single_wall, "total": time.perf_counter() - t_start},
+                   "gradient_single_eps": single_wall, "total": time.perf_counter() - t_start,
+                   **({"exchange": s.problem.exchange_s,
+                       "certification": float(sum(CERTIFICATION_S)),
+                       "gradient_certification": GRADIENT_CERTIFICATION_S[0],
+                       "certification_per_row": float(np.median(CERTIFICATION_S))}
+                      if CERTIFICATION_S else {})},
         "evaluations": {"gradient": sweep.evaluations, "nsga2": len(nsga.u),
                         "cmaes": len(cma.u), "gradient_single_eps": single.evaluations},
         "cmaes_vs_gradient": {
@@ -331,6 +397,8 @@ def summarise(s: Setting, args, sweep, single, single_wall, nsga, cma, points, f
         "estimator_agreement": estimator_agreement(
             [r for rows in points.values() for r in rows] + [fine_a, fine_b]),
         "goals": goals(chosen, fine_b, fronts["gradient"]),
+        "certified_feasible": {m: [sum(bool(r["feasible"]) for r in rows), len(rows)]
+                               for m, rows in points.items()} if args.buildable else None,
         "quick": args.quick, "buildable": args.buildable, "points": len(sweep.runs),
         "loop_estimator": s.problem.estimator.__dict__, "fine_estimator": s.fine.__dict__,
         "paper_poses_max_correction_mm": {
@@ -346,8 +414,10 @@ def write_outputs(out, summary, points, fronts, eps, sweep, fine_a, fine_b, b, m
     pareto_rows = [{**{k: r[k] for k in ("design_file", "workspace_mm3", "max_correction_mm",
                                           "rms_correction_mm", "max_hinge_stress_MPa",
                                           "min_stiffness", "feasible")},
-                    **{k: v for k, v in r.items() if k == "active_constraints"
-                       or k.startswith(("clearance_", "first_frequency"))}, "method": method}
+                    **{k: v for k, v in r.items() if k in ("active_constraints", "fine_feasible")
+                       or k.startswith(("clearance_", "first_frequency", "certified_"))},
+                    **({"certified_margins": r["certificate"]["margins"]}
+                       if "certificate" in r else {}), "method": method}
                    for method, rows in points.items() for r in rows]
     (out / "pareto.json").write_text(json.dumps(pareto_rows, indent=1))
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=_json))
@@ -375,6 +445,16 @@ def _summary_table(summary, fine_b):
              ("correction ratio at workspace >= (b)", g["correction_ratio_at_workspace_ge_b"]),
              ("beats (b) on both objectives", g["beats_b_on_both"])]
     table += [(f"hypervolume, {m}", v) for m, v in hv.items()]
+    if "evaluation_cost" in summary:
+        c = summary["evaluation_cost"]
+        table += [("evaluation (value + gradient): loop / plain",
+                   f"{c['loop_s']:.3f} / {c['plain_s']:.3f} s = {c['ratio']:.2f} x")]
+        w = summary["wall_s"]
+        table += [("plan + its certification", f"{w['gradient'] + w['gradient_certification']:.0f} s"),
+                  ("workspace ratio at half (b)'s correction",
+                   g["workspace_ratio_at_half_b_correction"])]
+        table += [(f"certified feasible, {m}", f"{k} of {n}")
+                  for m, (k, n) in summary["certified_feasible"].items()]
     table += [(f"wall time, {k}", f"{v:.0f} s") for k, v in summary["wall_s"].items()]
     cli.summary_table("Summary: the Pareto front (fine estimator)", table)
 

@@ -11,7 +11,7 @@ leading axes with `vmap`; `jax.vmap` over designs works as well (see `design.sta
 import jax
 import jax.numpy as jnp
 
-from . import batching, geometry, implicit, pytree
+from . import batching, geometry, implicit, linalg, pytree
 from .design import Design, drawing
 from .newton import SolverConfig, newton
 from .rotation import euler_to_matrix
@@ -144,8 +144,11 @@ def condition_one(design: Design, pose, length_scale):
     """The dimensionless 2-norm condition number of one pose's Jacobian (see `condition_number`)."""
     jac = jacobian_one(design, pose)
     jac = jac.at[:, 3:].divide(length_scale)
-    sv = jnp.linalg.svd(jac, compute_uv=False)
-    return jnp.where(sv[-1] > 0, sv[0] / jnp.where(sv[-1] > 0, sv[-1], 1.0), jnp.inf)
+    # sigma^2 from the eigenvalues of J^T J by Jacobi rotations, not LAPACK's SVD: a batched
+    # SVD under vmap blocks the CPU's intra-op threads and hung a 512-pose program on 2 devices
+    # (the same kernels as `modes._MODES`); the squaring costs digits only past 1e7.
+    w = linalg.symmetric_eigenvalues(jac.T @ jac)
+    return jnp.where(w[0] > 0, jnp.sqrt(w[-1] / jnp.where(w[0] > 0, w[0], 1.0)), jnp.inf)
 
 
 _ik_batch = batching.batched(ik_one, "kinematics.rigid_ik", CHUNK)

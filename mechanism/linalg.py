@@ -143,3 +143,59 @@ def chain_back(c, z, x_last):
 
 def _unroll(blocks):
     return blocks.shape[0] <= 24  # short chains: unrolled, no loop overhead
+
+
+def _rounds(n: int):
+    """The round-robin schedule of the n (n - 1) / 2 index pairs of an even n: n - 1 rounds of
+    n / 2 disjoint pairs (p < q), (n - 1, n / 2, 2)."""
+    players = list(range(n))
+    out = []
+    for _ in range(n - 1):
+        out.append([sorted((players[i], players[n - 1 - i])) for i in range(n // 2)])
+        players = [players[0], players[-1], *players[1:-1]]
+    return out
+
+
+def jacobi_eigh(a, sweeps: int = 6):
+    """Eigenvalues (n,) ascending and orthonormal eigenvectors (n, n) (columns) of a small
+    symmetric matrix (n even) by Jacobi rotations, `sweeps` sweeps of the n (n - 1) / 2 pairs in
+    n - 1 rounds of n / 2 disjoint pairs, whose rotations commute and are applied together (the
+    parallel ordering: Golub and Van Loan, Matrix Computations, 4th ed., sec. 8.5.5). Plain array
+    operations, no LAPACK call, so it runs under vmap in any program (see `modes._MODES` on LAPACK
+    kernels under vmap). Convergence is quadratic: a 6x6 matrix reaches round-off in 5-6 sweeps.
+    Also returns the off-diagonal part's Frobenius norm relative to the matrix's (the solve's
+    residual). No derivatives (`symmetric_eigenvalues` adds them)."""
+    a = jax.lax.stop_gradient(0.5 * (a + a.T))
+    n = a.shape[-1]
+    if n % 2:
+        raise ValueError(f"jacobi_eigh needs an even size, got {n}")
+    rounds = jnp.asarray(_rounds(n))                                       # (n - 1, n / 2, 2)
+    eye = jnp.eye(n)
+
+    def rotate(k, carry):
+        m, v = carry
+        pq = rounds[k % (n - 1)]
+        p, q = pq[:, 0], pq[:, 1]
+        app, aqq, apq = m[p, p], m[q, q], m[p, q]
+        small = jnp.abs(apq) <= 1e-300
+        tau = (aqq - app) / (2.0 * jnp.where(small, 1.0, apq))
+        t = jnp.sign(tau + (tau == 0)) / (jnp.abs(tau) + jnp.sqrt(1.0 + tau**2))
+        t = jnp.where(small, 0.0, t)
+        c = 1.0 / jnp.sqrt(1.0 + t**2)
+        rot = eye.at[p, p].set(c).at[q, q].set(c).at[p, q].set(t * c).at[q, p].set(-t * c)
+        return rot.T @ m @ rot, v @ rot
+
+    m, v = jax.lax.fori_loop(0, sweeps * (n - 1), rotate, (a, eye))
+    w = jnp.diagonal(m)
+    order = jnp.argsort(w)
+    off = jnp.sqrt(jnp.sum((m - jnp.diag(w)) ** 2) / jnp.maximum(jnp.sum(a**2), 1e-300))
+    return w[order], v[:, order], off
+
+
+def symmetric_eigenvalues(a, sweeps: int = 6):
+    """The eigenvalues (n,) ascending of a small symmetric matrix (`jacobi_eigh`: no LAPACK)
+    with the first-order derivatives v_i^T da v_i: exact for simple eigenvalues, and for a
+    symmetric function of a repeated group (its sum, a smooth minimum over it)."""
+    a = 0.5 * (a + a.T)
+    w, v, _ = jacobi_eigh(a, sweeps)
+    return w + jnp.einsum("ni,nm,mi->i", v, a - jax.lax.stop_gradient(a), v)

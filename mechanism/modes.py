@@ -25,12 +25,13 @@ Choices (the defaults):
 """
 
 import functools
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import batching, limb as limb_mod, mass as mass_mod, pytree
+from . import batching, limb as limb_mod, linalg, mass as mass_mod, pytree
 from .beam import BeamModel
 from .design import N_LIMBS, Design
 from .equilibrium import Equilibrium, solve_forward
@@ -265,6 +266,125 @@ def modes_at(design: Design, eq: Equilibrium, payload_kg=0.0, n_modes: int = 12,
                               lead, positive=True)
     slider = _scalar_batch("slider_kg", slider_kg, lead)
     return _MODES(design, (flat, payload, stiffness, slider), (n_modes, springs), lead)
+
+
+REDUCED_BOUND = 0.005
+"""The largest relative error allowed of the reduced (platform-condensed) first frequency
+against the full modal solve where a loop uses it (`reduced_frequencies`): 0.5 %. Measured by
+`experiments.reduced_modes` on (a), (b) and the committed designs (see experiments/README.md);
+the tests check it (`tests/test_reduced_modes.py`)."""
+
+
+class ReducedModes(NamedTuple):
+    """The platform-condensed (Guyan) modes at a batch of equilibria (`reduced_frequencies`).
+
+    Attributes:
+        frequencies_hz: (n, n_modes) ascending, Hz (negative where unstable), differentiable.
+        converged: (n,) the equilibrium converged, the Jacobi sweeps reached round-off and every
+            frequency is finite.
+        result: (n,) `solution.Result` bits (the equilibrium's, NONFINITE, UNSTABLE).
+        residual: (n,) the Jacobi solve's relative off-diagonal residual.
+        limb_share: (n,) the limbs' share of the first mode's kinetic energy (0..1): the reduced
+            model's error grows with it (the limbs' own inertia forces are what it leaves out).
+        stiffness: (n, 6, 6) the condensed platform stiffness K (symmetric part, sliders held),
+            N/mm, N, N*mm/rad blocks, differentiable (`equilibrium.stiffness_at`'s, from the
+            tangent chosen).
+    """
+
+    frequencies_hz: jax.Array
+    converged: jax.Array
+    result: jax.Array
+    residual: jax.Array
+    limb_share: jax.Array
+    stiffness: jax.Array
+
+
+def _guyan_one(design, eq, payload_kg, exact):
+    """(K (6, 6), M (6, 6), the platform's own mass (6, 6)) of one equilibrium condensed onto
+    the platform: K the limbs' symmetric tangents with their interior nodes eliminated (sliders
+    clamped), M = sum T^T M_e T over the limbs' elements, T the interior nodes' static response
+    to a unit platform motion, plus the platform's and the payload's."""
+    mesh = limb_mod.limb_mesh(design, eq.model)
+    state = (eq.limbs, eq.inputs, eq.centre, eq.rotation, eq.extensions)
+    kin = limb_mod.element_kinematics(mesh, *state)
+    h = (limb_mod.exact_tangents(mesh, *state)[1] if exact
+         else limb_mod.closed_form_tangents(mesh, kin))
+    h = 0.5 * (h + jnp.swapaxes(h, -1, -2))
+    m_e = mass_mod.limb_masses(mass_mod.limb_element_masses(design, eq.model), kin)
+
+    def limb(h_l, m_l):
+        diag = jnp.concatenate([h_l[:-1, 6:, 6:] + h_l[1:, :6, :6], h_l[-1:, 6:, 6:]])
+        k_pp, _, c = linalg.chain_factor(diag, h_l[1:, :6, 6:])
+        inner = linalg.chain_back(c, jnp.zeros(c.shape[:1] + (6, 6)), jnp.eye(6))
+        nodes = jnp.concatenate([jnp.zeros((1, 6, 6)), inner, jnp.eye(6)[None]])
+        t = jnp.concatenate([nodes[:-1], nodes[1:]], axis=1)              # (n_e, 12, 6)
+        return k_pp, jnp.einsum("eai,eab,ebj->ij", t, m_l, t)
+
+    k, m = jax.vmap(limb)(h, m_e)
+    platform = mass_mod.platform_mass(design, eq.rotation, payload_kg)
+    return jnp.sum(k, axis=0), jnp.sum(m, axis=0) + platform, platform
+
+
+def _reduced_one(design, eq, payload_kg, n_modes, exact):
+    k, m, platform = _guyan_one(design, eq, payload_kg, exact)
+    k, m = 0.5 * (k + k.T), 0.5 * (m + m.T)
+    k0, m0 = jax.lax.stop_gradient((k, m))
+    wm, vm, off_m = linalg.jacobi_eigh(m0)
+    inv_half = (vm / jnp.sqrt(wm)[None, :]) @ vm.T                        # M^-1/2
+    w, y, off = linalg.jacobi_eigh(inv_half @ k0 @ inv_half)
+    phi = (inv_half @ y)[:, :n_modes]                                     # phi^T M phi = I
+    w = w[:n_modes]
+    lam = (w + jnp.einsum("ni,nm,mi->i", phi, k - k0, phi)
+           - w * jnp.einsum("ni,nm,mi->i", phi, m - m0, phi))
+    freq = hertz(lam)
+    share = 1.0 - phi[:, 0] @ jax.lax.stop_gradient(platform) @ phi[:, 0]
+    residual = jnp.maximum(off, off_m)
+    finite = jnp.all(jnp.isfinite(freq))
+    converged = eq.converged & finite & (residual < 1e-10)
+    result = combine(eq.result, flag(eq.converged & ~converged, Result.NONFINITE),
+                     flag(converged & (lam[0] <= 0.0), Result.UNSTABLE))
+    return freq, converged, result, residual, share, k
+
+
+@functools.partial(batching.jit, static_argnames=("n_modes", "exact"))
+def _reduced_flat(design, eq, payload, n_modes, exact):
+    return jax.vmap(_reduced_one, in_axes=(None, 0, 0, None, None))(design, eq, payload, n_modes,
+                                                                     exact)
+
+
+def reduced_frequencies(design: Design, eq: Equilibrium, payload_kg=0.0,
+                        n_modes: int = 2, exact_tangent: bool = True) -> ReducedModes:
+    """The lowest natural frequencies of the platform-condensed (Guyan) problem at equilibria
+    already solved: a 6x6 eigenproblem per pose, K the loaded tangent condensed onto the platform
+    (as `equilibrium.stiffness_at`, symmetric part, sliders clamped) and M the limbs' consistent
+    masses carried by their static response to the platform's motion (Guyan 1965, "Reduction of
+    stiffness and mass matrices", AIAA J. 3(2) 380) plus the platform's and the payload's.
+
+    A Rayleigh-Ritz reduction: each frequency is an upper bound of the full model's (`modes_at`)
+    in the same mesh, close where the limbs' own modes lie far above (their inertia forces are
+    what it leaves out: `ReducedModes.limb_share`). Its error against `modes_at` is measured
+    (`REDUCED_BOUND`, experiments/README.md); use `modes_at` wherever a frequency is reported or
+    certified. The eigenproblem is solved by Jacobi rotations (`linalg.jacobi_eigh`: no LAPACK,
+    so it batches under vmap in one program); derivatives as `eigenmodes` (first-order
+    perturbation, exact for simple eigenvalues and for symmetric functions of a repeated pair).
+
+    Args:
+        design: The mechanism (materials with densities).
+        eq: Equilibria (`solve_inverse`, `solve_forward`, `solve_micro`), any batch shape.
+        payload_kg: A point mass at the platform centre, kg (scalar or broadcast to `eq`).
+        n_modes: How many of the lowest (1 .. 6, static).
+        exact_tangent: The exact (autodiff) element tangents, as `modes_at`; False: the closed
+            form of the Newton solves (`beam.closed_form_tangent`: off by ~4e-5 of the largest
+            entry at local rotations of 0.04 rad), whose derivatives cost a fraction.
+    """
+    mass_mod.check_densities(design)
+    if not (isinstance(n_modes, int) and 1 <= n_modes <= 6):
+        raise ValueError(f"n_modes must be an int in 1 .. 6 (the platform's dofs), got "
+                         f"{n_modes!r}")
+    flat, lead, _ = _flat(eq)
+    payload = _scalar_batch("payload_kg", payload_kg, lead)
+    out = _reduced_flat(design, flat, payload, n_modes, bool(exact_tangent))
+    return ReducedModes(*(jnp.reshape(a, tuple(lead) + jnp.shape(a)[1:]) for a in out))
 
 
 def solve_modes(design: Design, inputs, load=None, payload_kg=0.0, n_modes: int = 12,

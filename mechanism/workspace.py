@@ -402,7 +402,21 @@ def _stress_limited(design, load, allowable, orientation, t_max, n_theta, n_phi,
                     n_refine, n_march, n_bisect, config, model):
     dirs_np, weights_np = sphere_quadrature(n_theta, n_phi)
     dirs, weights = jnp.asarray(dirs_np), jnp.asarray(weights_np)
-    n = len(weights_np)
+    radii, t_kin, limited, home_stress, boundary, converged, result = _stress_limited_rays(
+        design, load, allowable, orientation, t_max, dirs, n_samples, n_refine, n_march,
+        n_bisect, config, model)
+    volume = jnp.sum(weights * radii**3) / 3.0
+    kinematic = jnp.sum(weights * t_kin**3) / 3.0
+    return StressLimitedWorkspace(volume, kinematic, radii, t_kin, limited, home_stress,
+                                  boundary, converged, result, dirs, weights)
+
+
+def _stress_limited_rays(design, load, allowable, orientation, t_max, dirs, n_samples, n_refine,
+                         n_march, n_bisect, config, model):
+    """The stress-limited boundary along each of the unit `dirs` (n, 3) (the method of
+    `stress_limited_workspace`): (radii, kinematic radii, stress-limited, home stress, boundary
+    stress, converged, result)."""
+    n = dirs.shape[0]
     t_kin, found = _ray_radii(design, orientation, dirs, t_max, n_march, n_bisect)
     home_ok = is_feasible(design, jnp.zeros(3), orientation)
     t_kin = jnp.where(home_ok, t_kin, 0.0)
@@ -451,7 +465,29 @@ def _stress_limited(design, load, allowable, orientation, t_max, n_theta, n_phi,
     boundary = jnp.where(limited, allowable, ends[:, 1])
     converged = ok_all & jnp.all(ok_ends) & jnp.all(finite | ~limited)
     result = bits_all | _any_bits(bits_ends) | jnp.where(jnp.all(found), 0, 2)
-    volume = jnp.sum(weights * radii**3) / 3.0
-    kinematic = jnp.sum(weights * t_kin**3) / 3.0
-    return StressLimitedWorkspace(volume, kinematic, radii, t_kin, limited, home_stress,
-                                  boundary, converged, result, dirs, weights)
+    return radii, t_kin, limited, home_stress, boundary, converged, result
+
+
+def stress_limited_radii(design: Design, load, allowable, directions, orientation=(0.0, 0.0, 0.0),
+                         *, n_samples: int = 12, n_refine: int = 3, n_march: int = 64,
+                         n_bisect: int = 40, t_max=None, config=None, model=None):
+    """The stress-limited boundary of `stress_limited_workspace` along any unit directions
+    (n, 3): the region's radius R(d) between the quadrature's rays (a claimed workspace is the
+    star-shaped set {t d : 0 <= t <= R(d)}). Differentiable in the design as the volume is.
+    Traceable (no compile of its own: call it inside a jitted function or on concrete arrays).
+
+    Returns:
+        (radii (n,) mm, stress_limited (n,), converged (scalar), result (scalar)).
+    """
+    from .beam import BeamModel
+    from .newton import SolverConfig
+
+    directions = jnp.asarray(directions, jnp.float64)
+    if directions.ndim != 2 or directions.shape[-1] != 3:
+        raise ValueError(f"directions must be (n, 3) unit vectors, got shape {directions.shape}")
+    t_max = default_search_radius(design) if t_max is None else jnp.asarray(t_max, jnp.float64)
+    radii, _, limited, _, _, converged, result = _stress_limited_rays(
+        design, jnp.asarray(load, jnp.float64), jnp.asarray(allowable, jnp.float64),
+        jnp.asarray(orientation, jnp.float64), t_max, directions, n_samples, n_refine, n_march,
+        n_bisect, config or SolverConfig(), model or BeamModel())
+    return radii, limited, converged, result

@@ -125,6 +125,24 @@ class Estimator:
         gaps: The least clearances, mm (`mechanism.clearance.Gaps`: 2 mm between limbs and
             from the platform by default).
         carriage: The carriages' size, mm (`mechanism.clearance.Carriage`, 25 x 25 x 10).
+        reduced_modes: With `dynamics`: the first frequency of the platform-condensed problem
+            (`mechanism.modes.reduced_frequencies`, a 6x6 eigenproblem per pose) instead of
+            the full modal solve, lowered by `mechanism.modes.REDUCED_BOUND` (it is an upper
+            bound), and the constraint "reduced_validity" keeping the limbs' share of the first
+            mode's energy within `REDUCED_SHARE_LIMIT`, where that bound was measured to hold.
+            Needs a payload (without one the reduction's error is 2.4-5.6 %).
+        pose_stiffness: Also constrain the platform stiffness at every checking pose (the
+            loaded `mechanism.stiffness_at`, or with `reduced_modes` the same condensation from
+            the closed-form tangents, rotations scaled by r: its smooth minimum
+            eigenvalue over the poses, `Limits.min_pose_stiffness`) and the peak strut stress
+            (at most the strut's yield over `SAFETY_FACTOR`).
+        active_poses: Slots of the exchange method's active set (`optimize.certification`):
+            poses in region coordinates that `measures` checks beside the checking poses; 0:
+            none.
+        orientation_range: The claimed region's orientations, rad: every pose whose
+            translation lies in the stress-limited workspace at zero orientation and whose
+            angles lie within +-orientation_range each (`optimize.certification`); 0: zero
+            orientation only.
     """
 
     n_theta: int = 4
@@ -139,8 +157,21 @@ class Estimator:
     clearances: bool = False
     gaps: mech_clearance.Gaps = mech_clearance.Gaps()
     carriage: mech_clearance.Carriage = mech_clearance.Carriage()
+    reduced_modes: bool = False
+    pose_stiffness: bool = False
+    active_poses: int = 0
+    orientation_range: float = 0.0
 
     def __post_init__(self):
+        if self.reduced_modes and not (self.dynamics and self.payload_kg > 0):
+            raise ValueError("Estimator.reduced_modes needs dynamics=True and a payload_kg > 0: "
+                             "the reduced modal problem's error bound holds with a payload only")
+        if not (isinstance(self.active_poses, int) and self.active_poses >= 0):
+            raise ValueError(f"Estimator.active_poses must be an int >= 0, got "
+                             f"{self.active_poses!r}")
+        if not (math.isfinite(self.orientation_range) and 0 <= self.orientation_range < 0.5):
+            raise ValueError(f"Estimator.orientation_range must be in [0, 0.5) rad, got "
+                             f"{self.orientation_range!r}")
         if not (math.isfinite(self.payload_kg) and self.payload_kg >= 0):
             raise ValueError(f"Estimator.payload_kg must be finite and >= 0 (kg), got "
                              f"{self.payload_kg!r}")
@@ -170,13 +201,28 @@ GRAVITY = 9.81
 PAYLOAD_KG = LOAD_N / GRAVITY
 """The paper's 27 N read as a payload's mass, 2.752 kg: its weight is the measures' load."""
 
-BUILDABLE = Estimator(clearances=True, dynamics=True, payload_kg=PAYLOAD_KG)
-"""The loop estimator with every constraint of a buildable design: the clearances and the first
-frequency with the paper's payload (`reference_limits(estimator=BUILDABLE)` sets (b)'s)."""
+BUILDABLE = Estimator(clearances=True, dynamics=True, payload_kg=PAYLOAD_KG, reduced_modes=True,
+                      pose_stiffness=True, active_poses=12)
+"""The loop estimator with every constraint of a buildable design: the clearances, the first
+frequency with the paper's payload (by the reduced modal problem), the platform stiffness and the
+strut stress at every checking pose, and 12 slots of worst poses carried between outer
+iterations (the exchange method, `optimize.certification`). Its limits: (b)'s certified ones
+(`optimize.certification.certified_limits`)."""
 
-BUILDABLE_FINE = dataclasses.replace(FINE, clearances=True, dynamics=True,
-                                     payload_kg=PAYLOAD_KG)
-"""The fine estimator with the same constraints (576 modal solves per evaluation)."""
+BUILDABLE_FINE = dataclasses.replace(FINE, clearances=True, dynamics=True, payload_kg=PAYLOAD_KG,
+                                     pose_stiffness=True)
+"""The fine estimator with the same constraints and the full modal solve (576 per evaluation)."""
+
+REDUCED_SHARE_LIMIT = 0.1
+"""The largest limb share of the first mode's kinetic energy (`mechanism.modes.ReducedModes.
+limb_share`) at which the loop trusts the reduced modal problem: its relative error was measured
+to follow about 0.2 x share^2 (experiments/README.md, design_cost), 0.2 % at 0.1 against the
+0.5 % `mechanism.modes.REDUCED_BOUND`."""
+
+STIFFNESS_TEMPERATURE = 0.5
+"""N/mm: the smooth minimum of the scaled platform stiffness eigenvalues over the poses
+(`Estimator.pose_stiffness`), below the exact one by at most 0.5 ln(6 n) N/mm (3 N/mm at 76
+poses, 0.6 % of (b)'s 466): conservative."""
 
 
 class Measures(NamedTuple):
@@ -211,6 +257,12 @@ class Measures(NamedTuple):
         first_frequency: With `Estimator.dynamics`: the smooth minimum (`first_frequency_at`)
             over the checking poses and their lowest modes of the natural frequencies, Hz (a
             lower bound of the exact minimum); None otherwise.
+        max_strut_stress: With `Estimator.pose_stiffness`: the peak strut von Mises stress over
+            the poses, MPa.
+        pose_stiffness: With `Estimator.pose_stiffness`: the smooth minimum over the poses of
+            the loaded platform stiffness's eigenvalues (rotations scaled by r), N/mm.
+        reduced_share: With `Estimator.reduced_modes`: the largest limb share of the reduced
+            first mode's energy over the poses.
         clearance: With `Estimator.clearances`: each clearance of
             `mechanism.clearance.Clearances` (in its order, `CLEARANCE_CONSTRAINTS`), its smooth
             minimum over the checking poses' equilibria and home (the straight limbs), mm
@@ -234,11 +286,50 @@ class Measures(NamedTuple):
     micro_stroke: jax.Array | None = None
     first_frequency: jax.Array | None = None
     clearance: jax.Array | None = None
+    max_strut_stress: jax.Array | None = None
+    pose_stiffness: jax.Array | None = None
+    reduced_share: jax.Array | None = None
 
 
 def allowable_stress(design) -> jax.Array:
     """The allowable hinge stress, MPa: yield strength / `SAFETY_FACTOR`."""
     return design.hinge_material.yield_strength / SAFETY_FACTOR
+
+
+def strut_allowable(design) -> jax.Array:
+    """The allowable strut stress, MPa: the strut material's yield strength / `SAFETY_FACTOR`."""
+    return design.strut_material.yield_strength / SAFETY_FACTOR
+
+
+def scaled_stiffness_eigenvalues(design, k):
+    """The eigenvalues (..., 6) of platform stiffnesses k (..., 6, 6) with rotations scaled by
+    the platform radius r (N/mm), ascending, by Jacobi rotations (no LAPACK: batches under vmap)
+    with first-order derivatives v^T dK v (a symmetric function of them, such as a smooth
+    minimum, has an exact derivative at a repeated pair)."""
+    scale = jnp.concatenate([jnp.ones(3), jnp.full(3, 1.0 / design.platform_radius)])
+    k = k * scale[:, None] * scale[None, :]
+    flat = jnp.reshape(k, (-1, 6, 6))
+
+    return jnp.reshape(jax.vmap(mech.linalg.symmetric_eigenvalues)(flat), jnp.shape(k)[:-1])
+
+
+def region_poses(design, coordinates, load, estimator):
+    """Poses (n, 6) [mm, rad] of region coordinates (n, 7): a unit direction d (3), a fraction
+    s of the stress-limited boundary's radius R(d) along it (`mechanism.workspace.
+    stress_limited_radii` at the estimator's samples) and the angles (3), rad: [s R(d) d, angles].
+    Returns (poses, converged, result bits); differentiable in the design through R."""
+    d = coordinates[:, :3] / jnp.linalg.norm(coordinates[:, :3], axis=1, keepdims=True)
+    radii, _, ok, bits = mech.workspace.stress_limited_radii(
+        design, load, allowable_stress(design), d, n_samples=estimator.n_samples,
+        n_refine=estimator.n_refine)
+    return jnp.concatenate([coordinates[:, 3:4] * radii[:, None] * d, coordinates[:, 4:]],
+                           axis=1), ok, bits
+
+
+def home_coordinates(n: int) -> np.ndarray:
+    """n region coordinates of home (direction +z, fraction 0, zero angles): an empty active
+    set's slots (home is checked anyway)."""
+    return np.tile(np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0]), (n, 1))
 
 
 def smooth_max(x, temperature):
@@ -305,7 +396,7 @@ def micro_stroke_at(design, poses, load, temperature=LOOP.temperature):
 
 
 def first_frequency_at(design, poses, load, payload_kg=0.0,
-                       temperature=FREQUENCY_TEMPERATURE_HZ, eq=None):
+                       temperature=FREQUENCY_TEMPERATURE_HZ, eq=None, reduced=False):
     """`Measures.first_frequency` at given poses (n, 6): the smooth minimum
     (`mechanism.modes.smooth_min`, `temperature` in Hz) over the poses and their
     `FREQUENCY_MODES` lowest modes of the natural frequencies (`mechanism.modes.modes_at`) about
@@ -324,9 +415,19 @@ def first_frequency_at(design, poses, load, payload_kg=0.0,
         eq: The inverse equilibria at the poses under the load, already solved
             (`mechanism.solve_inverse`; `measures` passes the checking poses'); solved here
             where None.
+        reduced: The platform-condensed problem (`mechanism.modes.reduced_frequencies`),
+            lowered by `mechanism.modes.REDUCED_BOUND`, from the closed-form tangents; then
+            also returns the largest limb share of the first mode's energy and the condensed
+            platform stiffnesses (n, 6, 6) (third and fourth values).
     """
     if eq is None:
         eq = mech.solve_inverse(design, poses, load)
+    if reduced:
+        r = mech_modes.reduced_frequencies(design, eq, payload_kg, n_modes=FREQUENCY_MODES,
+                                           exact_tangent=False)
+        f = (1.0 - mech_modes.REDUCED_BOUND) * r.frequencies_hz
+        return (mech_modes.smooth_min(jnp.ravel(f), temperature), jnp.all(r.converged),
+                jnp.max(r.limb_share), r.stiffness)
     frequencies, converged = _lowest_frequencies(design, eq, payload_kg)
     return mech_modes.smooth_min(jnp.ravel(frequencies), temperature), jnp.all(converged)
 
@@ -378,41 +479,69 @@ def _design_checking(design, estimator, load_n):
 _checking_jit = jax.jit(_design_checking, static_argnames=("estimator",))
 
 
-def measures(design, estimator: Estimator = LOOP, load_n=LOAD_N) -> Measures:
+def measures(design, estimator: Estimator = LOOP, load_n=LOAD_N, active=None) -> Measures:
     """Every measure of `design` with `estimator` under `load_n` N along -z (see `Measures`).
 
-    Differentiable in the design (jit, grad); where a compliant solve did not converge,
-    `converged` is False and the derivatives of what depends on it are zero."""
+    `active`: the exchange method's active set, (estimator.active_poses, 7) region coordinates
+    (`region_poses`; home where None): its poses enter every pose-dependent constraint (stresses,
+    conditioning, clearances, frequency, stiffness) beside the checking poses, not the
+    correction. Differentiable in the design (jit, grad); where a compliant solve did not
+    converge, `converged` is False and the derivatives of what depends on it are zero."""
     load = load_wrench(load_n)
     allowable = allowable_stress(design)
     ws = stress_limited_workspace(design, load, allowable, n_theta=estimator.n_theta,
                                   n_phi=estimator.n_phi, n_samples=estimator.n_samples,
                                   n_refine=estimator.n_refine)
-    poses = checking_poses(ws, estimator)
+    checking = checking_poses(ws, estimator)
+    n_check = checking.shape[0]
+    converged = ws.converged
+    bits = jnp.asarray(ws.result)
+    poses = checking
+    if estimator.active_poses:
+        if active is None:
+            active = home_coordinates(estimator.active_poses)
+        active = jnp.asarray(active, jnp.float64)
+        if active.shape != (estimator.active_poses, 7):
+            raise ValueError(f"active must be ({estimator.active_poses}, 7) region coordinates, "
+                             f"got shape {active.shape}")
+        extra, ok, extra_bits = region_poses(design, active, load, estimator)
+        poses = jnp.concatenate([checking, extra])
+        converged, bits = converged & ok, bits | extra_bits
     eq = mech.solve_inverse(design, poses, load)
-    correction = jnp.sqrt(eq.corrected**2 + 1e-12)          # |c| smooth at 0 (1e-6 mm)
+    corrected = eq.corrected[:n_check]
+    correction = jnp.sqrt(corrected**2 + 1e-12)             # |c| smooth at 0 (1e-6 mm)
     stress = jnp.max(eq.hinge_stress)
     stiffness, deflection = home_stiffness(design, load)
     condition = jax.vmap(lambda p: condition_one(design, p, design.platform_radius))(poses)
     t = attachment_angles(design.alpha)
-    converged = ws.converged & jnp.all(eq.converged)
-    bits = jnp.asarray(ws.result) | jnp.max(eq.result & 7)
+    converged = converged & jnp.all(eq.converged)
+    bits = bits | jnp.max(eq.result & 7)
     micro = None
     if estimator.micro:
         micro, micro_ok = micro_stroke_at(design, poses, load, estimator.temperature)
         converged = converged & micro_ok
-    frequency = None
+    frequency = share = k = None
     if estimator.dynamics:
-        frequency, modes_ok = first_frequency_at(design, poses, load, estimator.payload_kg,
-                                                 eq=eq)
+        out = first_frequency_at(design, poses, load, estimator.payload_kg, eq=eq,
+                                 reduced=estimator.reduced_modes)
+        frequency, modes_ok = out[:2]
+        if estimator.reduced_modes:
+            share, k = out[2:]
         converged = converged & modes_ok
     clearance = clearance_at(design, eq, estimator) if estimator.clearances else None
+    strut = pose_k = None
+    if estimator.pose_stiffness:
+        strut = jnp.max(eq.strut_stress)
+        if k is None:                        # else the reduced modes' (closed-form tangents)
+            k = mech.stiffness_at(design, eq)
+        pose_k = mech_modes.smooth_min(jnp.ravel(scaled_stiffness_eigenvalues(design, k)),
+                                       STIFFNESS_TEMPERATURE)
     return Measures(
         workspace=ws.volume,
         kinematic_workspace=ws.kinematic_volume,
         smooth_max_correction=smooth_max(correction, estimator.temperature),
         max_correction=jnp.max(correction),
-        rms_correction=jnp.sqrt(jnp.mean(eq.corrected**2)),
+        rms_correction=jnp.sqrt(jnp.mean(corrected**2)),
         max_hinge_stress=jnp.maximum(stress, ws.home_stress),
         min_stiffness=stiffness,
         home_deflection=deflection,
@@ -426,6 +555,9 @@ def measures(design, estimator: Estimator = LOOP, load_n=LOAD_N) -> Measures:
         micro_stroke=micro,
         first_frequency=frequency,
         clearance=clearance,
+        max_strut_stress=strut,
+        pose_stiffness=pose_k,
+        reduced_share=share,
     )
 
 
@@ -441,6 +573,9 @@ class Limits(NamedTuple):
             (`Measures.first_frequency`); NaN (the default): none set, and `constraints` of
             measures with a first frequency raises (choose it for the payload the estimator
             carries).
+        min_pose_stiffness: Least allowed smallest scaled platform stiffness eigenvalue at any
+            pose, N/mm, for `Estimator.pose_stiffness` (`Measures.pose_stiffness`); NaN: none
+            set (then `constraints` raises).
     """
 
     allowable: float
@@ -448,6 +583,7 @@ class Limits(NamedTuple):
     max_deflection: float
     max_condition: float = CONDITION_LIMIT
     min_frequency: float = math.nan
+    min_pose_stiffness: float = math.nan
 
 
 CONSTRAINTS = ("stress", "stiffness", "deflection", "condition", "platform_clearance",
@@ -461,7 +597,7 @@ CLEARANCE_SCALE_MM = mech_clearance.LIMB_GAP_MM
 """The clearance constraints' unit: (least gap - clearance) / 2 mm."""
 
 
-def constraints(m: Measures, limits: Limits, gaps=mech_clearance.Gaps()):
+def constraints(m: Measures, limits: Limits, gaps=mech_clearance.Gaps(), strut_limit=None):
     """The constraint values, feasible where <= 0, dimensionless: (len(CONSTRAINTS) + margins,).
 
     stress: max stress / allowable - 1; stiffness: 1 - min eigenvalue / (b)'s; deflection:
@@ -470,7 +606,13 @@ def constraints(m: Measures, limits: Limits, gaps=mech_clearance.Gaps()):
     of the PZT stroke - 1; first_frequency: 1 - first frequency / `Limits.min_frequency` (which
     must then be set: ValueError where it is NaN or not positive); the clearances (`Measures.
     clearance`): (least gap - clearance) / `CLEARANCE_SCALE_MM`, each (`CLEARANCE_CONSTRAINTS`),
-    the least gaps `gaps` (`Estimator.gaps`)."""
+    the least gaps `gaps` (`Estimator.gaps`); with the pose stiffness: strut_stress: peak /
+    `strut_limit` (MPa, `strut_allowable`) - 1 and pose_stiffness: 1 - smooth min /
+    `Limits.min_pose_stiffness`; with the reduced modes: reduced_validity: share /
+    `REDUCED_SHARE_LIMIT` - 1."""
+    if m.pose_stiffness is not None and strut_limit is None:
+        raise ValueError("constraints of measures with the pose stiffness need strut_limit, "
+                         "MPa (`strut_allowable(design)`)")
     extra = [] if m.micro_stroke is None else [jnp.reshape(m.micro_stroke - 1.0, (1,))]
     if m.first_frequency is not None:
         least = limits.min_frequency
@@ -481,6 +623,16 @@ def constraints(m: Measures, limits: Limits, gaps=mech_clearance.Gaps()):
         extra.append(jnp.reshape(1.0 - m.first_frequency / least, (1,)))
     if m.clearance is not None:
         extra.append((jnp.asarray(gaps) - m.clearance) / CLEARANCE_SCALE_MM)
+    if m.pose_stiffness is not None:
+        least = limits.min_pose_stiffness
+        if not batching.is_traced(least) and not (np.isfinite(least) and float(least) > 0.0):
+            raise ValueError("the measures carry the platform stiffness at every pose "
+                             "(Estimator.pose_stiffness) but Limits.min_pose_stiffness is "
+                             f"{least!r}: set it, N/mm (> 0)")
+        extra.append(jnp.stack([m.max_strut_stress / strut_limit - 1.0,
+                                1.0 - m.pose_stiffness / least]))
+    if m.reduced_share is not None:
+        extra.append(jnp.reshape(m.reduced_share / REDUCED_SHARE_LIMIT - 1.0, (1,)))
     return jnp.concatenate([jnp.stack([
         m.max_hinge_stress / limits.allowable - 1.0,
         1.0 - m.min_stiffness / limits.min_stiffness,
@@ -509,9 +661,11 @@ def reference_limits(load_n=LOAD_N, estimator: Estimator | None = None) -> Limit
 _measures_jit = jax.jit(measures, static_argnames=("estimator",))
 
 
-def evaluate(design, estimator: Estimator = LOOP, load_n=LOAD_N) -> Measures:
+def evaluate(design, estimator: Estimator = LOOP, load_n=LOAD_N, active=None) -> Measures:
     """`measures` compiled (one program per estimator), on concrete designs."""
-    return _measures_jit(design, estimator, jnp.asarray(load_n, jnp.float64))
+    if estimator.active_poses and active is None:
+        active = home_coordinates(estimator.active_poses)
+    return _measures_jit(design, estimator, jnp.asarray(load_n, jnp.float64), active)
 
 
 def constraint_names(design, estimator: Estimator = LOOP) -> list:
@@ -521,7 +675,9 @@ def constraint_names(design, estimator: Estimator = LOOP) -> list:
     return (list(CONSTRAINTS) + margin_names(design)
             + (["micro_stroke"] if estimator.micro else [])
             + (["first_frequency"] if estimator.dynamics else [])
-            + (list(CLEARANCE_CONSTRAINTS) if estimator.clearances else []))
+            + (list(CLEARANCE_CONSTRAINTS) if estimator.clearances else [])
+            + (["strut_stress", "pose_stiffness"] if estimator.pose_stiffness else [])
+            + (["reduced_validity"] if estimator.reduced_modes else []))
 
 
 ACTIVE_TOL = 0.01
@@ -550,7 +706,7 @@ def report(design, limits: Limits, estimator: Estimator = FINE, load_n=LOAD_N) -
         their limits.
     """
     m = evaluate(design, estimator, load_n)
-    g = np.asarray(constraints(m, limits, estimator.gaps))
+    g = np.asarray(constraints(m, limits, estimator.gaps, strut_allowable(design)))
     optional = ({} if m.first_frequency is None
                 else {"first_frequency_Hz": float(m.first_frequency)})
     if m.clearance is not None:

@@ -77,6 +77,9 @@ class Problem:
             outside the compiled program: where True the evaluation reports what a failed solve
             reports (not converged, MAX_ITERATIONS, objective inf, gradient zero), so that the
             loop's handling of a failure is checked without searching for a design that fails.
+        active: The exchange method's active set (`estimator.active_poses` rows of region
+            coordinates, `optimize.certification`): every evaluation checks its poses;
+            `optimize` updates it after each outer iteration (`exchange`). Home where None.
     """
 
     parametrization: Parametrization
@@ -84,9 +87,13 @@ class Problem:
     workspace_scale: float
     estimator: Estimator = objectives.LOOP
     fault: Callable | None = None
+    active: np.ndarray | None = None
 
     def __post_init__(self):
         self._programs = {"evaluate": jax.jit(self.terms), "objective": _objective_program(self)}
+        self.exchange_s = 0.0                      # wall time spent in `exchange`, s
+        if self.estimator.active_poses and self.active is None:
+            self.active = objectives.home_coordinates(self.estimator.active_poses)
 
     def with_fault(self, fault) -> "Problem":
         """A copy with the `fault` hook, sharing this problem's compiled programs."""
@@ -94,12 +101,25 @@ class Problem:
         twin._programs = self._programs
         return twin
 
-    def terms(self, u, eps):
+    def terms(self, u, eps, active=None):
         """(objective f, constraints g (incl. the eps one last), measures) at u (traceable)."""
-        m = objectives.measures(self.parametrization.to_design(u), self.estimator)
-        g = jnp.concatenate([objectives.constraints(m, self.limits, self.estimator.gaps),
+        design = self.parametrization.to_design(u)
+        m = objectives.measures(design, self.estimator, active=active)
+        g = jnp.concatenate([objectives.constraints(m, self.limits, self.estimator.gaps,
+                                                    objectives.strut_allowable(design)),
                              jnp.reshape(m.smooth_max_correction / eps - 1.0, (1,))])
         return -m.workspace / self.workspace_scale, g, m
+
+    def exchange(self, u):
+        """The exchange step at u: the active set updated for its design
+        (`certification.exchange`); nothing without active slots."""
+        if self.estimator.active_poses:
+            from .certification import exchange
+
+            t0 = time.perf_counter()
+            self.active = exchange(self.parametrization.to_design(np.asarray(u, np.float64)),
+                                   self.limits, self.estimator, self.active)
+            self.exchange_s += time.perf_counter() - t0
 
     @property
     def constraint_names(self) -> list:
@@ -115,7 +135,8 @@ class Problem:
     def evaluate(self, u, eps):
         """(f, g, measures) compiled, values only (the loop's multiplier updates, the baselines'
         evaluations)."""
-        f, g, m = self._programs["evaluate"](np.asarray(u, np.float64), np.asarray(eps, np.float64))
+        f, g, m = self._programs["evaluate"](np.asarray(u, np.float64), np.asarray(eps, np.float64),
+                                             self.active)
         if self._faulty(u):
             return np.float64(np.inf), g, self._failed(m)
         return f, g, m
@@ -125,7 +146,7 @@ class Problem:
         measures)), compiled once, called from the host (any number of devices); value inf and
         gradient zero where a solve failed."""
         value, grad, (f, g, m) = self._programs["objective"](
-            *(np.asarray(a, np.float64) for a in (u, lam, mu, eps, margin)))
+            *(np.asarray(a, np.float64) for a in (u, lam, mu, eps, margin)), self.active)
         if self._faulty(u):
             return np.float64(np.inf), np.zeros(np.shape(grad)), (f, g, self._failed(m))
         return np.float64(value), np.asarray(grad), (f, g, m)
@@ -138,8 +159,8 @@ stuck: a quantity at a bound could not come back), and at |u| = 4 a quantity is 
 its range from a bound with a slope 1/14 of the peak."""
 
 
-def _augmented(problem: Problem, u, lam, mu, eps, margin):
-    f, g, m = problem.terms(u, eps)
+def _augmented(problem: Problem, u, lam, mu, eps, margin, active=None):
+    f, g, m = problem.terms(u, eps, active)
     psi = (jnp.maximum(0.0, lam + mu * (g + margin)) ** 2 - lam**2) / (2.0 * mu)
     value = f + jnp.sum(psi) + jnp.sum(jnp.maximum(0.0, jnp.abs(u) - U_CAP) ** 2)
     ok = m.converged & jnp.isfinite(value)
@@ -166,9 +187,9 @@ def _optimizer(method: str, learning_rate: float):
 
 def _objective_program(problem: Problem):
     """The augmented Lagrangian's value, gradient and terms at u, compiled once per problem."""
-    def program(u, lam, mu, eps, margin):
+    def program(u, lam, mu, eps, margin, active):
         (value, (f, g, m)), grad = jax.value_and_grad(
-            lambda x: _augmented(problem, x, lam, mu, eps, margin), has_aux=True)(u)
+            lambda x: _augmented(problem, x, lam, mu, eps, margin, active), has_aux=True)(u)
         ok = jnp.isfinite(value) & jnp.all(jnp.isfinite(grad))
         return jnp.where(ok, value, jnp.inf), jnp.where(ok, grad, 0.0), (f, g, m)
 
@@ -328,15 +349,17 @@ def _to_host(record):
     return {k: (np.asarray(v).tolist()) for k, v in record.items()}
 
 
-def save_checkpoint(path, carry, lam, mu, counters, history, best):
-    """Writes a run's state to `path` (.npz arrays beside a .json of the rest), bit for bit."""
+def save_checkpoint(path, carry, lam, mu, counters, history, best, active=None):
+    """Writes a run's state to `path` (.npz arrays beside a .json of the rest), bit for bit;
+    `active`: the problem's active set (`Problem.active`, read back by `load_active`)."""
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     u, state, u_good = carry
     leaves = jax.tree_util.tree_leaves(state)
     arrays = {"u": np.asarray(u), "u_good": np.asarray(u_good), "lam": np.asarray(lam),
               "best_u": np.asarray(best[0]) if best[0] is not None else np.zeros(0),
-              **{f"state_{i}": np.asarray(a) for i, a in enumerate(leaves)}}
+              **{f"state_{i}": np.asarray(a) for i, a in enumerate(leaves)},
+              **({} if active is None else {"active": np.asarray(active)})}
     meta = {"mu": mu, "counters": counters, "history": history, "best_f": best[1],
             "has_best": best[0] is not None, "state_leaves": len(leaves)}
     for suffix, write in ((".npz", lambda f: np.savez(f, **arrays)),
@@ -363,6 +386,12 @@ def load_checkpoint(path, state_template):
     best = (arrays["best_u"] if meta["has_best"] else None, meta["best_f"])
     counters = [*meta["counters"][:2], float(meta["counters"][2])]
     return carry, arrays["lam"], meta["mu"], counters, meta["history"], best
+
+
+def load_active(path):
+    """The active set a checkpoint holds (`save_checkpoint`), or None."""
+    with np.load(pathlib.Path(path).with_suffix(".npz")) as data:
+        return np.array(data["active"]) if "active" in data.files else None
 
 
 def optimize(problem: Problem, u0, eps=math.inf, settings: Settings | None = None, *,
@@ -396,6 +425,9 @@ def optimize(problem: Problem, u0, eps=math.inf, settings: Settings | None = Non
     counters = [0, 0, math.inf]                   # outer, inner step, last outer violation
     if resume and checkpoint is not None and pathlib.Path(checkpoint).with_suffix(".json").exists():
         carry, lam, mu, counters, history, best = load_checkpoint(checkpoint, carry[1])
+        saved = load_active(checkpoint)
+        if saved is not None:
+            problem.active = saved
     eps = np.float64(eps)
     point = None                                  # the evaluated design at carry's u, if any
     bar = progress_bar(None, progress, total=settings.outer * settings.inner_steps,
@@ -408,7 +440,8 @@ def optimize(problem: Problem, u0, eps=math.inf, settings: Settings | None = Non
         while counters[1] < settings.inner_steps:
             if stop_after is not None and len(history) >= stop_after:
                 if checkpoint is not None:
-                    save_checkpoint(checkpoint, carry, lam, mu, counters, history, best)
+                    save_checkpoint(checkpoint, carry, lam, mu, counters, history, best,
+                                    problem.active)
                 bar.close()
                 return _finish(carry, best, history, t0, lam)
             point, carry, record = _step(evaluate, point, carry, settings.method, programs)
@@ -424,7 +457,11 @@ def optimize(problem: Problem, u0, eps=math.inf, settings: Settings | None = Non
             bar.set_postfix(objective=f"{record['objective']:.4g}",
                             violation=f"{record['max_violation']:.2e}")
             if checkpoint is not None and checkpoint_every and len(history) % checkpoint_every == 0:
-                save_checkpoint(checkpoint, carry, lam, mu, counters, history, best)
+                save_checkpoint(checkpoint, carry, lam, mu, counters, history, best,
+                                    problem.active)
+        if problem.estimator.active_poses:
+            problem.exchange(carry[0])             # the worst poses of the design reached
+            point = None
         f, g, m = point.terms if point is not None else problem.evaluate(carry[0], eps)
         g = np.asarray(g)
         violation = float(np.max(g))
@@ -440,7 +477,8 @@ def optimize(problem: Problem, u0, eps=math.inf, settings: Settings | None = Non
         point = None                               # and a new value and gradient at u
     bar.close()
     if checkpoint is not None:
-        save_checkpoint(checkpoint, carry, lam, mu, counters, history, best)
+        save_checkpoint(checkpoint, carry, lam, mu, counters, history, best,
+                                    problem.active)
     return _finish(carry, best, history, t0, lam)
 
 

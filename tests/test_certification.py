@@ -1,0 +1,154 @@
+"""Constraints over the whole claimed workspace (`optimize.certification`) and the reduced modal
+problem (`mechanism.modes.reduced_frequencies`)."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import mechanism as mech
+from mechanism import clearance, linalg, modes
+from mechanism.kinematics import condition_one, jacobian_one
+from optimize import certification, objectives
+from optimize.study import DATA
+
+
+def test_jacobi_eigenvalues_match_lapack():
+    """The LAPACK-free symmetric eigensolver against numpy's eigvalsh (an independent LAPACK
+    routine) on matrices scaled as stiffnesses are (entries five orders apart), and its
+    eigenvectors diagonalise the matrix."""
+    rng = np.random.default_rng(3)
+    for scale in (1.0, 1e5):
+        a = rng.normal(size=(6, 6))
+        a = a @ a.T + np.diag(np.r_[np.full(3, scale), np.ones(3)])
+        w, v, off = jax.jit(linalg.jacobi_eigh)(a)
+        ref = np.linalg.eigvalsh(a)
+        assert np.max(np.abs(np.asarray(w) - ref)) <= 1e-13 * np.max(np.abs(ref))
+        assert np.max(np.abs(np.asarray(v).T @ a @ np.asarray(v) - np.diag(w))) <= 1e-12 * ref[-1]
+        assert float(off) < 1e-14
+
+
+def test_condition_number_matches_the_singular_values():
+    """`condition_one` (eigenvalues of J^T J by Jacobi) against numpy's SVD of the same
+    Jacobian, at home and at two poses of (b)."""
+    d = mech.paper_design("b")
+    for pose in (np.zeros(6), np.r_[1.0, 2.0, -1.0, 0.01, 0.0, 0.02], np.r_[3.0, 0, 1, 0, 0, 0]):
+        pose = jnp.asarray(pose, jnp.float64)
+        jac = np.array(jacobian_one(d, pose))
+        jac[:, 3:] /= float(d.platform_radius)
+        sv = np.linalg.svd(jac, compute_uv=False)
+        assert float(condition_one(d, pose, d.platform_radius)) == pytest.approx(
+            sv[0] / sv[-1], rel=1e-12)
+
+
+def _planted(center, radius):
+    """A region of constant radius `radius` (a ball) and one constraint -|t - center|^2 with
+    its exact gradient: its maximum over the ball is at `center` where the ball holds it, else
+    at the ball's point nearest to it, radius * center / |center| (closed form)."""
+    def radii(directions):
+        return np.full(len(directions), radius)
+
+    def evaluate(poses, which):
+        diff = poses[:, :3] - center
+        value = -np.sum(diff**2, axis=1)
+        grad = np.c_[-2.0 * diff, np.zeros((len(poses), 3))]
+        return grad, value[:, None], np.ones(len(poses), bool), np.zeros(len(poses), int)
+
+    return radii, evaluate
+
+
+@pytest.mark.parametrize("center", [np.array([4.0, -3.0, 2.0]), np.array([0.5, 0.8, -0.6])])
+def test_worst_pose_ascent_finds_a_planted_worst_pose(center):
+    """The ascent from the worst of a coarse sample reaches the closed-form maximiser: outside
+    the region it ends on the boundary (the projection is what keeps it there), inside at the
+    planted pose; to 1e-3 of the region's radius."""
+    radius = 3.0
+    radii, evaluate = _planted(center, radius)
+    coarse = certification.dense_coordinates(64, per_direction=8, seed=1)
+    values = evaluate(np.c_[coarse[:, 3:4] * radius * coarse[:, :3], coarse[:, 4:]], None)[1]
+    start = coarse[np.argmax(values[:, 0])][None]
+    found = certification.worst_poses(radii, evaluate, start, [0], iterations=40)
+    norm = np.linalg.norm(center)
+    expected = center if norm <= radius else radius * center / norm
+    assert np.linalg.norm(found.poses[0, :3] - expected) < 1e-3 * radius
+    assert found.value[0] >= values.max()
+
+
+def test_reduced_modes_are_exact_for_massless_limbs():
+    """With limbs of negligible mass (1e-4 of their density) the platform-condensed (Guyan)
+    problem is the full one: every inertia force is the platform's, so the static condensation
+    loses nothing (Guyan 1965). Against the full modal solve (`modes_at`), (b) at home and one pose with a 1 kg
+    payload."""
+    d = mech.paper_design("b")
+    light = dataclasses.replace(
+        d, hinge_material=dataclasses.replace(d.hinge_material,
+                                              density=d.hinge_material.density * 1e-4),
+        strut_material=dataclasses.replace(d.strut_material,
+                                           density=d.strut_material.density * 1e-4))
+    poses = np.array([np.zeros(6), [2.0, -1.0, 1.5, 0.0, 0.0, 0.0]])
+    eq = mech.solve_inverse(light, poses, objectives.load_wrench())
+    reduced = modes.reduced_frequencies(light, eq, 1.0, n_modes=6)
+    full = mech.modes_at(light, eq, 1.0, n_modes=6)
+    assert np.all(np.asarray(reduced.converged))
+    np.testing.assert_allclose(reduced.frequencies_hz, full.frequencies_hz, rtol=1e-6)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["b", "buildable"])
+def test_reduced_modes_within_their_bound(name):
+    """With the paper's payload the reduced first frequency lies above the full one (a
+    Rayleigh-Ritz reduction bounds it from above) and within `REDUCED_BOUND` of it, with the limbs'
+    share of the mode's energy inside the loop's `REDUCED_SHARE_LIMIT`, at the loop's checking
+    poses of (b) and of the committed buildable design."""
+    d = mech.paper_design("b") if name == "b" else mech.load_design(DATA / f"{name}.json")
+    poses = objectives.design_checking_poses(d)
+    eq = mech.solve_inverse(d, poses, objectives.load_wrench())
+    reduced = modes.reduced_frequencies(d, eq, objectives.PAYLOAD_KG, n_modes=1)
+    full = mech.modes_at(d, eq, objectives.PAYLOAD_KG, n_modes=1)
+    rel = np.asarray(reduced.frequencies_hz[:, 0]) / np.asarray(full.frequencies_hz[:, 0]) - 1
+    assert np.all(rel >= -1e-9)
+    assert np.max(rel) <= modes.REDUCED_BOUND
+    assert np.max(np.asarray(reduced.limb_share)) <= objectives.REDUCED_SHARE_LIMIT
+
+
+def test_bad_certification_input_is_refused():
+    """An orientation range the design cannot reach names the design and the range; limits the
+    constraints need must be set."""
+    b = mech.paper_design("b")
+    limits = objectives.reference_limits()._replace(min_frequency=70.0, min_pose_stiffness=300.0)
+    with pytest.raises(ValueError, match=r"'paper \(b\)'.*orientation range \+-0.45 rad"):
+        certification.certify(b, limits, dataclasses.replace(certification.CERTIFIED,
+                                                             orientation_range=0.45),
+                              name="paper (b)", n_poses=512)
+    with pytest.raises(ValueError, match="min_frequency"):
+        certification.certify(b, limits._replace(min_frequency=float("nan")), n_poses=512)
+    with pytest.raises(ValueError, match="orientation_range"):
+        objectives.Estimator(orientation_range=-0.1)
+    with pytest.raises(ValueError, match="reduced_modes"):
+        objectives.Estimator(reduced_modes=True)
+
+
+@pytest.mark.slow
+def test_certification_flags_a_design_infeasible_between_the_loop_poses():
+    """Built case: structure (b) with its limb-platform gap set 5 um below the least clearance
+    at the loop's 64 checking poses, so the loop's poses all meet it; the certification's dense
+    set and ascent find poses of its region (the boundary, between the rays) where the gap is
+    smaller, report the row infeasible and name that clearance, at a pose that is not one of the
+    loop's."""
+    b = mech.paper_design("b")
+    poses = objectives.design_checking_poses(b)
+    eq = mech.solve_inverse(b, poses, objectives.load_wrench())
+    at_loop = np.asarray(clearance.equilibrium_clearances(b, eq).limb_platform)
+    gap = float(at_loop.min()) - 0.005
+    estimator = dataclasses.replace(certification.CERTIFIED, dynamics=False, pose_stiffness=False,
+                                    gaps=clearance.Gaps(limb_platform=gap))
+    cert = certification.certify(b, objectives.reference_limits(), estimator, n_poses=512,
+                                 name="(b), gap at its loop poses")
+    assert np.all(at_loop >= gap)
+    assert not cert.feasible
+    assert cert.worst_constraint == "clearance_limb_platform"
+    assert cert.values["clearance_limb_platform"] < gap
+    worst = np.asarray(cert.worst_poses["clearance_limb_platform"])
+    assert np.min(np.linalg.norm(poses - worst, axis=1)) > 1e-3
