@@ -283,12 +283,12 @@ class ReducedModes(NamedTuple):
         converged: (n,) the equilibrium converged, the Jacobi sweeps reached round-off and every
             frequency is finite.
         result: (n,) `solution.Result` bits (the equilibrium's, NONFINITE, UNSTABLE).
-        residual: (n,) the Jacobi solve's relative off-diagonal residual.
-        limb_share: (n,) the limbs' share of the first mode's kinetic energy (0..1): the reduced
-            model's error grows with it (the limbs' own inertia forces are what it leaves out).
-        stiffness: (n, 6, 6) the condensed platform stiffness K (symmetric part, sliders held),
-            N/mm, N, N*mm/rad blocks, differentiable (`equilibrium.stiffness_at`'s, from the
-            tangent chosen).
+        residual: (n,) the Jacobi solves' relative off-diagonal residual.
+        limb_share: (n,) the limbs' share of the first mode's kinetic energy (0..1).
+        scaled_stiffness: (n, 2) the two smallest eigenvalues of the condensed platform
+            stiffness (`equilibrium.stiffness_at`'s, symmetric part, sliders held) with its
+            rotations scaled by the platform radius r, N/mm, differentiable (exact for the
+            pair's symmetric functions where they are equal).
     """
 
     frequencies_hz: jax.Array
@@ -296,64 +296,93 @@ class ReducedModes(NamedTuple):
     result: jax.Array
     residual: jax.Array
     limb_share: jax.Array
-    stiffness: jax.Array
+    scaled_stiffness: jax.Array
 
 
-def _guyan_one(design, eq, payload_kg, exact):
-    """(K (6, 6), M (6, 6), the platform's own mass (6, 6)) of one equilibrium condensed onto
-    the platform: K the limbs' symmetric tangents with their interior nodes eliminated (sliders
-    clamped), M = sum T^T M_e T over the limbs' elements, T the interior nodes' static response
-    to a unit platform motion, plus the platform's and the payload's."""
+def _element_shapes(nodes):
+    """Nodal motions (6, n_e + 1, 6, k) -> the elements' increment vectors (6, n_e, 12, k)."""
+    return jnp.concatenate([nodes[:, :-1], nodes[:, 1:]], axis=2)
+
+
+def _reduced_one(design, eq, payload_kg, n_modes):
+    """The reduced modes at one equilibrium. Values from the exact tangent condensed onto the
+    platform (static modes T of the interior nodes) and the masses carried by T; derivatives of
+    each eigenvalue with its platform shape phi and full shape U = T phi held (no derivative of
+    the tangent is formed): d(phi^T K_G phi) = U^T dK U (T minimises the energy for a given
+    platform motion), d(phi^T M_G phi) = U^T dM U - 2 Z^T dK U with K_ii Z = (M U)_i (the
+    static modes' own change, by one adjoint solve), so d lambda = (U + 2 lambda Z)^T dK U -
+    lambda U^T dM U, the dK contractions by `limb.hessian_forms`. Exact for a simple
+    eigenvalue (and a repeated pair's symmetric functions), as `eigenmodes`."""
+    sg = jax.lax.stop_gradient
     mesh = limb_mod.limb_mesh(design, eq.model)
     state = (eq.limbs, eq.inputs, eq.centre, eq.rotation, eq.extensions)
     kin = limb_mod.element_kinematics(mesh, *state)
-    h = (limb_mod.exact_tangents(mesh, *state)[1] if exact
-         else limb_mod.closed_form_tangents(mesh, kin))
+    h = sg(limb_mod.exact_tangents(mesh, *state)[1])
     h = 0.5 * (h + jnp.swapaxes(h, -1, -2))
     m_e = mass_mod.limb_masses(mass_mod.limb_element_masses(design, eq.model), kin)
-
-    def limb(h_l, m_l):
-        diag = jnp.concatenate([h_l[:-1, 6:, 6:] + h_l[1:, :6, :6], h_l[-1:, 6:, 6:]])
-        k_pp, _, c = linalg.chain_factor(diag, h_l[1:, :6, 6:])
-        inner = linalg.chain_back(c, jnp.zeros(c.shape[:1] + (6, 6)), jnp.eye(6))
-        nodes = jnp.concatenate([jnp.zeros((1, 6, 6)), inner, jnp.eye(6)[None]])
-        t = jnp.concatenate([nodes[:-1], nodes[1:]], axis=1)              # (n_e, 12, 6)
-        return k_pp, jnp.einsum("eai,eab,ebj->ij", t, m_l, t)
-
-    k, m = jax.vmap(limb)(h, m_e)
     platform = mass_mod.platform_mass(design, eq.rotation, payload_kg)
-    return jnp.sum(k, axis=0), jnp.sum(m, axis=0) + platform, platform
+    n_e = h.shape[1]
 
+    def factor(h_l):
+        diag = jnp.concatenate([h_l[:-1, 6:, 6:] + h_l[1:, :6, :6], h_l[-1:, 6:, 6:]])
+        k_pp, s_inv, c = linalg.chain_factor(diag, h_l[1:, :6, 6:])
+        inner = linalg.chain_back(c, jnp.zeros(c.shape[:1] + (6, 6)), jnp.eye(6))
+        return k_pp, s_inv, c, jnp.concatenate([jnp.zeros((1, 6, 6)), inner, jnp.eye(6)[None]])
 
-def _reduced_one(design, eq, payload_kg, n_modes, exact):
-    k, m, platform = _guyan_one(design, eq, payload_kg, exact)
-    k, m = 0.5 * (k + k.T), 0.5 * (m + m.T)
-    k0, m0 = jax.lax.stop_gradient((k, m))
-    wm, vm, off_m = linalg.jacobi_eigh(m0)
+    k_l, s_inv, c, nodes = jax.vmap(factor)(h)                  # nodes (6, n_e + 1, 6, 6)
+    t = _element_shapes(nodes)                                  # (6, n_e, 12, 6)
+    m0, p0 = sg(m_e), sg(platform)
+    k = jnp.sum(k_l, axis=0)
+    k = 0.5 * (k + k.T)
+    m = jnp.einsum("leai,leab,lebj->ij", t, m0, t) + p0
+    m = 0.5 * (m + m.T)
+    wm, vm, off_m = linalg.jacobi_eigh(m)
     inv_half = (vm / jnp.sqrt(wm)[None, :]) @ vm.T                        # M^-1/2
-    w, y, off = linalg.jacobi_eigh(inv_half @ k0 @ inv_half)
+    w, y, off = linalg.jacobi_eigh(inv_half @ k @ inv_half)
     phi = (inv_half @ y)[:, :n_modes]                                     # phi^T M phi = I
     w = w[:n_modes]
-    lam = (w + jnp.einsum("ni,nm,mi->i", phi, k - k0, phi)
-           - w * jnp.einsum("ni,nm,mi->i", phi, m - m0, phi))
+    # the stiffness's two smallest, rotations scaled by r
+    scale = jnp.concatenate([jnp.ones(3), jnp.full(3, 1.0 / design.platform_radius)])
+    ws, vs, off_s = linalg.jacobi_eigh(k * sg(scale)[:, None] * sg(scale)[None, :])
+    ws, shapes_s = ws[:2], sg(scale)[:, None] * vs[:, :2]                 # platform motions
+
+    u = jnp.einsum("lnai,ik->lnak", t, phi)                               # (6, n_e, 12, k)
+    mu = jnp.einsum("leab,lebk->leak", m0, u)
+    load = jnp.zeros((N_LIMBS, n_e + 1, 6, n_modes))
+    load = load.at[:, :-1].add(mu[:, :, :6]).at[:, 1:].add(mu[:, :, 6:])
+    z_inner = jax.vmap(lambda s_l, c_l, b_l: linalg.chain_back(
+        c_l, linalg.chain_reduce(s_l, c_l, b_l)[1], jnp.zeros((6, n_modes))))(
+        s_inv, c, load[:, 1:])
+    z_nodes = jnp.concatenate([jnp.zeros((N_LIMBS, 1, 6, n_modes)), z_inner,
+                               jnp.zeros((N_LIMBS, 1, 6, n_modes))], axis=1)
+    z = _element_shapes(z_nodes)
+    v_s = jnp.einsum("lnai,ik->lnak", t, shapes_s)
+    a = jnp.concatenate([u + 2.0 * w * z, v_s], axis=-1)
+    b = jnp.concatenate([u, v_s], axis=-1)
+    q_k = jnp.sum(limb_mod.hessian_forms(mesh, *state, a, b), axis=(0, 1))
+    q_k = q_k - sg(q_k)
+    q_m = (jnp.einsum("leak,leab,lebk->k", u, m_e - m0, u)
+           + jnp.einsum("ik,ij,jk->k", phi, platform - p0, phi))
+    lam = w + q_k[:n_modes] - w * q_m
+    quad = jnp.einsum("ik,i,ij,j,jk->k", vs[:, :2], scale, sg(k), scale, vs[:, :2])
+    scaled = ws + q_k[n_modes:] + quad - sg(quad)             # and the radius's own derivative
     freq = hertz(lam)
-    share = 1.0 - phi[:, 0] @ jax.lax.stop_gradient(platform) @ phi[:, 0]
-    residual = jnp.maximum(off, off_m)
+    share = 1.0 - phi[:, 0] @ p0 @ phi[:, 0]
+    residual = jnp.maximum(jnp.maximum(off, off_m), off_s)
     finite = jnp.all(jnp.isfinite(freq))
     converged = eq.converged & finite & (residual < 1e-10)
     result = combine(eq.result, flag(eq.converged & ~converged, Result.NONFINITE),
                      flag(converged & (lam[0] <= 0.0), Result.UNSTABLE))
-    return freq, converged, result, residual, share, k
+    return freq, converged, result, residual, share, scaled
 
 
-@functools.partial(batching.jit, static_argnames=("n_modes", "exact"))
-def _reduced_flat(design, eq, payload, n_modes, exact):
-    return jax.vmap(_reduced_one, in_axes=(None, 0, 0, None, None))(design, eq, payload, n_modes,
-                                                                     exact)
+@functools.partial(batching.jit, static_argnames=("n_modes",))
+def _reduced_flat(design, eq, payload, n_modes):
+    return jax.vmap(_reduced_one, in_axes=(None, 0, 0, None))(design, eq, payload, n_modes)
 
 
 def reduced_frequencies(design: Design, eq: Equilibrium, payload_kg=0.0,
-                        n_modes: int = 2, exact_tangent: bool = True) -> ReducedModes:
+                        n_modes: int = 2) -> ReducedModes:
     """The lowest natural frequencies of the platform-condensed (Guyan) problem at equilibria
     already solved: a 6x6 eigenproblem per pose, K the loaded tangent condensed onto the platform
     (as `equilibrium.stiffness_at`, symmetric part, sliders clamped) and M the limbs' consistent
@@ -373,9 +402,6 @@ def reduced_frequencies(design: Design, eq: Equilibrium, payload_kg=0.0,
         eq: Equilibria (`solve_inverse`, `solve_forward`, `solve_micro`), any batch shape.
         payload_kg: A point mass at the platform centre, kg (scalar or broadcast to `eq`).
         n_modes: How many of the lowest (1 .. 6, static).
-        exact_tangent: The exact (autodiff) element tangents, as `modes_at`; False: the closed
-            form of the Newton solves (`beam.closed_form_tangent`: off by ~4e-5 of the largest
-            entry at local rotations of 0.04 rad), whose derivatives cost a fraction.
     """
     mass_mod.check_densities(design)
     if not (isinstance(n_modes, int) and 1 <= n_modes <= 6):
@@ -383,7 +409,7 @@ def reduced_frequencies(design: Design, eq: Equilibrium, payload_kg=0.0,
                          f"{n_modes!r}")
     flat, lead, _ = _flat(eq)
     payload = _scalar_batch("payload_kg", payload_kg, lead)
-    out = _reduced_flat(design, flat, payload, n_modes, bool(exact_tangent))
+    out = _reduced_flat(design, flat, payload, n_modes)
     return ReducedModes(*(jnp.reshape(a, tuple(lead) + jnp.shape(a)[1:]) for a in out))
 
 

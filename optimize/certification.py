@@ -87,8 +87,7 @@ def _pose_values(design, poses, limits, estimator, load_n, reduced):
         cols.append(1.0 - jnp.min(w, axis=-1) / limits.min_pose_stiffness)
     if estimator.dynamics:
         if reduced:
-            r = mech_modes.reduced_frequencies(design, eq, estimator.payload_kg, n_modes=1,
-                                               exact_tangent=False)
+            r = mech_modes.reduced_frequencies(design, eq, estimator.payload_kg, n_modes=1)
             f = (1.0 - mech_modes.REDUCED_BOUND) * r.frequencies_hz[:, 0]
         else:
             r = mech.modes_at(design, eq, estimator.payload_kg, n_modes=1)

@@ -132,8 +132,9 @@ class Estimator:
             mode's energy within `REDUCED_SHARE_LIMIT`, where that bound was measured to hold.
             Needs a payload (without one the reduction's error is 2.4-5.6 %).
         pose_stiffness: Also constrain the platform stiffness at every checking pose (the
-            loaded `mechanism.stiffness_at`, or with `reduced_modes` the same condensation from
-            the closed-form tangents, rotations scaled by r: its smooth minimum
+            loaded `mechanism.stiffness_at`, rotations scaled by r (with `reduced_modes` the two
+            smallest eigenvalues of the same condensation, `ReducedModes.scaled_stiffness`): the
+            smooth minimum
             eigenvalue over the poses, `Limits.min_pose_stiffness`) and the peak strut stress
             (at most the strut's yield over `SAFETY_FACTOR`).
         active_poses: Slots of the exchange method's active set (`optimize.certification`):
@@ -423,11 +424,10 @@ def first_frequency_at(design, poses, load, payload_kg=0.0,
     if eq is None:
         eq = mech.solve_inverse(design, poses, load)
     if reduced:
-        r = mech_modes.reduced_frequencies(design, eq, payload_kg, n_modes=FREQUENCY_MODES,
-                                           exact_tangent=False)
+        r = mech_modes.reduced_frequencies(design, eq, payload_kg, n_modes=FREQUENCY_MODES)
         f = (1.0 - mech_modes.REDUCED_BOUND) * r.frequencies_hz
         return (mech_modes.smooth_min(jnp.ravel(f), temperature), jnp.all(r.converged),
-                jnp.max(r.limb_share), r.stiffness)
+                jnp.max(r.limb_share), r.scaled_stiffness)
     frequencies, converged = _lowest_frequencies(design, eq, payload_kg)
     return mech_modes.smooth_min(jnp.ravel(frequencies), temperature), jnp.all(converged)
 
@@ -520,22 +520,21 @@ def measures(design, estimator: Estimator = LOOP, load_n=LOAD_N, active=None) ->
     if estimator.micro:
         micro, micro_ok = micro_stroke_at(design, poses, load, estimator.temperature)
         converged = converged & micro_ok
-    frequency = share = k = None
+    frequency = share = scaled_k = None
     if estimator.dynamics:
         out = first_frequency_at(design, poses, load, estimator.payload_kg, eq=eq,
                                  reduced=estimator.reduced_modes)
         frequency, modes_ok = out[:2]
         if estimator.reduced_modes:
-            share, k = out[2:]
+            share, scaled_k = out[2:]
         converged = converged & modes_ok
     clearance = clearance_at(design, eq, estimator) if estimator.clearances else None
     strut = pose_k = None
     if estimator.pose_stiffness:
         strut = jnp.max(eq.strut_stress)
-        if k is None:                        # else the reduced modes' (closed-form tangents)
-            k = mech.stiffness_at(design, eq)
-        pose_k = mech_modes.smooth_min(jnp.ravel(scaled_stiffness_eigenvalues(design, k)),
-                                       STIFFNESS_TEMPERATURE)
+        if scaled_k is None:                 # else the reduced modes' condensation's
+            scaled_k = scaled_stiffness_eigenvalues(design, mech.stiffness_at(design, eq))
+        pose_k = mech_modes.smooth_min(jnp.ravel(scaled_k), STIFFNESS_TEMPERATURE)
     return Measures(
         workspace=ws.volume,
         kinematic_workspace=ws.kinematic_volume,
