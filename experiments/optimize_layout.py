@@ -55,8 +55,7 @@ FIDELITY_POSES = ((0.5, 0.2), (0.9, 0.6), (0.9, 1.3))   # (fraction of a boundar
 
 
 POSE_DEPENDENT = {"stress", "condition", "first_frequency", "strut_stress", "pose_stiffness",
-                  "reduced_validity", *(f"clearance_{n}" for n in mech.clearance.FIELDS
-                                        if n != "carriage")}
+                  *(f"clearance_{n}" for n in mech.clearance.FIELDS if n != "carriage")}
 """The loop's constraints that depend on the pose: a buildable row's certificate decides them
 (`optimize.certification.certify`), the fine estimator the rest."""
 
@@ -73,7 +72,13 @@ def fine_report(design, s: "Setting", name=None):
            "loop_max_correction_mm": float(loop.max_correction)}
     if s.certified is not None:
         t0 = time.perf_counter()
-        cert = certification.certify(design, s.certified_limits, s.certified, name=name)
+        try:
+            cert = certification.certify(design, s.certified_limits, s.certified, name=name)
+        except ValueError as e:                  # an empty region: nothing to certify
+            print(f"  not certified {name}: {e}", flush=True)
+            row.update(fine_feasible=row["feasible"], feasible=False, certificate={
+                "error": str(e)}, certified_worst="empty region", certified_margin=-math.inf)
+            return row
         CERTIFICATION_S.append(time.perf_counter() - t0)
         m = objectives.evaluate(design, s.fine)
         g = np.asarray(objectives.constraints(m, s.fine_limits, s.fine.gaps,
@@ -184,17 +189,22 @@ class Setting(NamedTuple):
     certified_limits: objectives.Limits | None = None
 
 
-def setting(buildable: bool = False) -> Setting:
+def setting(buildable: bool = False, gaps=None) -> Setting:
     """The problem of step 1, from (b) at the loop estimator; `buildable`: with every constraint
     of a buildable design (`objectives.BUILDABLE`: clearances, the first frequency with the
     2.752 kg payload no lower than (b)'s) and the bounds from making
-    (`parametrization.BUILDABLE_BOUNDS`)."""
+    (`parametrization.BUILDABLE_BOUNDS`); `gaps`: {clearance field: least gap, mm} replacing
+    `mechanism.clearance.Gaps`' defaults (a relaxed limit's study)."""
     b, a = mech.paper_design("b"), mech.paper_design("a")
     par = Parametrization(b, bounds=dict(BUILDABLE_BOUNDS if buildable else BOUNDS))
     certified = certified_limits = None
     if buildable:
         loop, certified = objectives.BUILDABLE, certification.CERTIFIED
         fine = dataclasses.replace(objectives.FINE, clearances=True, pose_stiffness=True)
+        if gaps:
+            least = loop.gaps._replace(**gaps)
+            loop, certified, fine = (dataclasses.replace(e, gaps=least)
+                                     for e in (loop, certified, fine))
         t0 = time.perf_counter()
         limits = fine_limits = certified_limits = certification.certified_limits(b, certified)
         print(f"(b) certified: first frequency >= {limits.min_frequency:.2f} Hz, platform "
@@ -215,7 +225,7 @@ def setting(buildable: bool = False) -> Setting:
 
 def gradient_front(s: Setting, plan, progress, out):
     """Step 1: the epsilon-constraint sweep from (b); (eps, the sweep)."""
-    eps = pareto.default_eps(s.c_ref, plan["points"])
+    eps = pareto.default_eps(s.c_ref, plan["points"], *plan.get("eps_range", (1.6, 0.3)))
     sweep = pareto.epsilon_sweep(s.problem, s.u_b, eps, plan["settings"], progress=progress,
                                  checkpoint_folder=out / "checkpoints")
     print(f"gradient sweep: {len(eps)} points, {sweep.evaluations} evaluations, "
@@ -309,7 +319,20 @@ def main(argv=None):
         "front points of the sweep (default: the plan's, 12; 3 quick)"))
     parser.add_argument("--steps", type=int, nargs=2, default=None, metavar=("OUTER", "INNER"),
                         help="outer iterations and L-BFGS steps per point (default 4 10; 3 6 quick)")
+    parser.add_argument("--eps-range", type=float, nargs=2, default=None, metavar=("HIGH", "LOW"),
+                        help="the sweep's bounds as multiples of (b)'s correction (default 1.6 0.3)")
+    parser.add_argument("--gap", action="append", default=[], metavar="FIELD=MM", help=(
+        "a least clearance other than the default (--buildable), e.g. limb_platform=1.5"))
     args = parser.parse_args(argv)
+    gaps = {}
+    for item in args.gap:
+        field, _, value = item.partition("=")
+        if field not in mech.clearance.FIELDS or not value:
+            parser.error(f"--gap takes FIELD=MM with FIELD one of {mech.clearance.FIELDS}, "
+                         f"got {item!r}")
+        gaps[field] = float(value)
+    if gaps and not args.buildable:
+        parser.error("--gap needs --buildable")
     if args.points is not None and args.points < 2:
         parser.error(f"--points must be at least 2, got {args.points}")
     if args.steps is not None and min(args.steps) < 1:
@@ -321,13 +344,17 @@ def main(argv=None):
     plan = dict(QUICK if args.quick else FULL)
     if args.points is not None:
         plan["points"] = args.points
+    if args.buildable and not args.quick:      # each re-scored row is certified: ~30 s each
+        plan.update(nsga_rescored=12, cma_cap_s=120.0)
+    if args.eps_range is not None:
+        plan["eps_range"] = tuple(args.eps_range)
     if args.steps is not None:
         plan["settings"] = dataclasses.replace(plan["settings"], outer=args.steps[0],
                                                inner_steps=args.steps[1])
     progress = not args.no_progress
     t_start = time.perf_counter()
 
-    s = setting(args.buildable)
+    s = setting(args.buildable, gaps)
     eps, sweep = gradient_front(s, plan, progress, out)
     single, single_wall, nsga, cma = equal_time_baselines(s, sweep, plan, progress, args.seed)
     points = fine_rescoring(s, eps, sweep, nsga, cma, plan, progress, out)
@@ -416,7 +443,7 @@ def write_outputs(out, summary, points, fronts, eps, sweep, fine_a, fine_b, b, m
                                           "min_stiffness", "feasible")},
                     **{k: v for k, v in r.items() if k in ("active_constraints", "fine_feasible")
                        or k.startswith(("clearance_", "first_frequency", "certified_"))},
-                    **({"certified_margins": r["certificate"]["margins"]}
+                    **({"certified_margins": r["certificate"].get("margins")}
                        if "certificate" in r else {}), "method": method}
                    for method, rows in points.items() for r in rows]
     (out / "pareto.json").write_text(json.dumps(pareto_rows, indent=1))

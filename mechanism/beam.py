@@ -309,19 +309,6 @@ def _incremented_energy(delta, node1, node2, props):
     return strain_energy(x1, r1 @ t1, x2, r2 @ t2, props)
 
 
-def hessian_form(node1, node2, props, a, b):
-    """a^T H b (N*mm for a, b in mm and rad) of one element's exact tangent H (`exact_tangent`)
-    for increment vectors a, b (12,), by two directional derivatives of the strain energy: the
-    tangent's contraction without forming it (for derivatives of a quadratic form in a fixed
-    shape, `modes.reduced_frequencies`)."""
-    zero = jnp.zeros(12)
-
-    def slope(delta):
-        return jax.jvp(lambda d: _incremented_energy(d, node1, node2, props), (delta,), (b,))[1]
-
-    return jax.jvp(slope, (zero,), (a,))[1]
-
-
 def exact_forces(node1, node2, props):
     """Internal force vector (12,) of one element at its current state, N and N*mm, by autodiff
     of the strain energy (nodes as in `exact_tangent`).

@@ -220,15 +220,6 @@ def exact_tangents(mesh: LimbMesh, state: LimbState, inputs, centre, rotation, e
     return _per_element(beam.exact_tangent, mesh, state, inputs, centre, rotation, extensions)
 
 
-def hessian_forms(mesh: LimbMesh, state: LimbState, inputs, centre, rotation, extensions, a, b):
-    """a_e^T H_e b_e of every element's exact tangent at a state (`beam.hessian_form`), for
-    increment vectors a, b (6, n_e, 12, k) (k shapes), (6, n_e, k)."""
-    first, second = _element_nodes(mesh, state, inputs, centre, rotation)
-    form = jax.vmap(beam.hessian_form, in_axes=(None, None, None, -1, -1), out_axes=-1)
-    return jax.vmap(jax.vmap(form), in_axes=(0, 0, _LIMB_AXES, 0, 0))(
-        first, second, limb_props(mesh, extensions), a, b)
-
-
 def element_energies(mesh: LimbMesh, state: LimbState, inputs, centre, rotation, extensions):
     """Strain energy (N*mm) of every element at a state, (6, n_e) (`beam.strain_energy`)."""
     def energy(node1, node2, props):

@@ -269,10 +269,11 @@ def modes_at(design: Design, eq: Equilibrium, payload_kg=0.0, n_modes: int = 12,
 
 
 REDUCED_BOUND = 0.005
-"""The largest relative error allowed of the reduced (platform-condensed) first frequency
-against the full modal solve where a loop uses it (`reduced_frequencies`): 0.5 %. Measured by
-`experiments.reduced_modes` on (a), (b) and the committed designs (see experiments/README.md);
-the tests check it (`tests/test_reduced_modes.py`)."""
+"""The largest relative error of the reduced (platform-condensed) first frequency against the
+full modal solve at which a loop may use it (`reduced_frequencies`): 0.5 %. Measured by
+`experiments.design_cost` with the paper's 2.752 kg payload on (a), (b) and the committed designs
+at 576 poses each: at most 0.021 % (without a payload 1.3-14 %: there the reduction does not
+serve); checked by tests/test_certification.py."""
 
 
 class ReducedModes(NamedTuple):
@@ -305,20 +306,23 @@ def _element_shapes(nodes):
 
 
 def _reduced_one(design, eq, payload_kg, n_modes):
-    """The reduced modes at one equilibrium. Values from the exact tangent condensed onto the
-    platform (static modes T of the interior nodes) and the masses carried by T; derivatives of
+    """The reduced modes at one equilibrium. Values from the closed-form tangent (the Newton
+    solves', `beam.closed_form_tangent`) condensed onto the platform (static modes T of the
+    interior nodes) and the masses carried by T; derivatives of
     each eigenvalue with its platform shape phi and full shape U = T phi held (no derivative of
     the tangent is formed): d(phi^T K_G phi) = U^T dK U (T minimises the energy for a given
     platform motion), d(phi^T M_G phi) = U^T dM U - 2 Z^T dK U with K_ii Z = (M U)_i (the
     static modes' own change, by one adjoint solve), so d lambda = (U + 2 lambda Z)^T dK U -
-    lambda U^T dM U, the dK contractions by `limb.hessian_forms`. Exact for a simple
+    lambda U^T dM U, contracting the tangents' derivatives with the fixed shapes. Exact for a
+    simple
     eigenvalue (and a repeated pair's symmetric functions), as `eigenmodes`."""
     sg = jax.lax.stop_gradient
     mesh = limb_mod.limb_mesh(design, eq.model)
     state = (eq.limbs, eq.inputs, eq.centre, eq.rotation, eq.extensions)
     kin = limb_mod.element_kinematics(mesh, *state)
-    h = sg(limb_mod.exact_tangents(mesh, *state)[1])
-    h = 0.5 * (h + jnp.swapaxes(h, -1, -2))
+    h_live = limb_mod.closed_form_tangents(mesh, kin)
+    h_live = 0.5 * (h_live + jnp.swapaxes(h_live, -1, -2))
+    h = sg(h_live)
     m_e = mass_mod.limb_masses(mass_mod.limb_element_masses(design, eq.model), kin)
     platform = mass_mod.platform_mass(design, eq.rotation, payload_kg)
     n_e = h.shape[1]
@@ -359,8 +363,7 @@ def _reduced_one(design, eq, payload_kg, n_modes):
     v_s = jnp.einsum("lnai,ik->lnak", t, shapes_s)
     a = jnp.concatenate([u + 2.0 * w * z, v_s], axis=-1)
     b = jnp.concatenate([u, v_s], axis=-1)
-    q_k = jnp.sum(limb_mod.hessian_forms(mesh, *state, a, b), axis=(0, 1))
-    q_k = q_k - sg(q_k)
+    q_k = jnp.einsum("lnak,lnab,lnbk->k", a, h_live - h, b)
     q_m = (jnp.einsum("leak,leab,lebk->k", u, m_e - m0, u)
            + jnp.einsum("ik,ij,jk->k", phi, platform - p0, phi))
     lam = w + q_k[:n_modes] - w * q_m
@@ -390,7 +393,8 @@ def reduced_frequencies(design: Design, eq: Equilibrium, payload_kg=0.0,
     stiffness and mass matrices", AIAA J. 3(2) 380) plus the platform's and the payload's.
 
     A Rayleigh-Ritz reduction: each frequency is an upper bound of the full model's (`modes_at`)
-    in the same mesh, close where the limbs' own modes lie far above (their inertia forces are
+    in the same mesh (up to the closed-form tangent's difference from the exact one, ~4e-5 of
+    its entries at local rotations of 0.04 rad, `beam.closed_form_tangent`), close where the limbs' own modes lie far above (their inertia forces are
     what it leaves out: `ReducedModes.limb_share`). Its error against `modes_at` is measured
     (`REDUCED_BOUND`, experiments/README.md); use `modes_at` wherever a frequency is reported or
     certified. The eigenproblem is solved by Jacobi rotations (`linalg.jacobi_eigh`: no LAPACK,

@@ -54,6 +54,13 @@ CERTIFIED = objectives.BUILDABLE_FINE
 full modal solve."""
 
 
+ADVISORY = ("stroke",)
+"""Pose constraints a certificate reports but does not decide on. "stroke": the compliant inputs'
+excess over the strokes. The region's kinematic boundary is the rigid one (the paper's
+workspace: rigid inverse kinematics within the strokes), so where a ray ends on a stroke the
+loaded machine needs its correction beyond it, by the corrected value (20 um of a 5 mm half
+stroke on (b): -0.004); the correction is the objective, and its magnitude is what this reports."""
+
 BOUNDARY_TOL = 1e-6
 """The hinge stress's tolerance in a certificate, a share of the allowable (0.6 kPa of 575 MPa):
 the region's boundary is where the stress reaches the allowable, found by regula falsi and a
@@ -323,7 +330,8 @@ class Certificate:
 
     Attributes:
         name: The design's name (its file, or as given).
-        feasible: Every pose solved and every certified margin >= -tol.
+        feasible: Every pose solved and every certified margin >= -tol (but the `ADVISORY`
+            ones').
         margins: {constraint: certified margin} (-(its worst normalised value): >= 0 met; in
             the unit of `objectives.constraints`: a share of the limit, or (gap - c) / 2 mm).
         worst_poses: {constraint: the pose [mm, rad] where it is least}.
@@ -347,7 +355,8 @@ class Certificate:
 
     @property
     def worst_constraint(self) -> str:
-        return min(self.margins, key=self.margins.get)
+        """The deciding constraint of least margin (`ADVISORY` ones aside)."""
+        return min((c for c in self.margins if c not in ADVISORY), key=self.margins.get)
 
     def as_dict(self) -> dict:
         return {**dataclasses.asdict(self), "worst_constraint": self.worst_constraint}
@@ -462,7 +471,8 @@ def certify(design, limits: Limits, estimator: Estimator = CERTIFIED, *, n_poses
         where[cname] = np.asarray(pose).tolist()
         physical[cname] = _physical(cname, worst, design, limits, estimator)
     feasible = rays_ok and not failures and all(
-        m >= -(max(tol, BOUNDARY_TOL) if c == "hinge_stress" else tol) for c, m in margins.items())
+        m >= -(max(tol, BOUNDARY_TOL) if c == "hinge_stress" else tol)
+        for c, m in margins.items() if c not in ADVISORY)
     return Certificate(name, bool(feasible), margins, where,
                        {n: float(-w) for n, w in zip(names, dense_worst, strict=True)},
                        failures, int(len(poses) + 2 * iterations * len(starts)),

@@ -128,9 +128,16 @@ class Estimator:
         reduced_modes: With `dynamics`: the first frequency of the platform-condensed problem
             (`mechanism.modes.reduced_frequencies`, a 6x6 eigenproblem per pose) instead of
             the full modal solve, lowered by `mechanism.modes.REDUCED_BOUND` (it is an upper
-            bound), and the constraint "reduced_validity" keeping the limbs' share of the first
-            mode's energy within `REDUCED_SHARE_LIMIT`, where that bound was measured to hold.
-            Needs a payload (without one the reduction's error is 2.4-5.6 %).
+            bound, within 0.021 % of the full one with the paper's payload on (a), (b) and the
+            committed designs: experiments/README.md, design_cost). Needs a payload: without
+            one its error was measured at 1.3-14 %.
+        modal_fractions: With `reduced_modes`: the fractions (of `fractions`) whose checking
+            poses the first frequency and the pose stiffness are taken at, beside the active
+            set's; None: all. Their minima lie at the workspace's edge (measured on (b): the
+            certified worst poses at 0.96-1.0 of the boundary radius), and the exchange method
+            carries each one's worst pose in the active set.
+        modal_stride: With `modal_fractions`: every this many rays' poses of those fractions
+            (1: every ray's).
         pose_stiffness: Also constrain the platform stiffness at every checking pose (the
             loaded `mechanism.stiffness_at`, rotations scaled by r (with `reduced_modes` the two
             smallest eigenvalues of the same condensation, `ReducedModes.scaled_stiffness`): the
@@ -159,6 +166,8 @@ class Estimator:
     gaps: mech_clearance.Gaps = mech_clearance.Gaps()
     carriage: mech_clearance.Carriage = mech_clearance.Carriage()
     reduced_modes: bool = False
+    modal_fractions: tuple | None = None
+    modal_stride: int = 1
     pose_stiffness: bool = False
     active_poses: int = 0
     orientation_range: float = 0.0
@@ -167,6 +176,13 @@ class Estimator:
         if self.reduced_modes and not (self.dynamics and self.payload_kg > 0):
             raise ValueError("Estimator.reduced_modes needs dynamics=True and a payload_kg > 0: "
                              "the reduced modal problem's error bound holds with a payload only")
+        if self.modal_fractions is not None and not (
+                self.reduced_modes and set(self.modal_fractions) <= set(self.fractions)):
+            raise ValueError("Estimator.modal_fractions needs reduced_modes and must be some of "
+                             f"the fractions {self.fractions}, got {self.modal_fractions!r}")
+        if not (isinstance(self.modal_stride, int) and self.modal_stride >= 1):
+            raise ValueError(f"Estimator.modal_stride must be an int >= 1, got "
+                             f"{self.modal_stride!r}")
         if not (isinstance(self.active_poses, int) and self.active_poses >= 0):
             raise ValueError(f"Estimator.active_poses must be an int >= 0, got "
                              f"{self.active_poses!r}")
@@ -203,22 +219,17 @@ PAYLOAD_KG = LOAD_N / GRAVITY
 """The paper's 27 N read as a payload's mass, 2.752 kg: its weight is the measures' load."""
 
 BUILDABLE = Estimator(clearances=True, dynamics=True, payload_kg=PAYLOAD_KG, reduced_modes=True,
-                      pose_stiffness=True, active_poses=12)
+                      modal_fractions=(0.9,), modal_stride=2, pose_stiffness=True,
+                      active_poses=8)
 """The loop estimator with every constraint of a buildable design: the clearances, the first
-frequency with the paper's payload (by the reduced modal problem), the platform stiffness and the
-strut stress at every checking pose, and 12 slots of worst poses carried between outer
-iterations (the exchange method, `optimize.certification`). Its limits: (b)'s certified ones
-(`optimize.certification.certified_limits`)."""
+frequency with the paper's payload (by the reduced modal problem, at the outer checking poses of
+every other ray and the active set), the platform stiffness (there too) and the strut stress at every checking pose, and 8 slots of
+worst poses carried between outer iterations (the exchange method, `optimize.certification`).
+Its limits: (b)'s certified ones (`optimize.certification.certified_limits`)."""
 
 BUILDABLE_FINE = dataclasses.replace(FINE, clearances=True, dynamics=True, payload_kg=PAYLOAD_KG,
                                      pose_stiffness=True)
 """The fine estimator with the same constraints and the full modal solve (576 per evaluation)."""
-
-REDUCED_SHARE_LIMIT = 0.1
-"""The largest limb share of the first mode's kinetic energy (`mechanism.modes.ReducedModes.
-limb_share`) at which the loop trusts the reduced modal problem: its relative error was measured
-to follow about 0.2 x share^2 (experiments/README.md, design_cost), 0.2 % at 0.1 against the
-0.5 % `mechanism.modes.REDUCED_BOUND`."""
 
 STIFFNESS_TEMPERATURE = 0.5
 """N/mm: the smooth minimum of the scaled platform stiffness eigenvalues over the poses
@@ -263,7 +274,7 @@ class Measures(NamedTuple):
         pose_stiffness: With `Estimator.pose_stiffness`: the smooth minimum over the poses of
             the loaded platform stiffness's eigenvalues (rotations scaled by r), N/mm.
         reduced_share: With `Estimator.reduced_modes`: the largest limb share of the reduced
-            first mode's energy over the poses.
+            first mode's energy over the poses (a diagnostic).
         clearance: With `Estimator.clearances`: each clearance of
             `mechanism.clearance.Clearances` (in its order, `CLEARANCE_CONSTRAINTS`), its smooth
             minimum over the checking poses' equilibria and home (the straight limbs), mm
@@ -492,11 +503,11 @@ def measures(design, estimator: Estimator = LOOP, load_n=LOAD_N, active=None) ->
     ws = stress_limited_workspace(design, load, allowable, n_theta=estimator.n_theta,
                                   n_phi=estimator.n_phi, n_samples=estimator.n_samples,
                                   n_refine=estimator.n_refine)
-    checking = checking_poses(ws, estimator)
-    n_check = checking.shape[0]
+    poses = checking_poses(ws, estimator)
+    n_check = poses.shape[0]
     converged = ws.converged
     bits = jnp.asarray(ws.result)
-    poses = checking
+    eq = mech.solve_inverse(design, poses, load)
     if estimator.active_poses:
         if active is None:
             active = home_coordinates(estimator.active_poses)
@@ -505,9 +516,11 @@ def measures(design, estimator: Estimator = LOOP, load_n=LOAD_N, active=None) ->
             raise ValueError(f"active must be ({estimator.active_poses}, 7) region coordinates, "
                              f"got shape {active.shape}")
         extra, ok, extra_bits = region_poses(design, active, load, estimator)
-        poses = jnp.concatenate([checking, extra])
+        # solved apart: with the checking poses they would pad to a batch bucket 4 x larger
+        eq_extra = mech.solve_inverse(design, extra, load)
+        eq = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), eq, eq_extra)
+        poses = jnp.concatenate([poses, extra])
         converged, bits = converged & ok, bits | extra_bits
-    eq = mech.solve_inverse(design, poses, load)
     corrected = eq.corrected[:n_check]
     correction = jnp.sqrt(corrected**2 + 1e-12)             # |c| smooth at 0 (1e-6 mm)
     stress = jnp.max(eq.hinge_stress)
@@ -522,7 +535,14 @@ def measures(design, estimator: Estimator = LOOP, load_n=LOAD_N, active=None) ->
         converged = converged & micro_ok
     frequency = share = scaled_k = None
     if estimator.dynamics:
-        out = first_frequency_at(design, poses, load, estimator.payload_kg, eq=eq,
+        modal_eq = eq
+        if estimator.modal_fractions is not None:
+            keep = np.concatenate([
+                k * estimator.rays + np.arange(0, estimator.rays, estimator.modal_stride)
+                for k, f in enumerate(estimator.fractions) if f in estimator.modal_fractions]
+                + [np.arange(n_check, poses.shape[0])])
+            modal_eq = jax.tree_util.tree_map(lambda a: a[keep], eq)
+        out = first_frequency_at(design, None, load, estimator.payload_kg, eq=modal_eq,
                                  reduced=estimator.reduced_modes)
         frequency, modes_ok = out[:2]
         if estimator.reduced_modes:
@@ -607,8 +627,7 @@ def constraints(m: Measures, limits: Limits, gaps=mech_clearance.Gaps(), strut_l
     clearance`): (least gap - clearance) / `CLEARANCE_SCALE_MM`, each (`CLEARANCE_CONSTRAINTS`),
     the least gaps `gaps` (`Estimator.gaps`); with the pose stiffness: strut_stress: peak /
     `strut_limit` (MPa, `strut_allowable`) - 1 and pose_stiffness: 1 - smooth min /
-    `Limits.min_pose_stiffness`; with the reduced modes: reduced_validity: share /
-    `REDUCED_SHARE_LIMIT` - 1."""
+    `Limits.min_pose_stiffness`."""
     if m.pose_stiffness is not None and strut_limit is None:
         raise ValueError("constraints of measures with the pose stiffness need strut_limit, "
                          "MPa (`strut_allowable(design)`)")
@@ -630,8 +649,6 @@ def constraints(m: Measures, limits: Limits, gaps=mech_clearance.Gaps(), strut_l
                              f"{least!r}: set it, N/mm (> 0)")
         extra.append(jnp.stack([m.max_strut_stress / strut_limit - 1.0,
                                 1.0 - m.pose_stiffness / least]))
-    if m.reduced_share is not None:
-        extra.append(jnp.reshape(m.reduced_share / REDUCED_SHARE_LIMIT - 1.0, (1,)))
     return jnp.concatenate([jnp.stack([
         m.max_hinge_stress / limits.allowable - 1.0,
         1.0 - m.min_stiffness / limits.min_stiffness,
@@ -675,8 +692,7 @@ def constraint_names(design, estimator: Estimator = LOOP) -> list:
             + (["micro_stroke"] if estimator.micro else [])
             + (["first_frequency"] if estimator.dynamics else [])
             + (list(CLEARANCE_CONSTRAINTS) if estimator.clearances else [])
-            + (["strut_stress", "pose_stiffness"] if estimator.pose_stiffness else [])
-            + (["reduced_validity"] if estimator.reduced_modes else []))
+            + (["strut_stress", "pose_stiffness"] if estimator.pose_stiffness else []))
 
 
 ACTIVE_TOL = 0.01

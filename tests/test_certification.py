@@ -99,9 +99,8 @@ def test_reduced_modes_are_exact_for_massless_limbs():
 @pytest.mark.parametrize("name", ["b", "buildable"])
 def test_reduced_modes_within_their_bound(name):
     """With the paper's payload the reduced first frequency lies above the full one (a
-    Rayleigh-Ritz reduction bounds it from above) and within `REDUCED_BOUND` of it, with the limbs'
-    share of the mode's energy inside the loop's `REDUCED_SHARE_LIMIT`, at the loop's checking
-    poses of (b) and of the committed buildable design."""
+    Rayleigh-Ritz reduction bounds it from above) and within `REDUCED_BOUND` of it, at the loop's
+    checking poses of (b) and of the committed buildable design."""
     d = mech.paper_design("b") if name == "b" else mech.load_design(DATA / f"{name}.json")
     poses = objectives.design_checking_poses(d)
     eq = mech.solve_inverse(d, poses, objectives.load_wrench())
@@ -110,7 +109,6 @@ def test_reduced_modes_within_their_bound(name):
     rel = np.asarray(reduced.frequencies_hz[:, 0]) / np.asarray(full.frequencies_hz[:, 0]) - 1
     assert np.all(rel >= -1e-9)
     assert np.max(rel) <= modes.REDUCED_BOUND
-    assert np.max(np.asarray(reduced.limb_share)) <= objectives.REDUCED_SHARE_LIMIT
 
 
 def test_bad_certification_input_is_refused():
