@@ -323,6 +323,8 @@ def main(argv=None):
                         help="the sweep's bounds as multiples of (b)'s correction (default 1.6 0.3)")
     parser.add_argument("--gap", action="append", default=[], metavar="FIELD=MM", help=(
         "a least clearance other than the default (--buildable), e.g. limb_platform=1.5"))
+    parser.add_argument("--no-baselines", action="store_true", help=(
+        "the gradient sweep alone (no NSGA-II, CMA-ES): a relaxed limit's study"))
     args = parser.parse_args(argv)
     gaps = {}
     for item in args.gap:
@@ -356,7 +358,12 @@ def main(argv=None):
 
     s = setting(args.buildable, gaps)
     eps, sweep = gradient_front(s, plan, progress, out)
-    single, single_wall, nsga, cma = equal_time_baselines(s, sweep, plan, progress, args.seed)
+    if args.no_baselines:
+        single, single_wall = sweep.runs[0], 0.0
+        nsga, cma = baselines.Evaluated(), baselines.Evaluated()
+    else:
+        single, single_wall, nsga, cma = equal_time_baselines(s, sweep, plan, progress,
+                                                              args.seed)
     points = fine_rescoring(s, eps, sweep, nsga, cma, plan, progress, out)
     fine_b, fine_a = fine_report(s.b, s, "paper (b)"), fine_report(s.a, s, "paper (a)")
     reference_correction = 2.0 * fine_b["max_correction_mm"]

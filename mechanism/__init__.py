@@ -27,7 +27,8 @@ Module map (module: the concept it holds):
                    values, then the differentiable outputs), platform stiffness, strain energy
     mass           the limbs' consistent masses, the rigid platform's and a payload's
     modes          natural frequencies and mode shapes about an equilibrium (differentiable),
-                   the platform's dynamic compliance (FRF)
+                   the platform-condensed (Guyan) reduced problem, the platform's dynamic
+                   compliance (FRF)
     macro_micro    macro-micro positioning: sliders by a macro law, PZT extensions for the rest
     prbm           the micro stage's pseudo-rigid-body 6-SPS model (spring joints)
     linear_model   the paper's small-displacement stiffness model (Eq. 1-7)
@@ -47,7 +48,8 @@ Module map (module: the concept it holds):
     implicit       implicit differentiation of converged solves (the one rule)
     batching       the one batching path: buckets, shard_map over a device mesh, chunks;
                    one CPU device per core (`use_cpu_cores`)
-    linalg         small unrolled linear solves (Gauss-Jordan, block chains)
+    linalg         small unrolled linear solves (Gauss-Jordan, block chains), small symmetric
+                   eigenproblems by Jacobi rotations (no LAPACK)
     gradcheck      automatic derivatives against finite differences
     progress       progress bars on long loops (tqdm, where installed)
     cache          the persistent caches: compiled programs (`enable_compilation_cache`)

@@ -10,6 +10,9 @@ Module map (module: the concept it holds):
     optimizer         the augmented Lagrangian driven from the host: optax L-BFGS (weak Wolfe
                       line search) / Adam, history, checkpoints and resume, failed solves
                       rejected
+    certification     constraints over the whole claimed workspace: worst poses by projected
+                      ascent, the exchange method's active set, certificates of designs
+                      (`certify`, `certified_limits`)
     pareto            the epsilon-constraint sweep, the non-dominated filter, the hypervolume
     baselines         NSGA-II (pymoo) and CMA-ES (cma) on the same evaluator (optional extra)
     plot              the optimiser's figures: a run's history, workspace-correction fronts
@@ -23,6 +26,7 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-from . import objectives, optimizer, pareto  # noqa: E402, F401
+from . import certification, objectives, optimizer, pareto  # noqa: E402, F401
+from .certification import certify as certify, certified_limits as certified_limits  # noqa: E402
 from .optimizer import Problem as Problem, Settings as Settings, optimize as optimize  # noqa: E402
 from .parametrization import BOUNDS as BOUNDS, Parametrization as Parametrization  # noqa: E402

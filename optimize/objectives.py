@@ -664,13 +664,18 @@ def reference_limits(load_n=LOAD_N, estimator: Estimator | None = None) -> Limit
     eigenvalue and its home deflection under `load_n` N (neither depends on an estimator); with
     an `estimator` that measures the dynamics, also the least first frequency: (b)'s own
     (`Measures.first_frequency` at that estimator, the smooth minimum over its checking poses
-    with the estimator's payload), so that a design must resonate no lower than (b)."""
+    with the estimator's payload), so that a design must resonate no lower than (b); likewise
+    the platform stiffness over the poses (`Estimator.pose_stiffness`). Over (b)'s whole region
+    instead of its checking poses: `optimize.certification.certified_limits`."""
     b = mech.paper_design("b")
     stiffness, deflection = jax.jit(home_stiffness)(b, load_wrench(load_n))
     limits = Limits(float(allowable_stress(b)), float(stiffness), float(deflection))
-    if estimator is not None and estimator.dynamics:
-        limits = limits._replace(min_frequency=float(evaluate(b, estimator,
-                                                              load_n).first_frequency))
+    if estimator is not None and (estimator.dynamics or estimator.pose_stiffness):
+        m = evaluate(b, estimator, load_n)
+        if estimator.dynamics:
+            limits = limits._replace(min_frequency=float(m.first_frequency))
+        if estimator.pose_stiffness:
+            limits = limits._replace(min_pose_stiffness=float(m.pose_stiffness))
     return limits
 
 

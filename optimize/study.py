@@ -36,13 +36,25 @@ class Study(NamedTuple):
 def committed_study(buildable: bool = False) -> Study:
     """The full study's chosen design and its re-scored front (`Study`), read afresh.
 
-    `buildable`: the buildable-design study's instead (`optimize_layout --buildable`: every
-    constraint, clearances and the first frequency included, within the bounds from making;
-    `data/buildable.json`, `data/buildable_pareto.json`), whose rows also name their
-    "active_constraints" and hold the clearances ("clearance_*_mm") and the first frequency
-    ("first_frequency_Hz"), and end with (a)'s and (b)'s ("method" "paper (a)", "paper (b)")."""
+    `buildable`: the buildable-design study's instead (`optimize_layout --buildable`, the full
+    plan of 2026-12-24: every constraint, clearances and the first frequency included, within the
+    bounds from making, each row certified over its whole workspace, `optimize.certify`;
+    `data/buildable.json`, goal 1's design: 4.36 x (b)'s workspace at 0.96 x its correction;
+    `data/buildable_pareto.json`), whose rows also name their "active_constraints", hold the
+    clearances ("clearance_*_mm"), the certified first frequency ("first_frequency_Hz"), the
+    certified margins ("certified_margins", "certified_margin", "certified_worst"), "feasible"
+    (certified) and "fine_feasible", and end with (a)'s and (b)'s ("method" "paper (a)",
+    "paper (b)"). Goal 2's design (1.80 x (b)'s workspace at 0.44 x its correction) is
+    `data/buildable_precise.json` (`precise_design`)."""
     if buildable:
         return Study(load_design(DATA / "buildable.json"),
                      json.loads((DATA / "buildable_pareto.json").read_text()))
     return Study(load_design(DATA / "optimised.json"),
                  json.loads((DATA / "pareto.json").read_text()))
+
+
+def precise_design() -> Design:
+    """The buildable study's goal-2 design (`data/buildable_precise.json`): the least certified
+    max correction at a workspace no smaller than (b)'s, 0.437 x (b)'s correction at 1.80 x its
+    workspace."""
+    return load_design(DATA / "buildable_precise.json")

@@ -150,3 +150,31 @@ def test_certification_flags_a_design_infeasible_between_the_loop_poses():
     assert cert.values["clearance_limb_platform"] < gap
     worst = np.asarray(cert.worst_poses["clearance_limb_platform"])
     assert np.min(np.linalg.norm(poses - worst, axis=1)) > 1e-3
+
+
+@pytest.mark.slow
+def test_reduced_modes_derivatives_match_central_differences():
+    """The reduced frequencies' and stiffness eigenvalues' derivatives (the shapes held: the
+    envelope theorem and one adjoint solve) against central differences of the whole chain
+    (the inverse solve, the condensation, the 6 x 6 eigenproblems) in the hinge radius, the
+    platform radius and the poses' height, at two poses of (b) and at home (where the lateral
+    pair is repeated: the pair's sum is what is compared there). Steps 1e-5 and 1e-4 mm:
+    truncation and round-off below 1e-6 of each derivative."""
+    b = mech.paper_design("b")
+    poses = jnp.asarray(np.r_[objectives.design_checking_poses(b)[[3, 40]], np.zeros((1, 6))])
+
+    def f(hinge, platform, dz):
+        d = dataclasses.replace(b, hinge_radius=hinge, platform_radius=platform)
+        eq = mech.solve_inverse(d, poses.at[:, 2].add(dz), objectives.load_wrench())
+        r = modes.reduced_frequencies(d, eq, objectives.PAYLOAD_KG)
+        return jnp.concatenate([jnp.sum(r.frequencies_hz, axis=1),
+                                jnp.sum(r.scaled_stiffness, axis=1), r.frequencies_hz[:2, 0]])
+
+    x = (jnp.float64(b.hinge_radius), jnp.float64(b.platform_radius), jnp.float64(0.0))
+    jac = jax.jit(jax.jacrev(f, argnums=(0, 1, 2)))(*x)
+    values = jax.jit(f)
+    for i, h in enumerate((1e-5, 1e-4, 1e-4)):
+        up, down = list(x), list(x)
+        up[i], down[i] = up[i] + h, down[i] - h
+        fd = (np.asarray(values(*up)) - np.asarray(values(*down))) / (2 * h)
+        np.testing.assert_allclose(np.asarray(jac[i]), fd, rtol=1e-6, atol=1e-6)
