@@ -361,7 +361,7 @@ def _reduced_one(design, eq, payload_kg, n_modes):
                                jnp.zeros((N_LIMBS, 1, 6, n_modes))], axis=1)
     z = _element_shapes(z_nodes)
     v_s = jnp.einsum("lnai,ik->lnak", t, shapes_s)
-    a = jnp.concatenate([u + 2.0 * w * z, v_s], axis=-1)
+    a = jnp.concatenate([u + 2.0 * w[None, None, None, :] * z, v_s], axis=-1)
     b = jnp.concatenate([u, v_s], axis=-1)
     q_k = jnp.einsum("lnak,lnab,lnbk->k", a, h_live - h, b)
     q_m = (jnp.einsum("leak,leab,lebk->k", u, m_e - m0, u)

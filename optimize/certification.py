@@ -359,6 +359,7 @@ class Certificate:
         return min((c for c in self.margins if c not in ADVISORY), key=self.margins.get)
 
     def as_dict(self) -> dict:
+        """The certificate as a JSON-ready dict, with "worst_constraint"."""
         return {**dataclasses.asdict(self), "worst_constraint": self.worst_constraint}
 
 

@@ -24,9 +24,11 @@ POSES = np.array([[0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
 
 
 def _designs():
+    # the buildable design the drawing numbers were written for (committed 2026-12-21; the
+    # study's design since 2026-12-24 is another, optimize/data/buildable.json)
     return {"a": mech.paper_design("a"),
-            "buildable": mech.load_design(pathlib.Path(__file__).parents[1] / "optimize" / "data"
-                                          / "buildable.json")}
+            "buildable": mech.load_design(pathlib.Path(__file__).parent / "data"
+                                          / "buildable_2026-12-21.json")}
 
 
 def _numbers(design):

@@ -80,7 +80,7 @@ def test_reduced_modes_are_exact_for_massless_limbs():
     """With limbs of negligible mass (1e-4 of their density) the platform-condensed (Guyan)
     problem is the full one: every inertia force is the platform's, so the static condensation
     loses nothing (Guyan 1965). Against the full modal solve (`modes_at`), (b) at home and one pose with a 1 kg
-    payload."""
+    payload (its first three modes: the lightened limbs' own come next)."""
     d = mech.paper_design("b")
     light = dataclasses.replace(
         d, hinge_material=dataclasses.replace(d.hinge_material,
@@ -92,7 +92,11 @@ def test_reduced_modes_are_exact_for_massless_limbs():
     reduced = modes.reduced_frequencies(light, eq, 1.0, n_modes=6)
     full = mech.modes_at(light, eq, 1.0, n_modes=6)
     assert np.all(np.asarray(reduced.converged))
-    np.testing.assert_allclose(reduced.frequencies_hz, full.frequencies_hz, rtol=1e-6)
+    # the platform's modes below the light limbs' own (at 8e4 Hz and up), to the closed-form
+    # tangent's difference from the exact one (~4e-5 of its entries, `beam.closed_form_tangent`:
+    # half that in a frequency)
+    np.testing.assert_allclose(reduced.frequencies_hz[:, :3], full.frequencies_hz[:, :3],
+                               rtol=2e-5)
 
 
 @pytest.mark.slow
