@@ -40,12 +40,15 @@ def variants():
             ("statics + first frequency, full modal solve", dynamics),
             ("statics + first frequency, reduced", dataclasses.replace(dynamics,
                                                                        reduced_modes=True)),
+            ("statics + first frequency, reduced, outer poses of every other ray",
+             dataclasses.replace(dynamics, reduced_modes=True, modal_fractions=(0.9,),
+                                 modal_stride=2)),
             ("statics + stiffness and strut stress at the poses",
              dataclasses.replace(loop, pose_stiffness=True)),
             ("statics + 12 active poses", dataclasses.replace(loop, active_poses=12)),
             ("every constraint, full modal solve (the buildable loop before)",
-             dataclasses.replace(objectives.BUILDABLE, reduced_modes=False, pose_stiffness=False,
-                                 active_poses=0)),
+             dataclasses.replace(objectives.BUILDABLE, reduced_modes=False, modal_fractions=None,
+                                 modal_stride=1, pose_stiffness=False, active_poses=0)),
             ("every constraint (objectives.BUILDABLE)", objectives.BUILDABLE))
 
 

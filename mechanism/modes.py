@@ -272,7 +272,7 @@ REDUCED_BOUND = 0.005
 """The largest relative error of the reduced (platform-condensed) first frequency against the
 full modal solve at which a loop may use it (`reduced_frequencies`): 0.5 %. Measured by
 `experiments.design_cost` with the paper's 2.752 kg payload on (a), (b) and the committed designs
-at 576 poses each: at most 0.021 % (without a payload 1.3-14 %: there the reduction does not
+at 576 poses each: at most 0.012 % (without a payload 1.3-11 %: there the reduction does not
 serve); checked by tests/test_certification.py."""
 
 

@@ -128,9 +128,9 @@ class Estimator:
         reduced_modes: With `dynamics`: the first frequency of the platform-condensed problem
             (`mechanism.modes.reduced_frequencies`, a 6x6 eigenproblem per pose) instead of
             the full modal solve, lowered by `mechanism.modes.REDUCED_BOUND` (it is an upper
-            bound, within 0.021 % of the full one with the paper's payload on (a), (b) and the
+            bound, within 0.012 % of the full one with the paper's payload on (a), (b) and the
             committed designs: experiments/README.md, design_cost). Needs a payload: without
-            one its error was measured at 1.3-14 %.
+            one its error was measured at 1.3-11 %.
         modal_fractions: With `reduced_modes`: the fractions (of `fractions`) whose checking
             poses the first frequency and the pose stiffness are taken at, beside the active
             set's; None: all. Their minima lie at the workspace's edge (measured on (b): the
