@@ -394,12 +394,13 @@ def reduced_frequencies(design: Design, eq: Equilibrium, payload_kg=0.0,
 
     A Rayleigh-Ritz reduction: each frequency is an upper bound of the full model's (`modes_at`)
     in the same mesh (up to the closed-form tangent's difference from the exact one, ~4e-5 of
-    its entries at local rotations of 0.04 rad, `beam.closed_form_tangent`), close where the limbs' own modes lie far above (their inertia forces are
-    what it leaves out: `ReducedModes.limb_share`). Its error against `modes_at` is measured
-    (`REDUCED_BOUND`, experiments/README.md); use `modes_at` wherever a frequency is reported or
-    certified. The eigenproblem is solved by Jacobi rotations (`linalg.jacobi_eigh`: no LAPACK,
-    so it batches under vmap in one program); derivatives as `eigenmodes` (first-order
-    perturbation, exact for simple eigenvalues and for symmetric functions of a repeated pair).
+    its entries at local rotations of 0.04 rad, `beam.closed_form_tangent`), close where the
+    limbs' own modes lie far above (their inertia forces are what it leaves out). Its error
+    against `modes_at` is measured (`REDUCED_BOUND`, experiments/README.md); use `modes_at`
+    wherever a frequency is reported or certified. The eigenproblems are solved by Jacobi
+    rotations (`linalg.jacobi_eigh`: no LAPACK, so it batches under vmap in one program); the
+    derivatives hold the shapes (`_reduced_one`), exact for simple eigenvalues and for symmetric
+    functions of a repeated pair.
 
     Args:
         design: The mechanism (materials with densities).

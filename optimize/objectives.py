@@ -223,8 +223,8 @@ BUILDABLE = Estimator(clearances=True, dynamics=True, payload_kg=PAYLOAD_KG, red
                       active_poses=8)
 """The loop estimator with every constraint of a buildable design: the clearances, the first
 frequency with the paper's payload (by the reduced modal problem, at the outer checking poses of
-every other ray and the active set), the platform stiffness (there too) and the strut stress at every checking pose, and 8 slots of
-worst poses carried between outer iterations (the exchange method, `optimize.certification`).
+every other ray and the active set), the platform stiffness (there too) and the strut stress at
+every checking pose, and 8 slots of worst poses carried between outer iterations (the exchange method, `optimize.certification`).
 Its limits: (b)'s certified ones (`optimize.certification.certified_limits`)."""
 
 BUILDABLE_FINE = dataclasses.replace(FINE, clearances=True, dynamics=True, payload_kg=PAYLOAD_KG,

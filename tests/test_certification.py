@@ -79,8 +79,8 @@ def test_worst_pose_ascent_finds_a_planted_worst_pose(center):
 def test_reduced_modes_are_exact_for_massless_limbs():
     """With limbs of negligible mass (1e-4 of their density) the platform-condensed (Guyan)
     problem is the full one: every inertia force is the platform's, so the static condensation
-    loses nothing (Guyan 1965). Against the full modal solve (`modes_at`), (b) at home and one pose with a 1 kg
-    payload (its first three modes: the lightened limbs' own come next)."""
+    loses nothing (Guyan 1965). Against the full modal solve (`modes_at`), (b) at home and one
+    pose with a 1 kg payload (its first three modes: the lightened limbs' own come next)."""
     d = mech.paper_design("b")
     light = dataclasses.replace(
         d, hinge_material=dataclasses.replace(d.hinge_material,
