@@ -76,6 +76,7 @@ def test_worst_pose_ascent_finds_a_planted_worst_pose(center):
     assert found.value[0] >= values.max()
 
 
+@pytest.mark.slow
 def test_reduced_modes_are_exact_for_massless_limbs():
     """With limbs of negligible mass (1e-4 of their density) the platform-condensed (Guyan)
     problem is the full one: every inertia force is the platform's, so the static condensation
