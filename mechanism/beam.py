@@ -224,6 +224,20 @@ def element_properties(section: Section, length, youngs_modulus, shear_modulus,
                              jnp.asarray(1.0 if model.bowing else 0.0), jnp.zeros(()))
 
 
+_AXIAL = np.zeros((12, 12))
+_AXIAL[np.ix_([0, 6], [0, 6])] = 1.0
+
+
+def axially_scaled(props: ElementProperties, factor) -> ElementProperties:
+    """`props` with the axial stiffness EA times `factor` (the axial rows and columns of the local
+    stiffness, to which a straight beam's bending and torsion do not couple); the section data
+    for stress recovery kept."""
+    scale = 1.0 + (jnp.asarray(factor)[..., None, None] - 1.0) * _AXIAL
+    local = props.local_stiffness * jnp.broadcast_to(scale, props.local_stiffness.shape)
+    return props._replace(local_stiffness=local,
+                          natural_stiffness=local[..., _NATURAL[:, None], _NATURAL])
+
+
 def corotated_frame(x1, t1, x2, t2):
     """Element frame following its rigid motion: x along the chord, z normal to the chord and the
     mean of the nodal y axes (Crisfield 1997, eq. 17.59). Columns are the axes, shape (3, 3)."""

@@ -26,28 +26,37 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import geometry
-from .design import Design, with_errors, with_leaves
+from .beam import BeamModel
+from .design import Design, drawing as drawn, with_errors, with_leaves
 from .equilibrium import solve_forward, solve_inverse
 from .kinematics import rigid_fk, rigid_ik, within_stroke
 from .measurements import DEFAULT_POSITION_STD, DEFAULT_ROTATION_STD, Measurements
 from .newton import SolverConfig
+from .rotation import euler_to_matrix, exp_so3, matrix_to_euler
 from .solution import Result, describe
 from .tolerance import Tolerances, pose_error
 from .units import DEG
 
 
 class Parameter(NamedTuple):
-    """A freeable parameter group: the design leaf it moves, its shape, its scale (the tolerance
-    it is measured in) and that scale's unit; `relative` scales by the leaf's own value."""
+    """A freeable parameter group: the design leaf it moves (None: a bench frame, `FRAMES`), its
+    shape, its scale (the tolerance it is measured in: a number, or one per component) and that
+    scale's unit; `relative` scales by the leaf's own value."""
 
-    leaf: str
+    leaf: str | None
     shape: tuple
-    scale: float
+    scale: object
     unit: str
     relative: bool = False
 
 
 _T = Tolerances()
+STRUT_STIFFNESS_SCALE = 0.05
+"""The struts' relative axial stiffness errors' scale: the solid study found the limb 7 % softer
+axially than the beams (`experiments.solid_hinge`)."""
+FRAME_SCALE = (0.1, 0.1, 0.1, 1e-3, 1e-3, 1e-3)
+"""A bench frame's scale [mm, mm, mm, rad, rad, rad]: an instrument set up to 0.1 mm and 1 mrad."""
+FRAME_COMPONENTS = ("x", "y", "z", "rx", "ry", "rz")
 PARAMETERS = {
     "base_point_errors": Parameter("base_point_errors", (6, 3), _T.attachment, "mm"),
     "platform_point_errors": Parameter("platform_point_errors", (6, 3), _T.attachment, "mm"),
@@ -60,9 +69,20 @@ PARAMETERS = {
                                True),
     "strut_modulus": Parameter("strut_material.youngs_modulus", (), _T.youngs_modulus, "MPa",
                                True),
+    "hinge_radii": Parameter("hinge_radius_errors", (6, 2), _T.hinge_radius, "mm"),
+    "strut_stiffness": Parameter("strut_stiffness_errors", (6,), STRUT_STIFFNESS_SCALE, "1"),
+    "metrology_frame": Parameter(None, (6,), FRAME_SCALE, "mm, rad"),
+    "target_frame": Parameter(None, (6,), FRAME_SCALE, "mm, rad"),
 }
 """What `calibrate` can free: name -> `Parameter` (scales: the tolerances of
-`tolerance.Tolerances`, the moduli relative)."""
+`tolerance.Tolerances`, the moduli relative). Per-hinge and per-limb compliance: "hinge_radii"
+(each hinge's radius error, `Design.hinge_radius_errors`) and "strut_stiffness" (each strut's
+relative axial stiffness error). The bench frames (`FRAMES`): "metrology_frame", where the
+instrument sits against the base, and "target_frame", where the measured point and axes sit on
+the platform (`measured_poses`)."""
+
+FRAMES = ("metrology_frame", "target_frame")
+"""The bench's frames among `PARAMETERS`: [translation mm, rotation vector rad] each."""
 
 GEOMETRIC = ("base_point_errors", "platform_point_errors", "limb_length_errors",
              "slider_angles", "slider_tilts")
@@ -72,6 +92,10 @@ spread over the workspace (the slider offsets would duplicate the base points al
 COMPLIANT = GEOMETRIC + ("hinge_radius",)
 """The compliant model's default: the geometry and the hinge radius (the hinges' compliance;
 their modulus acts nearly as the radius, E r^4 in bending, and is left to the drawing)."""
+
+BENCH = GEOMETRIC + ("hinge_radii", "strut_stiffness") + FRAMES
+"""A bench's full set: the geometry, each hinge's radius and each strut's axial stiffness, and
+both bench frames (84 parameters, 12 of them fixed by the frames' gauge: `frame_null_space`)."""
 
 RIGID_CONFIG = SolverConfig(tol=1e-13, max_iterations=50, max_backtracks=12, refresh="always")
 """Rigid FK's numerics in a calibration: loop closures to 1e-13 mm (the default's 1e-11 mm, over
@@ -95,10 +119,15 @@ def _component_names(free):
     names = []
     for name in free:
         shape = PARAMETERS[name].shape
-        if shape == ():
+        if name in FRAMES:
+            names += [f"{name}.{c}" for c in FRAME_COMPONENTS]
+        elif shape == ():
             names.append(name)
         elif len(shape) == 1:
             names += [f"{name}[{i}]" for i in range(shape[0])]
+        elif name == "hinge_radii":
+            names += [f"{name}[{i}].{end}" for i in range(shape[0])
+                      for end in ("slider", "platform")]
         else:
             names += [f"{name}[{i}].{_AXES[j]}" for i in range(shape[0]) for j in range(shape[1])]
     return tuple(names)
@@ -108,8 +137,9 @@ def _scales(design, free):
     out = []
     for name in free:
         p = PARAMETERS[name]
-        base = p.scale * (abs(float(_leaf(design, p.leaf))) if p.relative else 1.0)
-        out.append(np.full(int(np.prod(p.shape, dtype=int)), base))
+        base = np.asarray(p.scale, np.float64) * (abs(float(_leaf(design, p.leaf)))
+                                                  if p.relative else 1.0)
+        out.append(np.broadcast_to(base, p.shape).reshape(-1).copy())
     return np.concatenate(out)
 
 
@@ -120,22 +150,54 @@ def _leaf(design, path):
     return jnp.asarray(obj)
 
 
-def _design_at(start, free, scales, y):
-    """The start design (as built) moved by the scaled parameters y (p,)."""
-    values, k = {}, 0
+def _groups(free, scales, y):
+    """Each freed group's change (its shape, its unit) from the scaled parameters y (p,)."""
+    out, k = {}, 0
     for name in free:
         p = PARAMETERS[name]
         size = int(np.prod(p.shape, dtype=int))
-        values[p.leaf] = _leaf(start, p.leaf) + (y[k:k + size] * scales[k:k + size]).reshape(
-            p.shape)
+        out[name] = (y[k:k + size] * scales[k:k + size]).reshape(p.shape)
         k += size
-    return with_leaves(start, values)
+    return out
 
 
-def _predict(design, inputs, load, model):
+def _design_at(start, free, scales, y):
+    """The start design (as built) moved by the scaled parameters y (p,)."""
+    moved = _groups(free, scales, y)
+    return with_leaves(start, {PARAMETERS[n].leaf: _leaf(start, PARAMETERS[n].leaf) + v
+                               for n, v in moved.items() if PARAMETERS[n].leaf is not None})
+
+
+def _frames_at(free, scales, y):
+    """(metrology, target) frames (6,) each, None where not freed."""
+    moved = _groups(free, scales, y)
+    return moved.get("metrology_frame"), moved.get("target_frame")
+
+
+def measured_poses(poses, metrology=None, target=None):
+    """What a bench reports for platform poses (n, 6) [mm from the drawing's home, rad]: the pose
+    of the target frame (`target`: translation t_T mm and rotation vector w_T rad in the platform
+    frame) seen from the metrology frame (`metrology`: t_M, w_M in the base frame, about the
+    drawing's home centre): position R_M (c + R_p t_T) + t_M and rotation R_M R_p R_T, with c
+    the platform centre from home and R = exp(w). None is the identity (the drawing's frames)."""
+    if metrology is None and target is None:
+        return poses
+    metrology = jnp.zeros(6) if metrology is None else metrology
+    target = jnp.zeros(6) if target is None else target
+    r_m, r_t = exp_so3(metrology[3:]), exp_so3(target[3:])
+
+    def one(pose):
+        r = euler_to_matrix(pose[3:])
+        centre = r_m @ (pose[:3] + r @ target[:3]) + metrology[:3]
+        return jnp.concatenate([centre, matrix_to_euler(r_m @ r @ r_t)])
+
+    return jax.vmap(one)(poses)
+
+
+def _predict(design, inputs, load, model, beam_model=BeamModel()):
     if model == "rigid":
         return rigid_fk(design, inputs, config=RIGID_CONFIG).pose
-    return solve_forward(design, inputs, load, config=COMPLIANT_CONFIG).pose
+    return solve_forward(design, inputs, load, config=COMPLIANT_CONFIG, model=beam_model).pose
 
 
 def _weighted(design, poses, predicted, pos_std, rot_std):
@@ -144,10 +206,12 @@ def _weighted(design, poses, predicted, pos_std, rot_std):
                            axis=1)
 
 
-def _residuals(y, args):
-    start, free, scales, model, data = args
+def _residuals(z, args):
+    start, free, scales, model, beam_model, data, basis = args
+    y = z if basis is None else basis @ z
     design = _design_at(start, free, scales, y)
-    predicted = _predict(design, data.inputs, data.load, model)
+    predicted = measured_poses(_predict(design, data.inputs, data.load, model, beam_model),
+                               *_frames_at(free, scales, y))
     return _weighted(design, data.poses, predicted, data.position_std,
                      data.rotation_std).reshape(-1)
 
@@ -176,6 +240,12 @@ class Calibration(NamedTuple):
             the model solves' own bits), UNIDENTIFIABLE where `unidentifiable` is not empty.
         iterations: Levenberg-Marquardt steps.
         model: "compliant" or "rigid".
+        beam_model: The element theory fitted (`BeamModel`; the compliant model's).
+        metrology_frame, target_frame: (6,) the identified bench frames [mm, rad]
+            (`measured_poses`), zero where not freed.
+        gauge: Named parameter combinations held at zero by convention (`frame_null_space`:
+            what the bench frames cannot tell from the base and platform points), empty if none;
+            `values` and `standard_deviations` are those of the fit with the gauge fixed.
     """
 
     design: Design
@@ -196,6 +266,21 @@ class Calibration(NamedTuple):
     result: int
     iterations: int
     model: str
+    beam_model: BeamModel = BeamModel()
+    metrology_frame: np.ndarray = np.zeros(6)
+    target_frame: np.ndarray = np.zeros(6)
+    gauge: tuple = ()
+
+    def predict(self, inputs, load=None):
+        """The bench's reading (n, 6) [mm, rad] at slider inputs (n, 6) mm under `load` (N, N*mm;
+        default zero): the identified machine's pose seen through the identified frames."""
+        inputs = jnp.asarray(inputs, jnp.float64).reshape(-1, 6)
+        load = jnp.zeros(6) if load is None else jnp.asarray(load, jnp.float64)
+        free = tuple(f for f in FRAMES if f in self.free)
+        frames = [jnp.asarray(self.metrology_frame) if "metrology_frame" in free else None,
+                  jnp.asarray(self.target_frame) if "target_frame" in free else None]
+        return np.asarray(measured_poses(_predict(self.design, inputs, load, self.model,
+                                                  self.beam_model), *frames))
 
     def summary(self) -> str:
         """A few lines: the fit, the residuals, the unidentifiable combinations."""
@@ -206,6 +291,7 @@ class Calibration(NamedTuple):
                  f"  singular values {self.singular_values[0]:.3g} .. "
                  f"{self.singular_values[-1]:.3g}"]
         lines += [f"  unidentifiable: {c}" for c in self.unidentifiable]
+        lines += [f"  gauge (held at zero): {c}" for c in self.gauge]
         return "\n".join(lines)
 
 
@@ -230,32 +316,43 @@ def _check(design, data, free, model):
                          "the design's reach (rigid IK has no real solution)")
 
 
-@functools.partial(jax.jit, static_argnames=("free", "model", "max_steps"))
-def _fit(start, free, scales, model, data, rtol, atol, max_steps):
+@functools.partial(jax.jit, static_argnames=("free", "model", "beam_model", "max_steps"))
+def _fit(start, free, scales, model, beam_model, data, basis, rtol, atol, max_steps):
     import optimistix as optx
 
     solver = optx.LevenbergMarquardt(rtol=rtol, atol=atol)
-    y0 = jnp.zeros(scales.shape[0])
-    args = (start, free, scales, model, data)
-    sol = optx.least_squares(_residuals, solver, y0, args, max_steps=max_steps, throw=False)
+    z0 = jnp.zeros(scales.shape[0] if basis is None else basis.shape[1])
+    args = (start, free, scales, model, beam_model, data, basis)
+    sol = optx.least_squares(_residuals, solver, z0, args, max_steps=max_steps, throw=False)
 
     def gauss_newton(_, carry):
-        y, _ = carry
-        jac = jax.jacfwd(_residuals)(y, args)
-        step = jnp.linalg.lstsq(jac, _residuals(y, args), rcond=UNIDENTIFIABLE_RTOL)[0]
-        return y - step, jac
+        z, _ = carry
+        jac = jax.jacfwd(_residuals)(z, args)
+        step = jnp.linalg.lstsq(jac, _residuals(z, args), rcond=UNIDENTIFIABLE_RTOL)[0]
+        return z - step, jac
 
     # Gauss-Newton polish (minimum-norm steps, unidentifiable directions left alone): LM stops
     # where its steps fall below rtol, measured up to 4e-8 of the tolerances short of the root on
     # noise-free data; two full steps from there reach round-off. The last Jacobian, one step
     # before the end, serves the covariance (one compile for all: the solves dominate it).
-    jac0 = jnp.zeros((data.inputs.shape[0] * 6, y0.shape[0]))
-    y, jac = jax.lax.fori_loop(0, POLISH_STEPS, gauss_newton, (sol.value, jac0))
-    return y, sol.result == optx.RESULTS.successful, sol.stats["num_steps"], jac
+    jac0 = jnp.zeros((data.inputs.shape[0] * 6, z0.shape[0]))
+    z, jac = jax.lax.fori_loop(0, POLISH_STEPS, gauss_newton, (sol.value, jac0))
+    return z, sol.result == optx.RESULTS.successful, sol.stats["num_steps"], jac
+
+
+def _gauge_basis(design, free):
+    """(frame null space rows (k, p), orthonormal basis (p, p - k) of their complement, or None
+    where k = 0) in scaled units."""
+    rows = frame_null_space(design, free)
+    if rows.shape[0] == 0:
+        return rows, None
+    _, _, vt = np.linalg.svd(rows / np.linalg.norm(rows, axis=1, keepdims=True))
+    return rows, vt[rows.shape[0]:].T
 
 
 def calibrate(design: Design, measurements: Measurements, free=None, model: str = "compliant",
-              rtol: float = 1e-10, atol: float = 1e-10, max_steps: int = 100) -> Calibration:
+              rtol: float = 1e-10, atol: float = 1e-10, max_steps: int = 100,
+              beam_model: BeamModel = BeamModel()) -> Calibration:
     """Identifies the machine that made `measurements`, starting from `design` (the drawing, or
     an earlier calibration).
 
@@ -263,66 +360,94 @@ def calibrate(design: Design, measurements: Measurements, free=None, model: str 
         design: The starting machine; its mesh (elements per hinge) is the model's.
         measurements: `measurements.Measurements` (`load_measurements`).
         free: Parameter groups to fit (`PARAMETERS` names); default `COMPLIANT` for the
-            compliant model, `GEOMETRIC` for the rigid one.
+            compliant model, `GEOMETRIC` for the rigid one; `BENCH` for every hinge's and
+            strut's compliance and the bench frames, `select_model` to choose by held-out
+            prediction. Where the bench frames are freed with the base or platform points, the
+            combinations of `frame_null_space` are held at zero (`Calibration.gauge`).
         model: "compliant" (the forward solve under the measurements' load) or "rigid" (rigid
             FK: the machine without its compliance, as a kinematic calibration fits it).
         rtol, atol: Levenberg-Marquardt's tolerances on the scaled parameters and the weighted
             residuals (optimistix's Cauchy termination).
         max_steps: Levenberg-Marquardt's step cap.
+        beam_model: The element theory of the compliant model (`BeamModel`: Timoshenko by
+            default; `BeamModel(shear=False)` Euler-Bernoulli).
 
     Returns:
         `Calibration`.
 
     Raises:
         ValueError: measurements of the wrong type, unknown parameter groups, slider inputs
-            beyond the strokes or poses out of reach (named samples).
+            beyond the strokes or poses out of reach (named samples), fewer residuals than
+            parameters.
     """
     free = tuple(free) if free is not None else (COMPLIANT if model == "compliant"
                                                  else GEOMETRIC)
     _check(design, measurements, free, model)
+    if not isinstance(beam_model, BeamModel):
+        raise ValueError(f"beam_model must be a mechanism.BeamModel, got {beam_model!r}")
     start = with_errors(design)
     scales = _scales(start, free)
+    gauge_rows, basis = _gauge_basis(start, free)
+    n_free = scales.size - gauge_rows.shape[0]
+    if 6 * measurements.n_samples < n_free:
+        raise ValueError(f"calibrate: {measurements.n_samples} samples give "
+                         f"{6 * measurements.n_samples} residuals for {n_free} free parameters "
+                         f"({', '.join(free)}): measure at least {-(-n_free // 6)} poses")
     data = Measurements(*(jnp.asarray(x, jnp.float64) for x in measurements))
-    y, ok, steps, jac = _fit(start, free, jnp.asarray(scales), model, data, rtol, atol,
+    z, ok, steps, jac = _fit(start, free, jnp.asarray(scales), model, beam_model, data,
+                             None if basis is None else jnp.asarray(basis), rtol, atol,
                              max_steps)
-    y, jac = np.asarray(y), np.asarray(jac)
+    z, jac = np.asarray(z), np.asarray(jac)
+    y = z if basis is None else basis @ z
     identified = _design_at(start, free, scales, jnp.asarray(y))
-    return _report(identified, free, scales, y, jac, measurements, model, bool(ok), int(steps))
+    return _report(identified, free, scales, y, jac, basis, gauge_rows, measurements, model,
+                   beam_model, bool(ok), int(steps))
 
 
-def _report(design, free, scales, y, jac, data, model, ok, steps):
+def _report(design, free, scales, y, jac, basis, gauge_rows, data, model, beam_model, ok,
+            steps):
+    frames = [None if f is None else jnp.asarray(f)
+              for f in _frames_at(free, scales, jnp.asarray(y))]
     if model == "rigid":
         fk = rigid_fk(design, data.inputs, config=RIGID_CONFIG)
         predicted, converged, bits = fk.pose, np.asarray(fk.converged), np.asarray(fk.result)
     else:
-        eq = solve_forward(design, data.inputs, data.load, config=COMPLIANT_CONFIG)
+        eq = solve_forward(design, data.inputs, data.load, config=COMPLIANT_CONFIG,
+                           model=beam_model)
         predicted, converged, bits = eq.pose, np.asarray(eq.converged), np.asarray(eq.result)
+    predicted = measured_poses(jnp.asarray(predicted), *frames)
     residuals = np.asarray(jax.vmap(lambda p, t: pose_error(design, p, t))(
-        jnp.asarray(predicted), jnp.asarray(data.poses)))
+        predicted, jnp.asarray(data.poses)))
     position = np.linalg.norm(residuals[:, :3], axis=1) * 1e6
     rotation = np.linalg.norm(residuals[:, 3:], axis=1) * 1e6
     _, s, vt = np.linalg.svd(jac, full_matrices=False)
+    if basis is not None:
+        vt = vt @ basis.T                         # the reduced directions in the full parameters
     null = s < UNIDENTIFIABLE_RTOL * s[0]
-    basis = _echelon(vt[null]) if np.any(null) else np.zeros((0, y.size))
+    basis_null = _echelon(vt[null]) if np.any(null) else np.zeros((0, y.size))
     names = _component_names(free)
     kept = ~null
     cov_y = (vt[kept].T / s[kept] ** 2) @ vt[kept]
     covariance = cov_y * scales[:, None] * scales[None, :]
-    std = np.sqrt(np.diag(covariance))
+    std = np.sqrt(np.maximum(np.diag(covariance), 0.0))
     if np.any(null):
-        std = np.where(np.abs(basis).max(axis=0) > 1e-9, np.nan, std)
+        std = np.where(np.abs(basis_null).max(axis=0) > 1e-9, np.nan, std)
     result = 0 if ok else int(Result.MAX_ITERATIONS)
     result |= int(np.bitwise_or.reduce(bits)) if bits.size else 0
     if not np.all(np.isfinite(residuals)):
         result |= int(Result.NONFINITE)
     if np.any(null):
         result |= int(Result.UNIDENTIFIABLE)
+    metrology, target = (np.zeros(6) if f is None else np.asarray(f) for f in frames)
+    gauge = tuple(_combination(row, names) for row in _echelon(gauge_rows)) \
+        if gauge_rows.shape[0] else ()
     return Calibration(design, free, names, y * scales, std, covariance, s,
-                       tuple(_combination(row, names) for row in basis), basis, residuals,
+                       tuple(_combination(row, names) for row in basis_null), basis_null,
+                       residuals,
                        float(np.sqrt(np.mean(position**2))), float(position.max()),
                        float(np.sqrt(np.mean(rotation**2))), float(rotation.max()),
                        bool(ok and np.all(converged) and np.all(np.isfinite(residuals))),
-                       result, steps, model)
+                       result, steps, model, beam_model, metrology, target, gauge)
 
 
 def _echelon(rows, tol=1e-9):
@@ -372,6 +497,70 @@ def null_space_of_offsets(design: Design, free) -> np.ndarray:
     return np.array(rows)
 
 
+def frame_null_space(design: Design, free) -> np.ndarray:
+    """The combinations the bench frames cannot tell from the machine's points, in closed form,
+    (k, p) rows in scaled units (`free`'s components), for the groups `free` on `design`:
+
+    - a common translation t of the base points, against the metrology frame's translation -t
+      (the platform moves by t; the instrument with it): 3 rows, with "base_point_errors" and
+      "metrology_frame";
+    - a common rotation w of the base about the drawing's home centre c0 (dB_i = w x (B_i - c0),
+      each slider direction turned by w: its angle and tilt), against the metrology frame's
+      rotation -w: 3 rows, with those and "slider_angles", "slider_tilts";
+    - a common translation u of the platform points (platform frame), against the target
+      frame's translation u (the centre the pose names moves by -R u): 3 rows, with
+      "platform_point_errors" and "target_frame";
+    - a common rotation w of the platform points, dM_i = w x M_i, against the target frame's
+      rotation w: 3 rows.
+
+    Exact for rigid kinematics, to first order; under a load the compliant model tells them
+    apart only through the load's direction and arm against the machine (tilting the base by
+    1 mrad turns the 27 N load by 1 mrad: a 0.03 N change), far below a bench's noise. Empty where
+    no pair is freed."""
+    names = _component_names(free)
+    scales = _scales(design, free)
+    have = set(free)
+    c0 = np.array([0.0, 0.0, float(geometry.home_height(design))])
+    base = np.asarray(geometry.base_points(drawn(design)))
+    plat = np.asarray(geometry.platform_points(drawn(design)))
+    a = np.asarray(geometry.slider_directions(design))
+    phi, tau = np.asarray(design.slider_angles), np.asarray(design.slider_tilts)
+    rows = []
+
+    def row(entries):
+        v = np.zeros(len(names))
+        for name, value in entries:
+            v[names.index(name)] += value
+        return v / scales
+
+    def points(group, vectors):
+        return [(f"{group}[{i}].{_AXES[j]}", vectors[i, j]) for i in range(6) for j in range(3)]
+
+    for j in range(3):
+        e = np.eye(3)[j]
+        if {"base_point_errors", "metrology_frame"} <= have:
+            rows.append(row(points("base_point_errors", np.tile(e, (6, 1)))
+                            + [(f"metrology_frame.{FRAME_COMPONENTS[j]}", -1.0)]))
+        if {"base_point_errors", "slider_angles", "slider_tilts", "metrology_frame"} <= have:
+            turn = np.cross(e, a)                                         # da_i (6, 3)
+            d_phi = np.stack([-np.sin(phi) * np.cos(tau), np.cos(phi) * np.cos(tau),
+                              np.zeros(6)], -1)
+            d_tau = np.stack([-np.cos(phi) * np.sin(tau), -np.sin(phi) * np.sin(tau),
+                              np.cos(tau)], -1)
+            angles = [np.linalg.lstsq(np.stack([d_phi[i], d_tau[i]], 1), turn[i], rcond=None)[0]
+                      for i in range(6)]
+            rows.append(row(points("base_point_errors", np.cross(e, base - c0))
+                            + [(f"slider_angles[{i}]", angles[i][0]) for i in range(6)]
+                            + [(f"slider_tilts[{i}]", angles[i][1]) for i in range(6)]
+                            + [(f"metrology_frame.{FRAME_COMPONENTS[3 + j]}", -1.0)]))
+        if {"platform_point_errors", "target_frame"} <= have:
+            rows.append(row(points("platform_point_errors", np.tile(e, (6, 1)))
+                            + [(f"target_frame.{FRAME_COMPONENTS[j]}", 1.0)]))
+            rows.append(row(points("platform_point_errors", np.cross(e, plat))
+                            + [(f"target_frame.{FRAME_COMPONENTS[3 + j]}", 1.0)]))
+    return np.array(rows).reshape(-1, len(names))
+
+
 class PoseSelection(NamedTuple):
     """Poses chosen for a calibration (`calibration_poses`).
 
@@ -391,19 +580,21 @@ class PoseSelection(NamedTuple):
     min_singular_value: float
 
 
-@functools.partial(jax.jit, static_argnames=("free", "model"))
-def _rows(start, free, scales, model, data):
-    """The scaled Jacobian of each sample's weighted residual (n, 6, p)."""
-    jac = jax.jacfwd(_residuals)(jnp.zeros(scales.shape[0]), (start, free, scales, model, data))
+@functools.partial(jax.jit, static_argnames=("free", "model", "beam_model"))
+def _rows(start, free, scales, model, beam_model, data, basis):
+    """The scaled Jacobian of each sample's weighted residual (n, 6, m)."""
+    m = scales.shape[0] if basis is None else basis.shape[1]
+    jac = jax.jacfwd(_residuals)(jnp.zeros(m), (start, free, scales, model, beam_model, data,
+                                                basis))
     return jac.reshape(data.inputs.shape[0], 6, -1)
 
 
 def identification_rows(design: Design, poses, load=None, free=None, model="compliant",
                         position_std=DEFAULT_POSITION_STD,
-                        rotation_std=DEFAULT_ROTATION_STD):
-    """Each pose's rows of the scaled identification Jacobian (n, 6, p) at `design` (as
-    `calibrate` linearises it, the poses' inputs the design's inverse under `load`), and those
-    inputs (n, 6) mm."""
+                        rotation_std=DEFAULT_ROTATION_STD, beam_model: BeamModel = BeamModel()):
+    """Each pose's rows of the scaled identification Jacobian (n, 6, m) at `design` (as
+    `calibrate` linearises it, the poses' inputs the design's inverse under `load`; m the free
+    parameters less the frames' gauge, `frame_null_space`), and those inputs (n, 6) mm."""
     free = tuple(free) if free is not None else (COMPLIANT if model == "compliant"
                                                  else GEOMETRIC)
     poses = np.asarray(poses, np.float64).reshape(-1, 6)
@@ -411,7 +602,7 @@ def identification_rows(design: Design, poses, load=None, free=None, model="comp
     if model == "rigid":
         inputs = np.asarray(rigid_ik(design, poses)[0])
     else:
-        eq = solve_inverse(design, poses, load)
+        eq = solve_inverse(design, poses, load, model=beam_model)
         if not np.all(np.asarray(eq.converged)):
             raise ValueError(f"the inverse did not converge at candidate poses "
                              f"{np.flatnonzero(~np.asarray(eq.converged)).tolist()[:10]}")
@@ -421,11 +612,14 @@ def identification_rows(design: Design, poses, load=None, free=None, model="comp
     data = Measurements(jnp.asarray(inputs), jnp.asarray(poses), jnp.asarray(load),
                         jnp.full(n, position_std), jnp.full(n, rotation_std))
     scales = jnp.asarray(_scales(start, free))
-    return np.asarray(_rows(start, free, scales, model, data)), inputs
+    basis = _gauge_basis(start, free)[1]
+    return np.asarray(_rows(start, free, scales, model, beam_model, data,
+                            None if basis is None else jnp.asarray(basis))), inputs
 
 
 def calibration_poses(design: Design, n: int, candidates=None, load=None, free=None,
-                      model: str = "compliant", seed=0) -> PoseSelection:
+                      model: str = "compliant", seed=0,
+                      beam_model: BeamModel = BeamModel()) -> PoseSelection:
     """Picks `n` poses among `candidates` that maximise the D-optimality index, log det J^T J of
     the chosen poses' scaled identification Jacobian (`identification_rows`): greedily, one pose
     at a time, each the one that raises det most (a rank-6 update), from a small ridge
@@ -436,7 +630,7 @@ def calibration_poses(design: Design, n: int, candidates=None, load=None, free=N
         n: Poses to pick (n >= 1; ten or more for the 55 default parameters: 6 rows each).
         candidates: (m, 6) poses [mm, rad], m >= n; default 20 n random poses within the
             strokes, +-2 mm and +-1 deg about home (`workspace.random_poses`, `seed`).
-        load, free, model: As `calibrate` will use them.
+        load, free, model, beam_model: As `calibrate` will use them.
 
     Raises:
         ValueError: n < 1 or more poses asked than candidates.
@@ -450,7 +644,8 @@ def calibration_poses(design: Design, n: int, candidates=None, load=None, free=N
     candidates = np.asarray(candidates, np.float64).reshape(-1, 6)
     if n < 1 or n > candidates.shape[0]:
         raise ValueError(f"n must lie in 1 .. {candidates.shape[0]} (the candidates), got {n}")
-    rows, inputs = identification_rows(design, candidates, load, free, model)
+    rows, inputs = identification_rows(design, candidates, load, free, model,
+                                       beam_model=beam_model)
     info = np.einsum("kip,kiq->kpq", rows, rows)
     ridge = 1e-9 * np.trace(info.mean(axis=0)) / rows.shape[2]
     a = ridge * np.eye(rows.shape[2])
@@ -468,3 +663,137 @@ def calibration_poses(design: Design, n: int, candidates=None, load=None, free=N
     return PoseSelection(candidates[index], inputs[index], index,
                          float(np.linalg.slogdet(total + ridge * np.eye(total.shape[0]))[1]),
                          float(sv[sv > UNIDENTIFIABLE_RTOL * sv[0]].min()))
+
+
+CANDIDATES = (COMPLIANT, GEOMETRIC + ("hinge_radius",) + FRAMES,
+              GEOMETRIC + ("hinge_radii",) + FRAMES, BENCH)
+"""`select_model`'s default candidates, nested: the drawing's common hinge radius; with the bench
+frames; each hinge's own radius; and each strut's axial stiffness too (`BENCH`)."""
+
+
+class ModelSelection(NamedTuple):
+    """The parameter groups (and element theory) chosen by k-fold cross-validation
+    (`select_model`).
+
+    Attributes:
+        free: The chosen groups; beam_model: the chosen element theory.
+        calibration: The chosen model fitted to every sample (`calibrate`).
+        table: One dict per candidate: "free", "beam_model" (its repr), "parameters" (freed,
+            less the gauge), "train" and "held_out" (RMS of the weighted residuals, in noise
+            units: 1 is the noise), "held_out_se" (its standard error over the folds),
+            "position", "rotation" (held-out RMS per axis over the noise), "chosen", and "note"
+            (why a candidate was not fitted).
+        folds: k.
+        rule: How the choice was made (stated).
+    """
+
+    free: tuple
+    beam_model: BeamModel
+    calibration: Calibration
+    table: tuple
+    folds: int
+    rule: str
+
+    def summary(self) -> str:
+        """The candidates' cross-validated errors, one line each, and the choice."""
+        lines = [f"model selection, {self.folds}-fold cross-validation ({self.rule}):"]
+        for row in self.table:
+            mark = "*" if row["chosen"] else " "
+            if row["note"]:
+                lines.append(f" {mark} {row['parameters']:3d} parameters: {row['note']}")
+            else:
+                lines.append(f" {mark} {row['parameters']:3d} parameters {row['beam_model']}: "
+                             f"train {row['train']:.3g}, held out {row['held_out']:.3g} "
+                             f"+- {row['held_out_se']:.2g} (position {row['position']:.3g}, "
+                             f"rotation {row['rotation']:.3g} x noise)")
+        return "\n".join(lines)
+
+
+def _weighted_errors(design, data, predicted):
+    return np.asarray(_weighted(design, jnp.asarray(data.poses), jnp.asarray(predicted),
+                                jnp.asarray(data.position_std), jnp.asarray(data.rotation_std)))
+
+
+def select_model(design: Design, measurements: Measurements, candidates=CANDIDATES,
+                 beam_models=(BeamModel(),), folds: int = 4, seed=0,
+                 model: str = "compliant") -> ModelSelection:
+    """Chooses which parameter groups to free (and which element theory to fit) by k-fold
+    cross-validation: each candidate is fitted `folds` times, each time without one fold of the
+    samples, and scored by its prediction of the fold left out (the RMS of the weighted
+    residuals: 1 is the noise). The choice is the candidate with the fewest parameters whose
+    held-out score is within one standard error of the best (the one-standard-error rule:
+    Hastie, Tibshirani and Friedman, "The Elements of Statistical Learning", 2nd ed., 2009,
+    sec. 7.10): a richer model is taken only where it predicts unseen poses better by more than
+    the folds' scatter, so a model that fits its own samples better but predicts worse (over-
+    fitting: "train" below "held_out") is not chosen.
+
+    Args:
+        design: The starting machine (the drawing).
+        measurements: The samples (all of them; the folds are drawn from them, `seed`).
+        candidates: Free sets (tuples of `PARAMETERS` names), default `CANDIDATES`.
+        beam_models: Element theories to try with each.
+        folds: k >= 2.
+        model: "compliant" or "rigid" (`calibrate`).
+
+    Returns:
+        `ModelSelection`; its `calibration` is the chosen model fitted to every sample.
+
+    Raises:
+        ValueError: k < 2 or above the samples, or no candidate with fewer parameters than a
+            fold's training residuals (the message names how many samples are needed).
+    """
+    n = measurements.n_samples
+    folds = int(folds)
+    if folds < 2 or folds > n:
+        raise ValueError(f"folds must lie in 2 .. {n} (the samples), got {folds}")
+    order = np.random.default_rng(seed).permutation(n)
+    size = n // folds
+    held_sets = [order[k * size:(k + 1) * size] for k in range(folds)]
+    train_rows = 6 * (n - size)
+    start = with_errors(design)
+    table, fitted = [], []
+    for free in candidates:
+        free = tuple(free)
+        p = _scales(start, free).size - frame_null_space(start, free).shape[0]
+        for beam_model in (beam_models if model == "compliant" else (BeamModel(),)):
+            row = {"free": free, "beam_model": repr(beam_model), "parameters": p,
+                   "chosen": False, "note": ""}
+            table.append(row)
+            if p > train_rows:
+                row["note"] = (f"not fitted: {p} parameters for {train_rows} residuals of a "
+                               f"fold's training samples ({n - size} of {n})")
+                continue
+            train_sq, held = [], []
+            for held_out in held_sets:
+                train = np.setdiff1d(np.arange(n), held_out)
+                fit = calibrate(design, measurements.subset(train), free, model,
+                                beam_model=beam_model)
+                train_sq.append(np.mean(_weighted_errors(
+                    fit.design, measurements.subset(train), _bench_predict(fit, measurements,
+                                                                           train)) ** 2))
+                held.append(_weighted_errors(fit.design, measurements.subset(held_out),
+                                             _bench_predict(fit, measurements, held_out)))
+            scores = np.array([np.sqrt(np.mean(h ** 2)) for h in held])
+            every = np.concatenate(held)
+            row.update(train=float(np.sqrt(np.mean(train_sq))),
+                       held_out=float(np.sqrt(np.mean(every ** 2))),
+                       held_out_se=float(scores.std(ddof=1) / np.sqrt(folds)),
+                       position=float(np.sqrt(np.mean(every[:, :3] ** 2))),
+                       rotation=float(np.sqrt(np.mean(every[:, 3:] ** 2))))
+            fitted.append((row, free, beam_model))
+    if not fitted:
+        need = -(-min(r["parameters"] for r in table) * folds // (6 * (folds - 1)))
+        raise ValueError(f"select_model: {n} samples are too few for every candidate (the "
+                         f"smallest frees {min(r['parameters'] for r in table)} parameters); "
+                         f"measure at least {need} poses")
+    best = min(fitted, key=lambda f: f[0]["held_out"])[0]
+    within = [f for f in fitted if f[0]["held_out"] <= best["held_out"] + best["held_out_se"]]
+    row, free, beam_model = min(within, key=lambda f: (f[0]["parameters"], f[0]["held_out"]))
+    row["chosen"] = True
+    return ModelSelection(free, beam_model, calibrate(design, measurements, free, model,
+                                                      beam_model=beam_model),
+                          tuple(table), folds, "one standard error")
+
+
+def _bench_predict(fit: Calibration, data: Measurements, index):
+    return fit.predict(data.inputs[index], data.load)

@@ -60,8 +60,10 @@ def _broadcast_scalar(obj, name, shape):
 
 
 ERROR_FIELDS = {"base_point_errors": (N_LIMBS, 3), "platform_point_errors": (N_LIMBS, 3),
-                "limb_length_errors": (N_LIMBS,), "slider_offsets": (N_LIMBS,)}
-"""The as-built error fields of `Design` and their shapes (mm)."""
+                "limb_length_errors": (N_LIMBS,), "slider_offsets": (N_LIMBS,),
+                "hinge_radius_errors": (N_LIMBS, 2), "strut_stiffness_errors": (N_LIMBS,)}
+"""The as-built error fields of `Design` and their shapes (mm; `strut_stiffness_errors`
+relative)."""
 
 
 @pytree.dataclass
@@ -142,7 +144,15 @@ class Design:
             theirs): limb i is L + limb_length_errors[i] long.
         slider_offsets: (6,) as-built zero offsets of the sliders, mm: a slider at input q_i sits
             at B_i + (q_i + slider_offsets[i]) a_i.
-            The four error fields are zero by default (the drawing; a scalar is broadcast). Each
+        hinge_radius_errors: (6, 2) as-built errors of each hinge's radius, mm ([i, 0] limb i's
+            slider-end hinge, [i, 1] its platform-end hinge): their stiffness and stress recovery
+            (the masses keep the drawn radius: 1 % of radius is 2 % of a hinge's mass, some
+            1e-4 of the limb's).
+        strut_stiffness_errors: (6,) relative as-built errors of each strut's axial stiffness EA
+            (dimensionless: 0.01 is 1 % stiffer): what the hinges' shoulders and the joints add
+            to a strut's axial compliance beyond the beam's (its bending and stress keep the
+            drawn section).
+            The error fields are zero by default (the drawing; a scalar is broadcast). Each
             limb is straight and stress-free between its as-built ends at the as-built home, the
             rigid pose of the as-built geometry at the drawing's home inputs (zero for the
             paper's designs); poses stay relative to the drawing's home (`geometry`).
@@ -176,6 +186,8 @@ class Design:
     platform_point_errors: jax.Array = 0.0
     limb_length_errors: jax.Array = 0.0
     slider_offsets: jax.Array = 0.0
+    hinge_radius_errors: jax.Array = 0.0
+    strut_stiffness_errors: jax.Array = 0.0
     elements_per_hinge: int = pytree.static_field(2)
     elements_per_strut: int = pytree.static_field(1)
     as_built: bool = pytree.static_field(None)
@@ -256,7 +268,7 @@ def drawing(design: Design) -> Design:
 
 
 def with_errors(design: Design, **errors) -> Design:
-    """`design` with `as_built` True and the error fields given (mm, arrays of their shapes,
+    """`design` with `as_built` True and the error fields given (arrays of their shapes,
     `ERROR_FIELDS`) replaced (traceable, no validation; the others kept): `with_errors(design)`
     is the drawing as an as-built machine with zero errors, differentiable in them."""
     unknown = set(errors) - set(ERROR_FIELDS)

@@ -19,8 +19,8 @@ and t/mm^3 (in rad, t/mm^3 where no such number exists), so that a saved design 
 bit. A yield strength or density of null means none is given (inf, NaN in `Material`). Loading
 rejects unknown, missing and mistyped fields and units. Files of an earlier version load with the
 defaults of what they lack: version 1 (before the PZT extension limits), 2 (before the
-platform thickness and the densities: 10 mm, none given) and 3 (before the as-built error fields:
-zero). A design's `as_built` flag is not written: it loads True where some error is nonzero.
+platform thickness and the densities: 10 mm, none given), 3 (before the as-built error fields:
+zero) and 4 (before the hinges' radius and the struts' stiffness errors: zero). A design's `as_built` flag is not written: it loads True where some error is nonzero.
 """
 
 import json
@@ -34,11 +34,13 @@ from .design import N_LIMBS, Design, Material
 from .units import KG_PER_M3
 
 
-VERSION = 4
+VERSION = 5
 _ERRORS = ("base_point_errors", "platform_point_errors", "limb_length_errors", "slider_offsets")
+_COMPLIANCE_ERRORS = ("hinge_radius_errors", "strut_stiffness_errors")
 _OPTIONAL_BEFORE = {1: ("extension_min", "extension_max", "platform_thickness", "density",
-                        *_ERRORS),
-                    2: ("platform_thickness", "density", *_ERRORS), 3: _ERRORS}
+                        *_ERRORS, *_COMPLIANCE_ERRORS),
+                    2: ("platform_thickness", "density", *_ERRORS, *_COMPLIANCE_ERRORS),
+                    3: (*_ERRORS, *_COMPLIANCE_ERRORS), 4: _COMPLIANCE_ERRORS}
 """Fields (and the materials' "density") that files of an older version lack; they load with
 `Design`'s and `Material`'s defaults."""
 _ANGLE_UNITS = {"deg": math.pi / 180.0, "rad": 1.0}
@@ -52,7 +54,8 @@ _FIELDS = {
     "stroke_max": ("mm", ()), "extension_min": ("mm", ()), "extension_max": ("mm", ()),
     "platform_thickness": ("mm", ()), "base_point_errors": ("mm", (N_LIMBS, 3)),
     "platform_point_errors": ("mm", (N_LIMBS, 3)), "limb_length_errors": ("mm", (N_LIMBS,)),
-    "slider_offsets": ("mm", (N_LIMBS,)), "elements_per_hinge": ("1", None),
+    "slider_offsets": ("mm", (N_LIMBS,)), "hinge_radius_errors": ("mm", (N_LIMBS, 2)),
+    "strut_stiffness_errors": ("1", (N_LIMBS,)), "elements_per_hinge": ("1", None),
     "elements_per_strut": ("1", None),
 }
 _MATERIAL = {"youngs_modulus": "MPa", "poisson_ratio": "1", "yield_strength": "MPa",
@@ -104,7 +107,7 @@ def load_design(path) -> Design:
 
     Raises:
         ValueError: unknown, missing or mistyped fields, a unit other than the field's, a
-            format version other than 4, 3, 2 or 1, non-finite numbers, or a design that fails `Design`
+            format version other than 5, 4, 3, 2 or 1, non-finite numbers, or a design that fails `Design`
             validation.
     """
     text = pathlib.Path(path).read_text()

@@ -29,6 +29,7 @@ import time
 from collections.abc import Callable
 from typing import NamedTuple
 
+import jax
 import numpy as np
 
 from . import beam, limb
@@ -99,9 +100,10 @@ class _Geometry(NamedTuple):
     z0: float               # the drawing's home height of the platform centre, mm
     centre: np.ndarray      # (3,) the platform centre at (as-built) home, mm
     home_rotation: np.ndarray  # (3, 3) the platform's rotation there
-    area: np.ndarray        # (n_e,) mm^2
-    inertia: np.ndarray     # (n_e,) mm^4
-    torsion: np.ndarray     # (n_e,) mm^4
+    area: np.ndarray        # (6, n_e) mm^2, each limb's (as built: each hinge's radius)
+    axial_area: np.ndarray  # (6, n_e) mm^2: EA / E (as built: the struts' stiffness errors)
+    inertia: np.ndarray     # (6, n_e) mm^4
+    torsion: np.ndarray     # (6, n_e) mm^4
     hinge: bool             # (n_e,) True for hinge elements
 
 
@@ -121,6 +123,12 @@ def _geometry(design: Design) -> _Geometry:
     n_e = lengths.size
     hinge = np.array([e < nh or e >= n_e - nh for e in range(n_e)])
     errors = np.asarray(design.limb_length_errors) if design.as_built else np.zeros(N_LIMBS)
+    props = jax.tree_util.tree_map(np.asarray, mesh.props)   # each limb's: (6, n_e, ...)
+    props = props._replace(**{f: np.broadcast_to(getattr(props, f), (N_LIMBS, n_e))
+                              for f in ("area", "inertia", "torsion")})
+    e_mod = np.where(hinge, float(design.hinge_material.youngs_modulus),
+                     float(design.strut_material.youngs_modulus))
+    axial = np.broadcast_to(props.natural_stiffness[..., 0, 0] * lengths / e_mod, (N_LIMBS, n_e))
     per_limb = lengths[None, :] + errors[:, None] * np.where(hinge, 0.0, 1.0 / (n_e - 2 * nh))
     fractions = np.concatenate([np.zeros((N_LIMBS, 1)), np.cumsum(per_limb, axis=1)], axis=1)
     fractions = (fractions / fractions[:, -1:] if design.as_built
@@ -128,8 +136,8 @@ def _geometry(design: Design) -> _Geometry:
     return _Geometry(fractions, np.asarray(mesh.axes), dirs, s0,
                      np.asarray(mesh.base_points) + s0[:, None] * dirs,
                      centre + np.asarray(mesh.platform_points) @ rotation.T, z0, centre,
-                     rotation, np.asarray(mesh.props.area), np.asarray(mesh.props.inertia),
-                     np.asarray(mesh.props.torsion), hinge)
+                     rotation, props.area, axial if design.as_built else props.area,
+                     props.inertia, props.torsion, hinge)
 
 
 def _fit_pose(geo: _Geometry, centre, ends):
@@ -159,7 +167,7 @@ def _materials(design: Design):
 
 
 class _Masses(NamedTuple):
-    """The model's masses: `line` (n_e,) mass per unit length of each limb element, t/mm, and
+    """The model's masses: `line` (6, n_e) mass per unit length of each limb element, t/mm, and
     `centre` (6,) node 1's nodal mass [t, t, t, t mm^2, t mm^2, t mm^2]."""
 
     line: np.ndarray
@@ -167,7 +175,7 @@ class _Masses(NamedTuple):
 
 
 def _masses(design: Design, geo: _Geometry, payload_kg: float) -> _Masses:
-    """Limb elements: density of their material (hinge or strut) times area. Node 1: the platform,
+    """Limb elements (6, n_e): density of their material (hinge or strut) times area. Node 1: the platform,
     a rigid disc of radius r = `platform_radius` and thickness t = `platform_thickness` in the
     strut material, m = pi r^2 t rho, inertia m (3 r^2 + t^2) / 12 about x and y and m r^2 / 2
     about z (about its centre, base axes), plus the payload (kg), a point mass at the centre."""
@@ -208,16 +216,17 @@ def _opensees_commands(design: Design, geo: _Geometry, inputs, load, steps: int,
         ends.append(tag - 1)
         for e in range(n_e):
             e_mod, g_mod, _ = hinge if geo.hinge[e] else strut
-            mass = () if masses is None else ("-mass", float(masses.line[e]), "-cMass")
+            mass = () if masses is None else ("-mass", float(masses.line[i, e]), "-cMass")
             cmds.append(("element", ("elasticBeamColumn", element, first + e, first + e + 1,
-                                     float(geo.area[e]), e_mod, g_mod, float(geo.torsion[e]),
-                                     float(geo.inertia[e]), float(geo.inertia[e]), i + 1,
+                                     float(geo.axial_area[i, e]), e_mod, g_mod,
+                                     float(geo.torsion[i, e]), float(geo.inertia[i, e]),
+                                     float(geo.inertia[i, e]), i + 1,
                                      *mass)))
             element += 1
     k = SPOKE_STIFFNESS["opensees"]
     strut_e = n_e // 2
-    a, i_s, j_s = (float(geo.area[strut_e]), float(geo.inertia[strut_e]),
-                   float(geo.torsion[strut_e]))
+    a, i_s, j_s = (float(geo.area[0, strut_e]), float(geo.inertia[0, strut_e]),
+                   float(geo.torsion[0, strut_e]))
     for i, end in enumerate(ends):
         vec = np.cross(geo.ends[i] - geo.centre, [0.0, 0.0, 1.0])
         unit = vec / np.linalg.norm(vec)
@@ -385,6 +394,10 @@ def calculix_deck(design: Design, inputs, load=None, name: str = "hexaflex",
     one that takes the home platform ends (relative to the centre) onto the displaced ones, as
     `calculix_forward` fits it (Kabsch).
     """
+    if design.as_built and (np.any(np.asarray(design.hinge_radius_errors) != 0)
+                            or np.any(np.asarray(design.strut_stiffness_errors) != 0)):
+        raise ValueError("calculix_deck draws the drawn hinge and strut sections: a design with "
+                         "hinge_radius_errors or strut_stiffness_errors needs opensees_script")
     load = np.zeros(6) if load is None else np.asarray(load, float)
     geo = _geometry(design) if geo is None else geo
     hinge, strut = _materials(design)

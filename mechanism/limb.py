@@ -13,7 +13,9 @@ as-built home (`kinematics.as_built_home`, rotation R_h: the platform clamp's tr
 E_i = R_h^T A_i for the straight limb's frame A_i), and a strut length error dL_i is a stretch
 imposed on the strut like the PZT's: the strut is stress-free at l_s + dL_i and keeps the drawn
 strut's stiffness (a relative error dL_i / l_s, 2.5e-4 at 0.02 mm, in a part some 100 times
-stiffer axially than the hinges).
+stiffer axially than the hinges). An as-built mesh's properties are the limbs' own, (6, n_e, ...):
+each hinge at its own radius (`Design.hinge_radius_errors`), each strut's axial stiffness
+scaled (`Design.strut_stiffness_errors`); a drawing's are shared by the six limbs (n_e, ...).
 
 Per limb and state this module gives the element forces and tangents assembled over the limb's
 nodes; `equilibrium` condenses the interior nodes and solves for the platform or the sliders.
@@ -35,7 +37,9 @@ class LimbMesh(NamedTuple):
     """Reference data of the six limb meshes (leading axis: limb, where batched).
 
     Attributes:
-        props: `beam.ElementProperties` of the elements of one limb (n_e,), shared by all limbs.
+        props: `beam.ElementProperties` of the elements of one limb (n_e,), shared by all limbs;
+            as built, each limb's own (6, n_e, ...) but for `length` and `bowing`
+            (`limb_axes`).
         fractions: (n_e + 1,) node positions along the limb as fractions of its length.
         axes: (6, 3, 3) reference limb frames, columns x (base to platform), y, z.
         platform_axes: (6, 3, 3) the platform clamps' triads in the platform frame, R_h^T axes
@@ -83,6 +87,32 @@ def _segment_props(radius, material, length, n, model):
     return jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)), props)
 
 
+def _per_limb_props(design: Design, shared, model):
+    """Each limb's element properties (6, n_e, ...): its hinges at their own radii, its strut's
+    axial stiffness scaled; `length` and `bowing` stay `shared`'s."""
+    nh, ns = design.elements_per_hinge, design.elements_per_strut
+    radii = design.hinge_radius + design.hinge_radius_errors                       # (6, 2)
+    hinges = jax.vmap(jax.vmap(lambda r: _segment_props(
+        r, design.hinge_material, design.hinge_length, nh, model)))(radii)        # (6, 2, nh)
+    strut = _segment_props(design.strut_radius, design.strut_material, design.strut_length, ns,
+                           model)
+    struts = jax.vmap(lambda e: beam.axially_scaled(strut, 1.0 + e))(design.strut_stiffness_errors)
+    props = jax.tree_util.tree_map(lambda h, s: jnp.concatenate([h[:, 0], s, h[:, 1]], axis=1),
+                                   hinges, struts)
+    return props._replace(length=shared.length, bowing=shared.bowing,
+                          imposed_stretch=shared.imposed_stretch)
+
+
+_SHARED_NDIM = beam.ElementProperties(3, 3, 1, 1, 1, 1, 1, 1, 1)
+
+
+def limb_axes(props) -> beam.ElementProperties:
+    """vmap axes of element properties over the limbs: 0 for a field that is each limb's own
+    (one axis more than shared), None for a shared one."""
+    return beam.ElementProperties(*(0 if jnp.ndim(x) > n else None
+                                    for x, n in zip(props, _SHARED_NDIM, strict=True)))
+
+
 def limb_mesh(design: Design, model: beam.BeamModel = beam.BeamModel()) -> LimbMesh:
     """Meshes each limb with `design.elements_per_hinge` elements per hinge and
     `design.elements_per_strut` in the strut, elements of the theory `model` (shear, bowing)."""
@@ -112,6 +142,7 @@ def limb_mesh(design: Design, model: beam.BeamModel = beam.BeamModel()) -> LimbM
                         None)
     home = as_built_home(design)
     axes = jax.vmap(beam.element_axes)(starts, platform_points_world(design, home))
+    props = _per_limb_props(design, props, model)
     return LimbMesh(props, fractions, axes, base, dirs, plat, z0, yields, share,
                     euler_to_matrix(home[3:]).T @ axes, design.limb_length_errors, home)
 
@@ -148,14 +179,10 @@ def _element_nodes(mesh: LimbMesh, state: LimbState, inputs, centre, rotation):
     return first, second
 
 
-# vmap axes of `limb_props` over the limbs: only the imposed stretch differs between them.
-_LIMB_AXES = beam.ElementProperties(*([None] * (len(beam.ElementProperties._fields) - 1)), 0)
-
-
 def limb_props(mesh: LimbMesh, extensions):
     """The elements' properties with each limb's strut extension (6,) mm imposed, and its as-built
     length error:
-    `imposed_stretch` (6, n_e), the rest shared (n_e, ...); vmap it with `_LIMB_AXES`."""
+    `imposed_stretch` (6, n_e), the rest as the mesh's; vmap it with `limb_axes`."""
     if mesh.length_errors is not None:
         extensions = extensions + mesh.length_errors
     return mesh.props._replace(imposed_stretch=extensions[:, None] * mesh.strut_share[None, :])
@@ -163,8 +190,8 @@ def limb_props(mesh: LimbMesh, extensions):
 
 def _per_element(fn, mesh, state, inputs, centre, rotation, extensions):
     first, second = _element_nodes(mesh, state, inputs, centre, rotation)
-    return jax.vmap(jax.vmap(fn), in_axes=(0, 0, _LIMB_AXES))(first, second,
-                                                              limb_props(mesh, extensions))
+    props = limb_props(mesh, extensions)
+    return jax.vmap(jax.vmap(fn), in_axes=(0, 0, limb_axes(props)))(first, second, props)
 
 
 def nodal_forces(element_forces):
@@ -188,22 +215,23 @@ def element_kinematics(mesh: LimbMesh, state: LimbState, inputs, centre, rotatio
 def closed_form_forces(mesh: LimbMesh, kinematics):
     """Element forces (6, n_e, 12), N and N*mm, and their natural forces dU/dd (6, n_e, 7) for
     stress recovery, from `element_kinematics` (`beam.closed_form_forces`)."""
-    return jax.vmap(jax.vmap(beam.closed_form_forces), in_axes=(0, None))(kinematics, mesh.props)
+    return jax.vmap(jax.vmap(beam.closed_form_forces), in_axes=(0, limb_axes(mesh.props)))(
+        kinematics, mesh.props)
 
 
 def closed_form_tangents(mesh: LimbMesh, kinematics):
     """Closed-form element tangents (6, n_e, 12, 12) (`beam.closed_form_tangent`) from
     `element_kinematics`."""
-    return jax.vmap(jax.vmap(beam.closed_form_tangent), in_axes=(0, None))(kinematics,
-                                                                           mesh.props)
+    return jax.vmap(jax.vmap(beam.closed_form_tangent), in_axes=(0, limb_axes(mesh.props)))(
+        kinematics, mesh.props)
 
 
 def extension_forces(mesh: LimbMesh, kinematics):
     """The derivative of each limb's nodal internal forces by its strut extension, over nodes
     1 .. n_e (interior, then the limb's share on the platform), (6, n_e, 6) N/mm and N*mm/mm,
     from `element_kinematics` (`beam.imposed_stretch_forces`)."""
-    column = jax.vmap(jax.vmap(beam.imposed_stretch_forces), in_axes=(0, None))(kinematics,
-                                                                               mesh.props)
+    column = jax.vmap(jax.vmap(beam.imposed_stretch_forces), in_axes=(
+        0, limb_axes(mesh.props)))(kinematics, mesh.props)
     return nodal_forces(column * mesh.strut_share[None, :, None])[:, 1:]
 
 
@@ -232,7 +260,8 @@ def element_energies(mesh: LimbMesh, state: LimbState, inputs, centre, rotation,
 def element_stresses(mesh: LimbMesh, natural_forces):
     """Peak von Mises stress (MPa) of every element (6, n_e) from its natural forces
     (6, n_e, 7) (`beam.natural_stress`)."""
-    return jax.vmap(jax.vmap(beam.natural_stress), in_axes=(0, None))(natural_forces, mesh.props)
+    return jax.vmap(jax.vmap(beam.natural_stress), in_axes=(0, limb_axes(mesh.props)))(
+        natural_forces, mesh.props)
 
 
 def hinge_stresses(mesh: LimbMesh, natural_forces, n_hinge: int):
@@ -290,9 +319,10 @@ def bent_state(mesh: LimbMesh, inputs, centre, rotation, n_hinge: int,
     _, steps, to_strut, to_platform = jax.lax.fori_loop(0, passes + 1, correct, first)
     path = start[:, None, :] + jnp.cumsum(steps, axis=1)               # nodes 1 .. n_e
     gap = end - path[:, -1]
-    compliance = jnp.cumsum(1.0 / mesh.props.natural_stiffness[:, 0, 0])
-    share = compliance[:-1] / compliance[-1]
-    positions = path[:, :-1] + share[None, :, None] * gap[:, None, :]
+    compliance = jnp.cumsum(1.0 / mesh.props.natural_stiffness[..., 0, 0], axis=-1)
+    share = jnp.broadcast_to(compliance[..., :-1] / compliance[..., -1:],
+                             (N_LIMBS, compliance.shape[-1] - 1))
+    positions = path[:, :-1] + share[:, :, None] * gap[:, None, :]
     rotations = jnp.moveaxis(
         jax.vmap(turn, in_axes=(0, None, None))(mesh.fractions[1:-1], to_strut, to_platform),
         0, 1)

@@ -25,9 +25,9 @@ def linear_system(design: Design, model: BeamModel = BeamModel()):
     (N/mm, N, N*mm/rad blocks) and the platform force per unit slider input (6, 6) (columns:
     sliders; N/mm and N*mm/mm)."""
     mesh = limb_mod.limb_mesh(design, model)
-    k_local = mesh.props.local_stiffness                     # (n_e, 12, 12)
+    k_local = mesh.props.local_stiffness            # (n_e, 12, 12), or each limb's (6, n_e, ...)
 
-    def limb_matrices(axes, lever):
+    def limb_matrices(axes, lever, k_local):
         h = jax.vmap(lambda k: beam.to_global(k, axes))(k_local)
         # The platform end node moves with the platform: (dx, dphi) = [[I, -[m]x], [0, I]] dp.
         t = jnp.eye(12).at[6:9, 9:12].set(-skew(lever))
@@ -36,7 +36,8 @@ def linear_system(design: Design, model: BeamModel = BeamModel()):
     levers = mesh.platform_points                           # about the (as-built) home
     if mesh.home_pose is not None:
         levers = levers @ euler_to_matrix(mesh.home_pose[3:]).T
-    h = jax.vmap(limb_matrices)(mesh.axes, levers)
+    h = jax.vmap(limb_matrices, in_axes=(0, 0, limb_mod.limb_axes(mesh.props).local_stiffness))(
+        mesh.axes, levers, k_local)
     columns = jax.vmap(condensation.slider_column)(h, mesh.slider_directions)
     condensed = jax.vmap(condensation.condense)(h, columns)
     return jnp.sum(condensed.k_pp, axis=0), condensed.k_pa.T

@@ -173,3 +173,56 @@ def load_measurements(path) -> Measurements:
                             values.get("position_std"), values.get("rotation_std"))
     except ValueError as error:
         raise ValueError(f"{path}: {error}") from None
+
+
+def simulate(machine, inputs, load=None, rng=None, bench: str = "model", metrology=None,
+             target=None, position_std=DEFAULT_POSITION_STD,
+             rotation_std=DEFAULT_ROTATION_STD, model=None) -> Measurements:
+    """A simulated bench: `machine`'s (a `Design`, as built) poses at slider inputs (n, 6) mm
+    under `load` [N, N*mm] (default zero), seen through the bench frames (`metrology`, `target`:
+    (6,) [mm, rad] each, `calibration.measured_poses`; default none), plus normal noise of
+    `position_std` mm and `rotation_std` rad per axis (`rng`: a numpy Generator or seed; None:
+    no noise).
+
+    bench: "model", the toolkit's forward solve at the machine's mesh and element theory `model`
+    (`BeamModel`, default Timoshenko); "opensees", OpenSees' (`fe.opensees_forward`: Euler-
+    Bernoulli corotational beams at the machine's mesh, the as-built geometry drawn there; needs
+    openseespy), one pose at a time.
+
+    Raises:
+        ValueError: an unknown bench; RuntimeError where a pose's solve does not converge (named).
+    """
+    import jax.numpy as jnp
+
+    from .beam import BeamModel
+    from .calibration import measured_poses
+    from .equilibrium import solve_forward
+    from .newton import SolverConfig
+
+    inputs = _array("inputs", inputs, 2)
+    load = np.zeros(6) if load is None else _array("load", load, 1)
+    if bench == "model":
+        # 1e-7 N: a fine Euler-Bernoulli mesh's round-off floor lies near the calibration's
+        # 3e-8 N (measured: 5.9e-8 N at 1 of 40 poses, 8 elements per hinge); 1e-7 N moves the
+        # platform some 1e-10 mm, far below a bench's noise
+        eq = solve_forward(machine, inputs, load, config=SolverConfig(tol=1e-7, refresh="always"),
+                           model=BeamModel() if model is None else model)
+        pose, ok = np.asarray(eq.pose), np.asarray(eq.converged)
+    elif bench == "opensees":
+        from . import fe
+        geo = fe._geometry(machine)
+        solved = [fe.opensees_forward(machine, q, load, geo=geo) for q in inputs]
+        pose = np.array([s.pose for s in solved])
+        ok = np.array([s.converged for s in solved])
+    else:
+        raise ValueError(f"bench must be 'model' or 'opensees', got {bench!r}")
+    if not np.all(ok):
+        raise RuntimeError(f"the {bench} bench did not converge at samples "
+                           f"{np.flatnonzero(~ok).tolist()[:10]}")
+    frames = [None if f is None else jnp.asarray(f, jnp.float64) for f in (metrology, target)]
+    pose = np.asarray(measured_poses(jnp.asarray(pose), *frames))
+    if rng is not None:
+        rng = np.random.default_rng(rng)
+        pose = pose + np.concatenate([rng.normal(0.0, position_std, (len(pose), 3)),
+                                      rng.normal(0.0, rotation_std, (len(pose), 3))], axis=1)
+    return measurements(inputs, pose, load, position_std, rotation_std)

@@ -42,7 +42,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import beam, frame as frame_mod, limb
-from .design import Design
+from .design import Design, drawing
 from .fe import CALCULIX_TIMEOUT_S, run_ccx
 from .frame_solve import solve_frame
 from .kinematics import as_built_home, home_inputs
@@ -229,8 +229,9 @@ def _limb_frame(design: Design, elements_per_hinge, elements_per_strut, model):
     its mesh sizes): (frame, node fractions (n,), elements per hinge, per strut)."""
     nh = design.elements_per_hinge if elements_per_hinge is None else int(elements_per_hinge)
     ns = design.elements_per_strut if elements_per_strut is None else int(elements_per_strut)
-    limb_mesh = limb.limb_mesh(dataclasses.replace(design, elements_per_hinge=nh,
-                                                   elements_per_strut=ns), model)
+    # the drawing's elements: one limb stands for all six (an as-built mesh is each limb's own)
+    limb_mesh = limb.limb_mesh(drawing(dataclasses.replace(design, elements_per_hinge=nh,
+                                                           elements_per_strut=ns)), model)
     fractions = np.asarray(limb_mesh.fractions)
     x = fractions * float(design.limb_length)
     nodes = np.stack([x, np.zeros_like(x), np.zeros_like(x)], axis=1)

@@ -72,7 +72,8 @@ def have_fe_code(available: bool, what: str) -> bool:
 def documented_parameters() -> dict:
     """The float parameters of a `Design` as its docstrings document them, {dotted name: size}:
     every name of `Design`'s "Attributes:" (two names may share a line), 6 numbers where its
-    text begins "(6,)" (per limb), 18 where "(6, 3)" (a point per limb), none where it begins "Static:" (mesh sizes), the attributes
+    text begins "(6,)" (per limb), 18 where "(6, 3)" (a point per limb), 12 where "(6, 2)" (a
+    number per hinge), none where it begins "Static:" (mesh sizes), the attributes
     of `Material`'s "Attributes:" where it names a `Material`, else 1. Read from the
     documentation, not from the pytree, so that the tests of the leaves check one against the
     other."""
@@ -91,6 +92,7 @@ def documented_parameters() -> dict:
                 for inner, _ in attributes(mech.Material.__doc__):
                     out[f"{name}.{inner}"] = 1
             else:
-                out[name] = (18 if text.startswith("(6, 3)") else 6 if text.startswith("(6,)")
+                out[name] = (18 if text.startswith("(6, 3)") else 12 if text.startswith("(6, 2)")
+                             else 6 if text.startswith("(6,)")
                              else 1)
     return out

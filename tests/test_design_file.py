@@ -109,7 +109,7 @@ def _edited(tmp_path, edit):
     (lambda d: d.update(slider_tilts={"value": [0.0] * 5, "unit": "deg"}), "6 numbers"),
     (lambda d: d.update(hinge_radius={"value": True, "unit": "mm"}), "a number"),
     (lambda d: d.update(elements_per_hinge={"value": 2.0, "unit": "1"}), "an integer"),
-    (lambda d: d.update(hexaflex_design=5), "format version 5"),
+    (lambda d: d.update(hexaflex_design=6), "format version 6"),
     (lambda d: d.update(hinge_radius={"value": 9.0, "unit": "mm"}), "thinner than its strut"),
 ])
 def test_malformed_files_are_rejected(tmp_path, edit, message):
