@@ -20,7 +20,8 @@ bit. A yield strength or density of null means none is given (inf, NaN in `Mater
 rejects unknown, missing and mistyped fields and units. Files of an earlier version load with the
 defaults of what they lack: version 1 (before the PZT extension limits), 2 (before the
 platform thickness and the densities: 10 mm, none given), 3 (before the as-built error fields:
-zero) and 4 (before the hinges' radius and the struts' stiffness errors: zero). A design's `as_built` flag is not written: it loads True where some error is nonzero.
+zero) and 4 (before the hinges' radius and the struts' stiffness errors: zero). A design's
+`as_built` flag is not written: it loads True where some error is nonzero.
 """
 
 import json
@@ -107,8 +108,8 @@ def load_design(path) -> Design:
 
     Raises:
         ValueError: unknown, missing or mistyped fields, a unit other than the field's, a
-            format version other than 5, 4, 3, 2 or 1, non-finite numbers, or a design that fails `Design`
-            validation.
+            format version other than 5, 4, 3, 2 or 1, non-finite numbers, or a design that
+            fails `Design` validation.
     """
     text = pathlib.Path(path).read_text()
     try:
