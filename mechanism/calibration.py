@@ -672,18 +672,19 @@ frames; each hinge's own radius; and each strut's axial stiffness too (`BENCH`).
 
 
 class ModelSelection(NamedTuple):
-    """The parameter groups (and element theory) chosen by k-fold cross-validation
-    (`select_model`).
+    """The parameter groups (and element theory) chosen by an information criterion or k-fold
+    cross-validation (`select_model`).
 
     Attributes:
         free: The chosen groups; beam_model: the chosen element theory.
         calibration: The chosen model fitted to every sample (`calibrate`).
         table: One dict per candidate: "free", "beam_model" (its repr), "parameters" (freed,
-            less the gauge), "train" and "held_out" (RMS of the weighted residuals, in noise
-            units: 1 is the noise), "held_out_se" (its standard error over the folds),
-            "position", "rotation" (held-out RMS per axis over the noise), "chosen", and "note"
+            less the gauge), "train" (RMS of the weighted residuals of the fit to every sample,
+            in noise units: 1 is the noise), "chi2", "bic", and with cross-validation
+            "held_out" (the held-out RMS), "held_out_se" (its standard error over the folds),
+            "position", "rotation" (held-out RMS per axis over the noise); "chosen", and "note"
             (why a candidate was not fitted).
-        folds: k.
+        folds: k (criterion "cv").
         rule: How the choice was made (stated).
     """
 
@@ -696,16 +697,18 @@ class ModelSelection(NamedTuple):
 
     def summary(self) -> str:
         """The candidates' cross-validated errors, one line each, and the choice."""
-        lines = [f"model selection, {self.folds}-fold cross-validation ({self.rule}):"]
+        lines = [f"model selection ({self.rule}; residuals in noise units):"]
         for row in self.table:
             mark = "*" if row["chosen"] else " "
+            head = f" {mark} {row['parameters']:3d} parameters {row['beam_model']}"
             if row["note"]:
-                lines.append(f" {mark} {row['parameters']:3d} parameters: {row['note']}")
-            else:
-                lines.append(f" {mark} {row['parameters']:3d} parameters {row['beam_model']}: "
-                             f"train {row['train']:.3g}, held out {row['held_out']:.3g} "
-                             f"+- {row['held_out_se']:.2g} (position {row['position']:.3g}, "
-                             f"rotation {row['rotation']:.3g} x noise)")
+                lines.append(f"{head}: {row['note']}")
+                continue
+            text = f"{head}: train RMS {row['train']:.3g}, BIC {row['bic']:.6g}"
+            if "held_out" in row:
+                text += (f", held out {row['held_out']:.3g} +- {row['held_out_se']:.2g} "
+                         f"(position {row['position']:.3g}, rotation {row['rotation']:.3g})")
+            lines.append(text)
         return "\n".join(lines)
 
 
@@ -715,41 +718,54 @@ def _weighted_errors(design, data, predicted):
 
 
 def select_model(design: Design, measurements: Measurements, candidates=CANDIDATES,
-                 beam_models=(BeamModel(),), folds: int = 4, seed=0,
+                 beam_models=(BeamModel(),), criterion: str = "bic", folds: int = 4, seed=0,
                  model: str = "compliant") -> ModelSelection:
-    """Chooses which parameter groups to free (and which element theory to fit) by k-fold
-    cross-validation: each candidate is fitted `folds` times, each time without one fold of the
-    samples, and scored by its prediction of the fold left out (the RMS of the weighted
-    residuals: 1 is the noise). The choice is the candidate with the fewest parameters whose
-    held-out score is within one standard error of the best (the one-standard-error rule:
-    Hastie, Tibshirani and Friedman, "The Elements of Statistical Learning", 2nd ed., 2009,
-    sec. 7.10): a richer model is taken only where it predicts unseen poses better by more than
-    the folds' scatter, so a model that fits its own samples better but predicts worse (over-
-    fitting: "train" below "held_out") is not chosen.
+    """Chooses which parameter groups to free (and which element theory to fit), stated by
+    `criterion`:
+
+    - "bic", the Bayesian information criterion (Schwarz, "Estimating the dimension of a model",
+      Annals of Statistics 6(2), 1978): each candidate fitted to every sample, scored by
+      chi^2 + p ln N (chi^2 the sum of the squared weighted residuals, in noise units; p the
+      parameters freed less the gauge; N = 6 n the residuals), the least chosen; one fit per
+      candidate.
+    - "cv", k-fold cross-validation: each candidate fitted `folds` times, each time without one
+      fold of the samples, and scored by its prediction of the fold left out (the RMS of the
+      weighted residuals: 1 is the noise). The choice is the candidate with the fewest
+      parameters whose held-out score is within one standard error of the best (the
+      one-standard-error rule: Hastie, Tibshirani and Friedman, "The Elements of Statistical
+      Learning", 2nd ed., 2009, sec. 7.10); `folds` + 1 fits per candidate.
+
+    Either way a richer model is taken only where it explains the data by more than its
+    parameters buy: a model that fits its own samples better but predicts unseen ones worse
+    (overfitting: "train" below "held_out" in the table) is not chosen.
 
     Args:
         design: The starting machine (the drawing).
         measurements: The samples (all of them; the folds are drawn from them, `seed`).
         candidates: Free sets (tuples of `PARAMETERS` names), default `CANDIDATES`.
         beam_models: Element theories to try with each.
-        folds: k >= 2.
+        criterion: "bic" or "cv".
+        folds: k >= 2 (criterion "cv").
         model: "compliant" or "rigid" (`calibrate`).
 
     Returns:
         `ModelSelection`; its `calibration` is the chosen model fitted to every sample.
 
     Raises:
-        ValueError: k < 2 or above the samples, or no candidate with fewer parameters than a
-            fold's training residuals (the message names how many samples are needed).
+        ValueError: an unknown criterion, k < 2 or above the samples, or no candidate with
+            fewer parameters than (a fold's training) residuals: the message names how many
+            samples are needed.
     """
+    if criterion not in ("bic", "cv"):
+        raise ValueError(f"criterion must be 'bic' or 'cv', got {criterion!r}")
     n = measurements.n_samples
     folds = int(folds)
-    if folds < 2 or folds > n:
+    if criterion == "cv" and (folds < 2 or folds > n):
         raise ValueError(f"folds must lie in 2 .. {n} (the samples), got {folds}")
     order = np.random.default_rng(seed).permutation(n)
-    size = n // folds
+    size = n // folds if criterion == "cv" else 0
     held_sets = [order[k * size:(k + 1) * size] for k in range(folds)]
-    train_rows = 6 * (n - size)
+    rows_available = 6 * (n - size)
     start = with_errors(design)
     table, fitted = [], []
     for free in candidates:
@@ -759,40 +775,49 @@ def select_model(design: Design, measurements: Measurements, candidates=CANDIDAT
             row = {"free": free, "beam_model": repr(beam_model), "parameters": p,
                    "chosen": False, "note": ""}
             table.append(row)
-            if p > train_rows:
-                row["note"] = (f"not fitted: {p} parameters for {train_rows} residuals of a "
-                               f"fold's training samples ({n - size} of {n})")
+            if p >= rows_available:
+                row["note"] = (f"not fitted: {p} parameters for {rows_available} residuals"
+                               + (f" of a fold's training samples ({n - size} of {n})"
+                                  if size else f" of {n} samples"))
                 continue
-            train_sq, held = [], []
-            for held_out in held_sets:
-                train = np.setdiff1d(np.arange(n), held_out)
-                fit = calibrate(design, measurements.subset(train), free, model,
-                                beam_model=beam_model)
-                train_sq.append(np.mean(_weighted_errors(
-                    fit.design, measurements.subset(train), _bench_predict(fit, measurements,
-                                                                           train)) ** 2))
-                held.append(_weighted_errors(fit.design, measurements.subset(held_out),
-                                             _bench_predict(fit, measurements, held_out)))
-            scores = np.array([np.sqrt(np.mean(h ** 2)) for h in held])
-            every = np.concatenate(held)
-            row.update(train=float(np.sqrt(np.mean(train_sq))),
-                       held_out=float(np.sqrt(np.mean(every ** 2))),
-                       held_out_se=float(scores.std(ddof=1) / np.sqrt(folds)),
-                       position=float(np.sqrt(np.mean(every[:, :3] ** 2))),
-                       rotation=float(np.sqrt(np.mean(every[:, 3:] ** 2))))
-            fitted.append((row, free, beam_model))
+            full = calibrate(design, measurements, free, model, beam_model=beam_model)
+            weighted = _weighted_errors(full.design, measurements,
+                                        _bench_predict(full, measurements, slice(None)))
+            chi2 = float(np.sum(weighted ** 2))
+            row.update(train=float(np.sqrt(np.mean(weighted ** 2))), chi2=chi2,
+                       bic=chi2 + p * np.log(weighted.size))
+            if criterion == "cv":
+                held = []
+                for held_out in held_sets:
+                    train = np.setdiff1d(np.arange(n), held_out)
+                    fit = calibrate(design, measurements.subset(train), free, model,
+                                    beam_model=beam_model)
+                    held.append(_weighted_errors(fit.design, measurements.subset(held_out),
+                                                 _bench_predict(fit, measurements, held_out)))
+                scores = np.array([np.sqrt(np.mean(h ** 2)) for h in held])
+                every = np.concatenate(held)
+                row.update(held_out=float(np.sqrt(np.mean(every ** 2))),
+                           held_out_se=float(scores.std(ddof=1) / np.sqrt(folds)),
+                           position=float(np.sqrt(np.mean(every[:, :3] ** 2))),
+                           rotation=float(np.sqrt(np.mean(every[:, 3:] ** 2))))
+            fitted.append((row, full))
     if not fitted:
-        need = -(-min(r["parameters"] for r in table) * folds // (6 * (folds - 1)))
+        smallest = min(r["parameters"] for r in table)
+        need = -(-(smallest + 1) * max(folds if size else 1, 1)
+                 // (6 * max(folds - 1 if size else 1, 1)))
         raise ValueError(f"select_model: {n} samples are too few for every candidate (the "
-                         f"smallest frees {min(r['parameters'] for r in table)} parameters); "
-                         f"measure at least {need} poses")
-    best = min(fitted, key=lambda f: f[0]["held_out"])[0]
-    within = [f for f in fitted if f[0]["held_out"] <= best["held_out"] + best["held_out_se"]]
-    row, free, beam_model = min(within, key=lambda f: (f[0]["parameters"], f[0]["held_out"]))
+                         f"smallest frees {smallest} parameters); measure at least {need} poses")
+    if criterion == "bic":
+        row, chosen = min(fitted, key=lambda f: f[0]["bic"])
+        rule = "least BIC"
+    else:
+        best = min(fitted, key=lambda f: f[0]["held_out"])[0]
+        within = [f for f in fitted
+                  if f[0]["held_out"] <= best["held_out"] + best["held_out_se"]]
+        row, chosen = min(within, key=lambda f: (f[0]["parameters"], f[0]["held_out"]))
+        rule = f"{folds}-fold cross-validation, one standard error"
     row["chosen"] = True
-    return ModelSelection(free, beam_model, calibrate(design, measurements, free, model,
-                                                      beam_model=beam_model),
-                          tuple(table), folds, "one standard error")
+    return ModelSelection(chosen.free, chosen.beam_model, chosen, tuple(table), folds, rule)
 
 
 def _bench_predict(fit: Calibration, data: Measurements, index):
