@@ -108,9 +108,18 @@ COMPLIANT_CONFIG = SolverConfig(tol=3e-8, refresh="always")
 
 UNIDENTIFIABLE_RTOL = 1e-8
 
+"""A singular value below this share of the largest marks an unidentifiable direction."""
+
 POLISH_STEPS = 2
 """Gauss-Newton steps after Levenberg-Marquardt (`calibrate`)."""
-"""A singular value below this share of the largest marks an unidentifiable direction."""
+POLISH_TOL = 1e-3
+"""A fit converged where Levenberg-Marquardt met its tolerance or the last Gauss-Newton step of
+the polish would lower chi^2 (the sum of the squared weighted residuals, in noise units) by at
+most this: a stationary point to far below the Delta chi^2 = 1 of one standard deviation. LM's
+own test on the parameters creeps along weakly determined directions, and the model's solves
+(to 3e-8 N) leave the residuals a noise of their own (measured: 100 LM steps on 30 poses of an
+OpenSees bench, 84 parameters, then Gauss-Newton steps of 1e-7 to 3e-6 of the tolerances with
+chi^2 = 121.790491 +- 2e-6)."""
 
 _AXES = "xyz"
 
@@ -235,7 +244,8 @@ class Calibration(NamedTuple):
             (position difference, rotation vector).
         rms_nm, max_nm: position residuals (norm per sample), nm.
         rms_urad, max_urad: rotation residuals (norm per sample), urad.
-        converged: Levenberg-Marquardt met its tolerance and every model solve converged.
+        converged: the fit converged (Levenberg-Marquardt met its tolerance, or the last
+            Gauss-Newton step of the polish was within `POLISH_TOL`) and every model solve did.
         result: `solution.Result` bits: MAX_ITERATIONS or NONFINITE where not converged (and
             the model solves' own bits), UNIDENTIFIABLE where `unidentifiable` is not empty.
         iterations: Levenberg-Marquardt steps.
@@ -326,18 +336,20 @@ def _fit(start, free, scales, model, beam_model, data, basis, rtol, atol, max_st
     sol = optx.least_squares(_residuals, solver, z0, args, max_steps=max_steps, throw=False)
 
     def gauss_newton(_, carry):
-        z, _ = carry
+        z, _, _ = carry
         jac = jax.jacfwd(_residuals)(z, args)
         step = jnp.linalg.lstsq(jac, _residuals(z, args), rcond=UNIDENTIFIABLE_RTOL)[0]
-        return z - step, jac
+        return z - step, jac, jnp.sum((jac @ step) ** 2)       # chi^2's predicted decrease
 
     # Gauss-Newton polish (minimum-norm steps, unidentifiable directions left alone): LM stops
     # where its steps fall below rtol, measured up to 4e-8 of the tolerances short of the root on
     # noise-free data; two full steps from there reach round-off. The last Jacobian, one step
     # before the end, serves the covariance (one compile for all: the solves dominate it).
     jac0 = jnp.zeros((data.inputs.shape[0] * 6, z0.shape[0]))
-    z, jac = jax.lax.fori_loop(0, POLISH_STEPS, gauss_newton, (sol.value, jac0))
-    return z, sol.result == optx.RESULTS.successful, sol.stats["num_steps"], jac
+    z, jac, last = jax.lax.fori_loop(0, POLISH_STEPS, gauss_newton,
+                                     (sol.value, jac0, jnp.float64(jnp.inf)))
+    ok = (sol.result == optx.RESULTS.successful) | (last <= POLISH_TOL)
+    return z, ok, sol.stats["num_steps"], jac
 
 
 def _gauge_basis(design, free):
@@ -629,7 +641,9 @@ def calibration_poses(design: Design, n: int, candidates=None, load=None, free=N
         design: The machine as known (the drawing).
         n: Poses to pick (n >= 1; ten or more for the 55 default parameters: 6 rows each).
         candidates: (m, 6) poses [mm, rad], m >= n; default 20 n random poses within the
-            strokes, +-2 mm and +-1 deg about home (`workspace.random_poses`, `seed`).
+            strokes, +-2 mm and +-1 deg about home (`workspace.random_poses`, `seed`). Those
+            whose commanded inputs (the inverse under `load`) fall beyond the strokes are left
+            out.
         load, free, model, beam_model: As `calibrate` will use them.
 
     Raises:
@@ -646,6 +660,11 @@ def calibration_poses(design: Design, n: int, candidates=None, load=None, free=N
         raise ValueError(f"n must lie in 1 .. {candidates.shape[0]} (the candidates), got {n}")
     rows, inputs = identification_rows(design, candidates, load, free, model,
                                        beam_model=beam_model)
+    usable = np.flatnonzero(np.all(np.asarray(within_stroke(design, inputs)), axis=1))
+    if usable.size < n:
+        raise ValueError(f"only {usable.size} of {candidates.shape[0]} candidates have their "
+                         f"inputs within the strokes; {n} poses asked")
+    rows, inputs, candidates = rows[usable], inputs[usable], candidates[usable]
     info = np.einsum("kip,kiq->kpq", rows, rows)
     ridge = 1e-9 * np.trace(info.mean(axis=0)) / rows.shape[2]
     a = ridge * np.eye(rows.shape[2])
@@ -660,7 +679,7 @@ def calibration_poses(design: Design, n: int, candidates=None, load=None, free=N
     index = np.array(chosen)
     total = info[index].sum(axis=0)
     sv = np.linalg.svd(np.concatenate(rows[index]), compute_uv=False)
-    return PoseSelection(candidates[index], inputs[index], index,
+    return PoseSelection(candidates[index], inputs[index], usable[index],
                          float(np.linalg.slogdet(total + ridge * np.eye(total.shape[0]))[1]),
                          float(sv[sv > UNIDENTIFIABLE_RTOL * sv[0]].min()))
 

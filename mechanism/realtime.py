@@ -577,8 +577,9 @@ def _inside_strokes(arrays, poses):
 
 
 def _fitted_box(arrays, region, rng, candidates=200_000):
-    """The box (lower, upper (6,)) around the region's translations, from rigid IK on random
-    candidates in a box grown until the region lies well inside it, padded by 1 % of its span."""
+    """The box (lower, upper (6,)) around the region's translations: rigid IK on random
+    candidates in a box grown until the region lies well inside it, their extremes pushed to the
+    region's boundary (`_extremes`), padded by 1 % of the span."""
     limit = None if region.max_translation is None else \
         np.broadcast_to(np.asarray(region.max_translation, np.float64), (3,))
     half = np.full(3, 2.0 * (arrays["stroke_max"] - arrays["stroke_min"]))
@@ -599,7 +600,7 @@ def _fitted_box(arrays, region, rng, candidates=200_000):
             break
         half = np.where(grow, 2.0 * half, half) if limit is None else \
             np.where(grow, np.minimum(2.0 * half, limit), half)
-    lo, hi = inside[:, :3].min(axis=0), inside[:, :3].max(axis=0)
+    lo, hi = _extremes(arrays, inside, rng, limit)
     pad = 0.01 * (hi - lo)
     lo, hi = lo - pad, hi + pad
     if limit is not None:
@@ -609,6 +610,49 @@ def _fitted_box(arrays, region, rng, candidates=200_000):
     if np.any(upper <= lower):
         flat = [_NAMES[k] for k in np.flatnonzero(upper <= lower)]
         raise ValueError(f"the region has no extent in {flat}")
+    return lower, upper
+
+
+def _push(arrays, poses, axis, sign, reach, steps=40):
+    """Each pose (m, 6) moved along +-axis as far as the region allows (bisection on the
+    distance, in [0, reach] mm): the moved poses."""
+    low, high = np.zeros(len(poses)), np.full(len(poses), float(reach))
+    unit = np.zeros(6)
+    unit[axis] = sign
+    for _ in range(steps):
+        mid = 0.5 * (low + high)
+        inside = _inside_strokes(arrays, poses + mid[:, None] * unit)
+        low, high = np.where(inside, mid, low), np.where(inside, high, mid)
+    return poses + low[:, None] * unit
+
+
+def _extremes(arrays, inside, rng, limit, starts=32, rounds=60):
+    """The region's translation extremes (lower, upper (3,) mm): from the `starts` most extreme
+    of the samples `inside` along each axis and sign, pushed to the boundary along that axis,
+    then improved by random moves of the other coordinates (shrinking; a move kept where the
+    push from it reaches further): a stochastic ascent of each extreme, which sampling alone
+    misses where the region thins out (measured on (b), rotations <= 1 deg: z up to 4.17 mm
+    from 200 000 candidates, 4.49 mm from 2e7, 4.59 mm so; y 5.29, 5.92, 6.15 mm). Bounded by
+    `limit` where given."""
+    lower, upper = np.empty(3), np.empty(3)
+    rot = arrays["max_rotation"]
+    for axis in range(3):
+        reach = 4.0 * float(np.ptp(inside[:, axis])) + 1.0
+        for sign, out in ((1.0, upper), (-1.0, lower)):
+            order = np.argsort(-sign * inside[:, axis])[:starts]
+            best = _push(arrays, inside[order], axis, sign, reach)
+            step = np.r_[np.full(3, 0.05 * float(np.ptp(inside[:, axis]))), rot]
+            for k in range(rounds):
+                trial = best + rng.normal(0.0, 1.0, best.shape) * step * (1.0 - k / rounds)
+                trial[:, axis] = best[:, axis]
+                trial[:, 3:] = np.clip(trial[:, 3:], -rot, rot)
+                ok = _inside_strokes(arrays, trial)
+                moved = _push(arrays, np.where(ok[:, None], trial, best), axis, sign, reach)
+                better = ok & (sign * moved[:, axis] > sign * best[:, axis])
+                best = np.where(better[:, None], moved, best)
+            out[axis] = float(np.max(sign * best[:, axis]) * sign)
+    if limit is not None:
+        lower, upper = np.maximum(lower, -limit), np.minimum(upper, limit)
     return lower, upper
 
 
@@ -683,11 +727,14 @@ def fit(design: Design, load=None, region: Region | None = None, bases=BASES,
         samples: int = 80_000, validation: int = 4_000, tolerance: float = 2.5e-6,
         seed: int = 0,
         config: SolverConfig = SolverConfig(),  # noqa: B008 (frozen, hashable)
-        model: BeamModel = BeamModel()) -> CorrectedIK:  # noqa: B008
+        model: BeamModel | None = None) -> CorrectedIK:
     """Fits a corrected inverse to `equilibrium.solve_inverse` over a region of the workspace.
 
     Args:
-        design: The mechanism (its rigid geometry and strokes, mm).
+        design: The mechanism (its rigid geometry and strokes, mm), or a
+            `calibration.Calibration`: the identified machine, with the element theory it was
+            fitted with (the artifact of a calibrated machine in one call; the bench frames are
+            the bench's, not the machine's, and stay out).
         load: Platform wrench [N, N*mm]; default the paper's 27 N along -z
             (`reference.paper_load`), the load it computed its corrected values for.
         region: `Region`; default every rigid input within the design's strokes, |rx|, |ry|,
@@ -700,7 +747,8 @@ def fit(design: Design, load=None, region: Region | None = None, bases=BASES,
             the max over more poses comes out larger (paper's (a): 1.7 nm over the 4 000
             validation poses, 3.7 nm over 10 000 held-out ones).
         seed: Seed of the sampled poses.
-        config, model: The solves' numerics and element theory (`solve_inverse`).
+        config, model: The solves' numerics and element theory (`solve_inverse`; default
+            Timoshenko, or the calibration's).
 
     Returns:
         CorrectedIK; its `info` holds the basis, errors (mm) and times (s).
@@ -709,6 +757,12 @@ def fit(design: Design, load=None, region: Region | None = None, bases=BASES,
         ValueError: for an empty region, one where solve_inverse fails (names the pose), or
             too few samples for every candidate.
     """
+    from .calibration import Calibration
+
+    if isinstance(design, Calibration):
+        model = design.beam_model if model is None else model
+        design = design.design
+    model = BeamModel() if model is None else model
     region = Region() if region is None else region
     load = reference.paper_load() if load is None else np.asarray(load, np.float64)
     if load.shape != (6,) or not np.all(np.isfinite(load)):

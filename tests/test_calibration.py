@@ -206,3 +206,138 @@ def test_d_optimal_poses_predict_held_out_poses_better_than_random_ones():
     random = [prediction_error(rng.choice(CANDIDATES, 12, replace=False)) for _ in range(30)]
     assert ours < min(random)
     assert ours < 0.5 * np.median(random)
+
+
+# --- bench frames, per-hinge compliance, model selection, a bench of another code ----------
+
+def test_the_frames_null_space_is_the_predicted_one():
+    """The bench frames against the base and platform points: the 12 combinations of
+    `frame_null_space` (closed form) are exact null directions of the rigid identification
+    Jacobian (to round-off, 1e-12 of its largest singular value) and they are all of them (the
+    Jacobian's rank is p - 12); under the paper's 27 N the compliant Jacobian tells them apart by
+    less than 1e-4 of its largest singular value (the load's direction and arm, first order in
+    the 1e-3 rad and 0.1 mm scales), and the common translations of the base exactly not at
+    all (a dead load is translation invariant)."""
+    poses = mech.workspace.random_poses(mech.paper_design("b"), 30, 4, max_translation=2.0,
+                                        max_rotation=0.01)
+    free = cal.GEOMETRIC + cal.FRAMES
+    d = design_mod.with_errors(mech.paper_design("b"))
+    null = cal.frame_null_space(d, free)
+    assert null.shape == (12, len(cal._component_names(free)))
+    for model, bound in (("rigid", 1e-12), ("compliant", 1e-4)):
+        inputs = (np.asarray(mech.rigid_ik(d, poses)[0]) if model == "rigid"
+                  else np.asarray(mech.solve_inverse(d, poses, LOAD).inputs))
+        data = ms.Measurements(*(jnp.asarray(x) for x in ms.measurements(
+            inputs, poses, LOAD if model == "compliant" else None)))
+        scales = jnp.asarray(cal._scales(d, free))
+        jac = np.asarray(cal._rows(d, free, scales, model, mech.BeamModel(), data, None))
+        jac = jac.reshape(-1, scales.shape[0])
+        s = np.linalg.svd(jac, compute_uv=False)
+        ratios = np.linalg.norm(jac @ null.T, axis=0) / (s[0] * np.linalg.norm(null, axis=1))
+        assert np.all(ratios < bound), (model, ratios)
+        if model == "rigid":
+            assert np.sum(s < 1e-10 * s[0]) == 12
+        else:
+            translations = [0, 4, 8]      # rows: per axis, base translation first
+            assert np.all(ratios[translations] < 1e-12)
+
+
+def test_frames_from_poses_at_one_orientation_are_flagged_unidentifiable():
+    """Every pose at one orientation R_p: the reading's position R_M (c + R_p t_T) + t_M cannot
+    tell the target's offset t_T from the instrument's t_M (the positions c still give R_M, and
+    the rotations R_M R_p R_T then R_T), so the fit flags UNIDENTIFIABLE and names the three
+    combinations of both frames' translations."""
+    d = mech.paper_design("b")
+    poses = mech.workspace.random_poses(d, 20, 5, max_translation=2.0, max_rotation=0.0)
+    data = ms.measurements(np.asarray(mech.rigid_ik(d, poses)[0]), poses)
+    fit = cal.calibrate(d, data, cal.FRAMES, model="rigid")
+    assert fit.result & int(mech.Result.UNIDENTIFIABLE)
+    assert len(fit.unidentifiable) == 3
+    for axis, combination in zip("xyz", fit.unidentifiable, strict=True):
+        assert f"metrology_frame.{axis} " in combination
+        assert f"target_frame.{axis} " in combination
+    spread = mech.workspace.random_poses(d, 20, 5, max_translation=2.0, max_rotation=0.01)
+    fit = cal.calibrate(d, ms.measurements(np.asarray(mech.rigid_ik(d, spread)[0]), spread),
+                        cal.FRAMES, model="rigid")
+    assert not fit.result & int(mech.Result.UNIDENTIFIABLE) and not fit.unidentifiable
+
+
+def test_too_few_samples_are_refused_with_how_many_are_needed():
+    d = mech.paper_design("b")
+    poses = _poses(8)
+    data = ms.measurements(np.asarray(mech.rigid_ik(d, poses)[0]), poses, LOAD)
+    with pytest.raises(ValueError, match="measure at least 12 poses"):
+        cal.calibrate(d, data, cal.GEOMETRIC + ("hinge_radii", "strut_stiffness"))
+    with pytest.raises(ValueError, match="too few for every candidate"):
+        cal.select_model(d, data, candidates=(cal.BENCH,), criterion="cv", folds=4)
+    with pytest.raises(ValueError, match="criterion"):
+        cal.select_model(d, data, criterion="aic")
+
+
+def test_per_hinge_compliance_matches_opensees():
+    """Each hinge at its own radius and each strut's axial stiffness scaled, in the toolkit's
+    model with OpenSees' element theory (`PLAIN_COROTATIONAL`) and in OpenSees: the platform
+    pose under the paper's load agrees to 1e-6 mm and 1e-7 rad (both solve the same
+    discretised equations to their tolerances), and the errors move the pose by far more than
+    that (so the check can fail)."""
+    from helpers import need_fe_code
+
+    from mechanism import fe
+
+    need_fe_code(fe.opensees_available(), "openseespy (with libblas3/liblapack3)")
+
+    rng = np.random.default_rng(2)
+    d = mech.paper_design("b", elements_per_hinge=4)
+    built = design_mod.with_errors(d, hinge_radius_errors=rng.uniform(-0.01, 0.01, (6, 2)),
+                                   strut_stiffness_errors=rng.uniform(-0.07, 0.0, 6))
+    q = np.asarray(mech.rigid_ik(d, mech.pose_from_degrees([[0.5, -0.3, 1, 0.1, 0.2, 0]]))[0])[0]
+    ours = np.asarray(mech.solve_forward(built, q, LOAD, model=mech.PLAIN_COROTATIONAL).pose)
+    drawn = np.asarray(mech.solve_forward(d, q, LOAD, model=mech.PLAIN_COROTATIONAL).pose)
+    theirs = fe.opensees_forward(built, q, LOAD)
+    assert theirs.converged
+    np.testing.assert_allclose(ours[:3], theirs.pose[:3], atol=1e-6)
+    np.testing.assert_allclose(ours[3:], theirs.pose[3:], atol=1e-7)
+    assert np.max(np.abs(ours[:3] - drawn[:3])) > 1e-4
+
+
+@pytest.mark.slow
+def test_calibration_on_a_bench_of_another_code_predicts_held_out_poses():
+    """The goal of the issue "Calibration that holds on a bench the model was not built from":
+    a machine of (b) with errors in every group (points, lengths, slider offsets, each hinge's
+    radius, both bench frames) measured in OpenSees (Euler-Bernoulli corotational beams, 8
+    elements per hinge; where openseespy is absent the toolkit's Euler-Bernoulli model at that
+    mesh) with 20 nm / 0.1 urad of noise, over +-3 mm and +-3 mrad; `calibration.BENCH` fitted
+    at 2 elements per hinge (Timoshenko) on 30 D-optimal poses predicts 20 held-out poses within
+    1.5 x the noise per axis RMS (pure noise over 60 samples per axis group scatters by some 9 %
+    of the noise; 1.5 x is the issue's goal). The common hinge radius of `COMPLIANT` does not
+    (its held-out rotation error is a bias above 2 x)."""
+    from mechanism import fe
+
+    d = mech.paper_design("b")
+    rng = np.random.default_rng(11)
+    machine = design_mod.with_errors(
+        mech.paper_design("b", elements_per_hinge=8, elements_per_strut=2),
+        base_point_errors=rng.uniform(-0.01, 0.01, (6, 3)),
+        platform_point_errors=rng.uniform(-0.01, 0.01, (6, 3)),
+        limb_length_errors=rng.uniform(-0.02, 0.02, 6), slider_offsets=rng.uniform(-0.02, 0.02, 6),
+        hinge_radius_errors=rng.uniform(-0.005, 0.005, (6, 2)))
+    frames = [np.r_[rng.uniform(-0.05, 0.05, 3), rng.uniform(-5e-4, 5e-4, 3)] for _ in range(2)]
+    bench = "opensees" if fe.opensees_available() else "model"
+    candidates = mech.workspace.random_poses(d, 150, 1, max_translation=3.0, max_rotation=0.003)
+    chosen = cal.calibration_poses(d, 30, candidates=candidates, load=LOAD, free=cal.BENCH)
+    held = mech.workspace.random_poses(d, 20, 2, max_translation=3.0, max_rotation=0.003)
+    held_inputs = np.asarray(mech.solve_inverse(d, held, LOAD).inputs)
+    euler_bernoulli = mech.BeamModel(shear=False, bowing=False, rotary_inertia=False)
+    train, test = (ms.simulate(machine, q, LOAD, seed, bench, *frames, model=euler_bernoulli)
+                   for q, seed in ((chosen.inputs, 3), (held_inputs, 4)))
+    ratios = {}
+    for name, free in (("bench", cal.BENCH), ("common radius", cal.COMPLIANT)):
+        fit = cal.calibrate(d, train, free)
+        assert fit.converged, fit.summary()
+        error = np.stack([np.asarray(mech.tolerance.pose_error(d, p, t))
+                          for p, t in zip(fit.predict(test.inputs, LOAD), test.poses,
+                                          strict=True)])
+        ratios[name] = (np.sqrt(np.mean(error[:, :3] ** 2)) / ms.DEFAULT_POSITION_STD,
+                        np.sqrt(np.mean(error[:, 3:] ** 2)) / ms.DEFAULT_ROTATION_STD)
+    assert max(ratios["bench"]) <= 1.5, ratios
+    assert ratios["common radius"][1] > 2.0, ratios

@@ -162,3 +162,116 @@ def test_c_source_is_c99_with_libm_only(cik):
     assert "int hexaflex_cik(const double pose[6], double inputs[6])" in source
     # Reentrant: every static double is a constant or a function, none a buffer.
     assert all("(" in line for line in source.splitlines() if line.startswith("static double"))
+
+
+def _compiled(cik, tmp_path, name):
+    compiler = _compiler()
+    if compiler is None:
+        pytest.skip("no C compiler (cc or gcc) on PATH")
+    cik.write_c(tmp_path / f"{name}.c")
+    subprocess.run([compiler, "-std=c99", "-O2", "-Wall", "-Werror", "-pedantic", "-shared",
+                    "-fPIC", str(tmp_path / f"{name}.c"), "-o", str(tmp_path / f"{name}.so"),
+                    "-lm"], check=True)
+    function = ctypes.CDLL(str(tmp_path / f"{name}.so")).hexaflex_cik
+    function.restype = ctypes.c_int
+    return function
+
+
+def test_every_c_branch_gives_the_numpy_evaluators_numbers(cik, tmp_path):
+    """The branches the fitted region does not reach, by evaluators of the same coefficients
+    with a widened region: the libm sine and cosine (|angles| up to 0.3 rad > 0.25, where the
+    series stops), rigid IK without a real root (status 4) and an input beyond the strokes
+    (status 5), in C and numpy alike (values to 1e-12 mm, codes equal)."""
+    arrays = {k: v for k, v in cik.arrays.items() if not k.startswith("_")}
+    wide = dict(arrays, max_rotation=np.full(3, 0.3), stroke_min=-60.0, stroke_max=60.0,
+                lower=np.r_[np.full(3, -300.0), np.full(3, -0.3)],
+                upper=np.r_[np.full(3, 300.0), np.full(3, 0.3)],
+                covered=np.ones_like(arrays["covered"]))
+    wide = realtime.CorrectedIK(wide, cik.info)
+    assert "#define SERIES 0" in wide.c_source() and "#define SERIES 1" in cik.c_source()
+    function = _compiled(wide, tmp_path, "wide")
+    rng = np.random.default_rng(4)
+    turned = np.c_[rng.uniform(-2, 2, (200, 3)), rng.uniform(-0.3, 0.3, (200, 3))]
+    turned = turned[np.max(np.abs(turned[:, 3:]), axis=1) > 0.25]
+    far = np.array([[250.0, 0.0, 0.0, 0.0, 0.0, 0.0]])            # no real rigid IK: 4
+    narrow = dict(wide.arrays, stroke_min=-0.01, stroke_max=0.01)
+    narrow = realtime.CorrectedIK(narrow, cik.info)
+    narrow_function = _compiled(narrow, tmp_path, "narrow")
+    beyond = np.array([[1.0, 0.0, 0.0, 0.0, 0.0, 0.0]])            # beyond +-0.01 mm: 5
+    double6 = ctypes.c_double * 6
+    for evaluator, c_function, trial in ((wide, function, np.r_[turned, far]),
+                                         (narrow, narrow_function, beyond)):
+        ours, status = evaluator.evaluate(trial)
+        for pose, inputs, code in zip(trial, ours, status, strict=True):
+            out = double6()
+            assert c_function(double6(*pose), out) == code
+            np.testing.assert_allclose(np.array(out), inputs, rtol=0, atol=1e-12)
+    assert wide.evaluate(turned)[1].tolist() == [0] * len(turned) and len(turned) > 50
+    assert wide.evaluate(far)[1][0] == 4 and narrow.evaluate(beyond)[1][0] == 5
+
+
+def test_every_pose_of_the_region_is_served_up_to_its_edges(cik):
+    """The documented region (every rigid input within the strokes, rotations within the cap),
+    drawn independently of the fit: 20 000 poses by rejection from a box three times the fitted
+    box's span, and each axis's extreme ones pushed to within 1e-9 mm of the region's edge by
+    bisection on rigid IK: every one is served (status 0), within 5 nm of `solve_inverse` at the edges (the goal;
+    the fit's own error near 1 nm)."""
+    arrays = cik.arrays
+    design = reference_design("b")
+    span = arrays["upper"][:3] - arrays["lower"][:3]
+    rng = np.random.default_rng(8)
+    found = []
+    while sum(len(f) for f in found) < 20_000:
+        p = np.c_[rng.uniform(-1.5 * span, 1.5 * span, (100_000, 3)),
+                  rng.uniform(-arrays["max_rotation"], arrays["max_rotation"], (100_000, 3))]
+        rigid, real = mech.rigid_ik(design, p)
+        rigid, real = np.asarray(rigid), np.asarray(real)
+        found.append(p[np.all(real & (np.abs(rigid) <= 1.0), axis=1)])
+    region = np.concatenate(found)[:20_000]
+    assert np.all(cik.evaluate(region)[1] == 0)
+
+    def inside(p):
+        rigid, real = mech.rigid_ik(design, p)
+        return np.all(np.asarray(real) & (np.abs(np.asarray(rigid)) <= 1.0), axis=1)
+
+    edges = []
+    for axis in range(3):
+        for sign in (1.0, -1.0):
+            start = region[np.argsort(-sign * region[:, axis])[:5]]
+            low, high = np.zeros(5), np.full(5, float(span[axis]))
+            for _ in range(50):
+                mid = 0.5 * (low + high)
+                moved = start.copy()
+                moved[:, axis] += sign * mid
+                ok = inside(moved)
+                low, high = np.where(ok, mid, low), np.where(ok, high, mid)
+            start[:, axis] += sign * (low - 1e-9)   # inside by 1e-9 mm: two rigid IKs' round-off
+            edges.append(start)
+    edges = np.concatenate(edges)
+    inputs, status = cik.evaluate(edges)
+    assert np.all(status == 0)
+    exact = np.asarray(mech.solve_inverse(design, edges, LOAD).inputs)
+    assert np.max(np.abs(inputs - exact)) < 5e-6
+
+
+def test_a_calibrated_machine_is_fitted_in_one_call():
+    """`fit(calibration)`: the artifact of the identified machine (its as-built geometry: the
+    rigid part is rigid IK of the identified design, not of the drawing) in one call."""
+    from mechanism import calibration as cal, measurements as ms
+
+    d = reference_design("b")
+    rng = np.random.default_rng(5)
+    built = mech.design.with_errors(d, base_point_errors=rng.uniform(-0.01, 0.01, (6, 3)))
+    poses = mech.workspace.random_poses(d, 12, 3, max_translation=1.0, max_rotation=0.005)
+    inputs = np.asarray(mech.rigid_ik(d, poses)[0])
+    seen = np.asarray(mech.rigid_fk(built, inputs).pose)
+    identified = cal.calibrate(d, ms.measurements(inputs, seen), ("base_point_errors",),
+                               model="rigid")
+    cik = realtime.fit(identified, LOAD, REGION, bases=((1, 2, 2, 2),), samples=600,
+                       validation=100, seed=2)
+    np.testing.assert_allclose(cik.arrays["base"], mech.geometry.base_points(identified.design),
+                               atol=1e-12)
+    np.testing.assert_allclose(cik.arrays["base"], mech.geometry.base_points(built), atol=1e-9)
+    pose = realtime.sample_region(cik, 1, 6)[0]
+    np.testing.assert_allclose(cik.rigid(pose[None])[0][0],
+                               np.asarray(mech.rigid_ik(built, pose[None])[0][0]), atol=1e-9)
