@@ -23,8 +23,8 @@ For each layout and each of `machines` machines (quick: 1 of (b)):
 4. Calibrations from the drawing (`mechanism.calibrate`): rigid (the geometry and the frames), the
    compliant default (`calibration.COMPLIANT`), and the model chosen by `select_model` among
    `calibration.CANDIDATES` with Timoshenko and Euler-Bernoulli elements (criterion BIC; the full
-   run also by 4-fold cross-validation on the first machine; quick: the default against
-   `calibration.BENCH`, Timoshenko, the OpenSees bench only).
+   run also by 4-fold cross-validation on the first layout's first machine; quick:
+   `calibration.BENCH` with either element theory, the OpenSees bench only).
 5. Held-out RMS per axis over the noise; for the chosen model the curve of held-out error
    against the number of D-optimal poses (the fewest that reach the goal, 1.5 x the noise).
 
@@ -50,12 +50,12 @@ from . import cli
 
 
 FULL = {"layouts": ("a", "b"), "machines": 2, "train": 40, "held_out": 40, "candidates": 300,
-        "curve": (12, 16, 20, 30, 40), "cv": True, "benches": ("opensees", "fine"),
+        "curve": (12, 20, 30, 40), "cv": True, "benches": ("opensees", "fine"),
         "select_from": cal.CANDIDATES,
         "beam_models": (mech.BeamModel(), mech.BeamModel(shear=False))}
-QUICK = {"layouts": ("b",), "machines": 1, "train": 30, "held_out": 20, "candidates": 120,
-         "curve": (), "cv": False, "benches": ("opensees",),
-         "select_from": (cal.COMPLIANT, cal.BENCH), "beam_models": (mech.BeamModel(),)}
+QUICK = {"layouts": ("b",), "machines": 1, "train": 40, "held_out": 40, "candidates": 150,
+         "curve": (), "cv": False, "benches": ("opensees",), "select_from": (cal.BENCH,),
+         "beam_models": (mech.BeamModel(), mech.BeamModel(shear=False))}
 FINE = {"elements_per_hinge": 8, "elements_per_strut": 2}
 GOAL = 1.5                      # held-out RMS per axis over the noise
 OFFSET = 0.02                   # mm, the sliders' zero offsets (+-)
@@ -75,7 +75,7 @@ def workspace_poses(design, n, rng, load):
         draw = mech.workspace.random_poses(design, 4 * n, rng, max_translation=BOX,
                                            max_rotation=MAX_ROTATION)
         eq = mech.solve_inverse(design, draw, load)
-        ok = (np.asarray(eq.converged) & (np.asarray(eq.hinge_stress).max(axis=1) <= limit)
+        ok = (np.asarray(eq.converged) & (np.asarray(eq.hinge_stress).max(axis=(1, 2)) <= limit)
               & (np.asarray(eq.strut_stress).max(axis=1) <= strut)
               & np.all(np.asarray(mech.within_stroke(design, eq.inputs)), axis=1))
         poses.append(draw[ok])
@@ -184,14 +184,16 @@ def run_layout(layout, cfg, benches, rng, progress):
                                   "fit_rms_nm": f.rms_nm, "fit_rms_urad": f.rms_urad,
                                   "gauge": len(f.gauge), "unidentifiable": list(f.unidentifiable)}
                               for n, f in fits.items()}}
-            if cfg["cv"] and k == 0 and bench == cfg["benches"][0]:
+            if cfg["cv"] and k == 0 and bench == cfg["benches"][0] \
+                    and layout == cfg["layouts"][0]:
                 cv = cal.select_model(drawing, train, cfg["select_from"], criterion="cv")
                 entry["cross_validation"] = cv.summary().splitlines()
             machines.append(entry)
             selections.append(selection)
             for n in cfg["curve"]:
-                fit = cal.calibrate(drawing, train.subset(slice(0, n)), selection.free,
-                                    beam_model=selection.beam_model)
+                fit = selection.calibration if n == cfg["train"] else cal.calibrate(
+                    drawing, train.subset(slice(0, n)), selection.free,
+                    beam_model=selection.beam_model)
                 curve_errors.setdefault(n, []).append(held_out_errors(
                     drawing, fit.predict(held.inputs, load), held))
         rows = {}
@@ -208,7 +210,7 @@ def run_layout(layout, cfg, benches, rng, progress):
 
 
 def main(argv=None):
-    p = cli.parser(__doc__, "results/calibrate", "1 machine of (b), 30 poses, 20 held out, no "
+    p = cli.parser(__doc__, "results/calibrate", "1 machine of (b), 40 poses, 40 held out, no "
                    "curve (against 2 machines of each layout, 40, 40, a curve)")
     p.add_argument("--layout", choices=("a", "b", "both"), default=None,
                    help="the paper's structure (default: both; quick: b)")

@@ -41,13 +41,15 @@ from .units import DEG
 class Parameter(NamedTuple):
     """A freeable parameter group: the design leaf it moves (None: a bench frame, `FRAMES`), its
     shape, its scale (the tolerance it is measured in: a number, or one per component) and that
-    scale's unit; `relative` scales by the leaf's own value."""
+    scale's unit; `relative` scales by the leaf's own value; `prior`, where given, the standard
+    deviation of a Gaussian prior on each component, in scales (None: none, a flat prior)."""
 
     leaf: str | None
     shape: tuple
     scale: object
     unit: str
     relative: bool = False
+    prior: float | None = None
 
 
 _T = Tolerances()
@@ -56,7 +58,17 @@ STRUT_STIFFNESS_SCALE = 0.05
 axially than the beams (`experiments.solid_hinge`)."""
 FRAME_SCALE = (0.1, 0.1, 0.1, 1e-3, 1e-3, 1e-3)
 """A bench frame's scale [mm, mm, mm, rad, rad, rad]: an instrument set up to 0.1 mm and 1 mrad."""
+COMPLIANCE_PRIOR = 3.0
+"""The per-hinge and per-strut compliance groups' Gaussian prior, in scales (3 tolerances: each
+hinge's radius within some 15 um, each strut's stiffness within 15 %, with the model-form
+difference they absorb beside the build's). Under a dead load a common change of every hinge's
+and strut's compliance sags the platform nearly alike at every pose, which the metrology frame's
+translation also does: a weakly determined direction (measured: the least scaled singular value
+0.16 against 3e5 on 40 poses of (b)), along which a flat prior let Levenberg-Marquardt creep to
+strut stiffness errors of -45 % in 100 steps without converging."""
+
 FRAME_COMPONENTS = ("x", "y", "z", "rx", "ry", "rz")
+"""A bench frame's components: its translation (mm) and rotation vector (rad)."""
 PARAMETERS = {
     "base_point_errors": Parameter("base_point_errors", (6, 3), _T.attachment, "mm"),
     "platform_point_errors": Parameter("platform_point_errors", (6, 3), _T.attachment, "mm"),
@@ -69,8 +81,10 @@ PARAMETERS = {
                                True),
     "strut_modulus": Parameter("strut_material.youngs_modulus", (), _T.youngs_modulus, "MPa",
                                True),
-    "hinge_radii": Parameter("hinge_radius_errors", (6, 2), _T.hinge_radius, "mm"),
-    "strut_stiffness": Parameter("strut_stiffness_errors", (6,), STRUT_STIFFNESS_SCALE, "1"),
+    "hinge_radii": Parameter("hinge_radius_errors", (6, 2), _T.hinge_radius, "mm",
+                             prior=COMPLIANCE_PRIOR),
+    "strut_stiffness": Parameter("strut_stiffness_errors", (6,), STRUT_STIFFNESS_SCALE, "1",
+                                 prior=COMPLIANCE_PRIOR),
     "metrology_frame": Parameter(None, (6,), FRAME_SCALE, "mm, rad"),
     "target_frame": Parameter(None, (6,), FRAME_SCALE, "mm, rad"),
 }
@@ -106,11 +120,16 @@ COMPLIANT_CONFIG = SolverConfig(tol=3e-8, refresh="always")
 1e-8 N round-off stalls it: measured, 1e-9 N converged at 25 % of 20 poses, 3e-8 N at all of 300,
 2 and 8 elements per hinge)."""
 
+EULER_BERNOULLI_CONFIG = SolverConfig(tol=1e-7, refresh="always")
+"""The forward solve's numerics in a calibration with shear-rigid elements (`BeamModel(shear=
+False)`): their round-off floor lies above 3e-8 N at some poses (measured: 5.9e-8 N after 40
+iterations at 1 of 40 poses of (b), 8 elements per hinge; the fit's solves at 2 failed too)."""
+
 UNIDENTIFIABLE_RTOL = 1e-8
 
 """A singular value below this share of the largest marks an unidentifiable direction."""
 
-POLISH_STEPS = 2
+POLISH_STEPS = 4
 """Gauss-Newton steps after Levenberg-Marquardt (`calibrate`)."""
 POLISH_TOL = 1e-3
 """A fit converged where Levenberg-Marquardt met its tolerance or the last Gauss-Newton step of
@@ -203,10 +222,20 @@ def measured_poses(poses, metrology=None, target=None):
     return jax.vmap(one)(poses)
 
 
+def _config(beam_model):
+    return COMPLIANT_CONFIG if beam_model.shear else EULER_BERNOULLI_CONFIG
+
+
 def _predict(design, inputs, load, model, beam_model=BeamModel()):
+    """The model's poses at `inputs`, NaN where its solve did not converge (so that a fit's
+    trial step into a machine the solves cannot reach is refused, not taken for a flat
+    minimum: a solve that did not converge has zero derivatives)."""
     if model == "rigid":
-        return rigid_fk(design, inputs, config=RIGID_CONFIG).pose
-    return solve_forward(design, inputs, load, config=COMPLIANT_CONFIG, model=beam_model).pose
+        solved = rigid_fk(design, inputs, config=RIGID_CONFIG)
+    else:
+        solved = solve_forward(design, inputs, load, config=_config(beam_model),
+                               model=beam_model)
+    return jnp.where(solved.converged[..., None], solved.pose, jnp.nan)
 
 
 def _weighted(design, poses, predicted, pos_std, rot_std):
@@ -225,6 +254,29 @@ def _residuals(z, args):
                      data.rotation_std).reshape(-1)
 
 
+def _prior_weights(free) -> np.ndarray:
+    """(p,) 1 / prior standard deviation per scaled parameter, 0 where flat."""
+    out = []
+    for name in free:
+        p = PARAMETERS[name]
+        out.append(np.full(int(np.prod(p.shape, dtype=int)),
+                           0.0 if p.prior is None else 1.0 / p.prior))
+    return np.concatenate(out)
+
+
+def _objective(z, args):
+    """The weighted residuals and, where a group has a prior, its components over their prior
+    standard deviations (a MAP fit: chi^2 plus the prior's)."""
+    start, free, scales, model, beam_model, data, basis = args
+    weights = _prior_weights(free)
+    data_part = _residuals(z, args)
+    if not np.any(weights):
+        return data_part
+    y = z if basis is None else basis @ z
+    keep = np.flatnonzero(weights)
+    return jnp.concatenate([data_part, y[keep] * weights[keep]])
+
+
 class Calibration(NamedTuple):
     """The identified machine and how well the measurements determine it.
 
@@ -235,7 +287,8 @@ class Calibration(NamedTuple):
             (mm, rad, MPa).
         standard_deviations: (p,) their standard deviations under the measurements' noise
             (NaN in an unidentifiable direction), same units.
-        covariance: (p, p) the parameters' covariance, units squared ((J^T J)^+ scaled).
+        covariance: (p, p) the parameters' covariance, units squared ((J^T J)^+ scaled; with the
+            priors of `PARAMETERS` in J, the posterior's).
         singular_values: (p,) of the scaled identification Jacobian (dimensionless), descending.
         unidentifiable: Named parameter combinations the data cannot identify (a null space
             basis in reduced echelon form, coefficients in tolerance units), empty if none.
@@ -333,19 +386,27 @@ def _fit(start, free, scales, model, beam_model, data, basis, rtol, atol, max_st
     solver = optx.LevenbergMarquardt(rtol=rtol, atol=atol)
     z0 = jnp.zeros(scales.shape[0] if basis is None else basis.shape[1])
     args = (start, free, scales, model, beam_model, data, basis)
-    sol = optx.least_squares(_residuals, solver, z0, args, max_steps=max_steps, throw=False)
+    sol = optx.least_squares(_objective, solver, z0, args, max_steps=max_steps, throw=False)
 
     def gauss_newton(_, carry):
         z, _, _ = carry
-        jac = jax.jacfwd(_residuals)(z, args)
-        step = jnp.linalg.lstsq(jac, _residuals(z, args), rcond=UNIDENTIFIABLE_RTOL)[0]
-        return z - step, jac, jnp.sum((jac @ step) ** 2)       # chi^2's predicted decrease
+        jac = jax.jacfwd(_objective)(z, args)
+        r = _objective(z, args)
+        step = jnp.linalg.lstsq(jac, r, rcond=UNIDENTIFIABLE_RTOL)[0]
+        trial = _objective(z - step, args)
+        better = jnp.sum(trial ** 2) <= jnp.sum(r ** 2)     # False where NaN: a failed solve
+        return (jnp.where(better, z - step, z), jac,
+                jnp.where(better, jnp.sum((jac @ step) ** 2), jnp.inf))  # chi^2's decrease
 
     # Gauss-Newton polish (minimum-norm steps, unidentifiable directions left alone): LM stops
     # where its steps fall below rtol, measured up to 4e-8 of the tolerances short of the root on
-    # noise-free data; two full steps from there reach round-off. The last Jacobian, one step
-    # before the end, serves the covariance (one compile for all: the solves dominate it).
-    jac0 = jnp.zeros((data.inputs.shape[0] * 6, z0.shape[0]))
+    # noise-free data; two full steps from there reach round-off. A step is kept only where it
+    # lowers chi^2: from a point LM left short of the minimum a full step along a weakly
+    # determined direction can leave the machines the solves reach (measured: a 15 mm RMS
+    # residual after the polish of a 100-step LM on an OpenSees bench of (b), hinge radii moved
+    # by -0.9 mm). The last Jacobian, one step before the end, serves the covariance (one
+    # compile for all: the solves dominate it).
+    jac0 = jnp.zeros((_objective(z0, args).shape[0], z0.shape[0]))
     z, jac, last = jax.lax.fori_loop(0, POLISH_STEPS, gauss_newton,
                                      (sol.value, jac0, jnp.float64(jnp.inf)))
     ok = (sol.result == optx.RESULTS.successful) | (last <= POLISH_TOL)
@@ -424,7 +485,7 @@ def _report(design, free, scales, y, jac, basis, gauge_rows, data, model, beam_m
         fk = rigid_fk(design, data.inputs, config=RIGID_CONFIG)
         predicted, converged, bits = fk.pose, np.asarray(fk.converged), np.asarray(fk.result)
     else:
-        eq = solve_forward(design, data.inputs, data.load, config=COMPLIANT_CONFIG,
+        eq = solve_forward(design, data.inputs, data.load, config=_config(beam_model),
                            model=beam_model)
         predicted, converged, bits = eq.pose, np.asarray(eq.converged), np.asarray(eq.result)
     predicted = measured_poses(jnp.asarray(predicted), *frames)
@@ -432,14 +493,21 @@ def _report(design, free, scales, y, jac, basis, gauge_rows, data, model, beam_m
         predicted, jnp.asarray(data.poses)))
     position = np.linalg.norm(residuals[:, :3], axis=1) * 1e6
     rotation = np.linalg.norm(residuals[:, 3:], axis=1) * 1e6
-    _, s, vt = np.linalg.svd(jac, full_matrices=False)
+    rows = 6 * np.asarray(data.inputs).shape[0]        # the data's; the prior's below them
+    _, s, vt = np.linalg.svd(jac[:rows], full_matrices=False)
     if basis is not None:
         vt = vt @ basis.T                         # the reduced directions in the full parameters
     null = s < UNIDENTIFIABLE_RTOL * s[0]
     basis_null = _echelon(vt[null]) if np.any(null) else np.zeros((0, y.size))
     names = _component_names(free)
-    kept = ~null
-    cov_y = (vt[kept].T / s[kept] ** 2) @ vt[kept]
+    if jac.shape[0] > rows:                       # a prior: the posterior covariance
+        _, s_all, vt_all = np.linalg.svd(jac, full_matrices=False)
+        if basis is not None:
+            vt_all = vt_all @ basis.T
+    else:
+        s_all, vt_all = s, vt
+    kept = s_all >= UNIDENTIFIABLE_RTOL * s_all[0]
+    cov_y = (vt_all[kept].T / s_all[kept] ** 2) @ vt_all[kept]
     covariance = cov_y * scales[:, None] * scales[None, :]
     std = np.sqrt(np.maximum(np.diag(covariance), 0.0))
     if np.any(null):

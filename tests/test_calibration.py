@@ -307,10 +307,15 @@ def test_calibration_on_a_bench_of_another_code_predicts_held_out_poses():
     radius, both bench frames) measured in OpenSees (Euler-Bernoulli corotational beams, 8
     elements per hinge; where openseespy is absent the toolkit's Euler-Bernoulli model at that
     mesh) with 20 nm / 0.1 urad of noise, over +-3 mm and +-3 mrad; `calibration.BENCH` fitted
-    at 2 elements per hinge (Timoshenko) on 30 D-optimal poses predicts 20 held-out poses within
-    1.5 x the noise per axis RMS (pure noise over 60 samples per axis group scatters by some 9 %
-    of the noise; 1.5 x is the issue's goal). The common hinge radius of `COMPLIANT` does not
-    (its held-out rotation error is a bias above 2 x)."""
+    at 2 elements per hinge with the bench's element theory (Euler-Bernoulli: what
+    `select_model` picks there; Timoshenko's shear is the model-form difference that keeps the
+    held-out rotations near 2 x, experiments/README.md) on 40 D-optimal poses (of 200
+    candidates) predicts 40
+    held-out poses (the issue's bench: 40 and 40) within 1.5 x the noise per axis RMS (the
+    issue's goal; a perfect model of 72 free parameters fitted to 240 residuals predicts at
+    about sqrt(1 + 72 / 240) = 1.14 x, and pure noise over 120 samples per axis group scatters
+    by some 6 %). The common hinge radius of `COMPLIANT` does not (its held-out rotation error is
+    a bias above 2 x)."""
     from mechanism import fe
 
     d = mech.paper_design("b")
@@ -323,16 +328,17 @@ def test_calibration_on_a_bench_of_another_code_predicts_held_out_poses():
         hinge_radius_errors=rng.uniform(-0.005, 0.005, (6, 2)))
     frames = [np.r_[rng.uniform(-0.05, 0.05, 3), rng.uniform(-5e-4, 5e-4, 3)] for _ in range(2)]
     bench = "opensees" if fe.opensees_available() else "model"
-    candidates = mech.workspace.random_poses(d, 150, 1, max_translation=3.0, max_rotation=0.003)
-    chosen = cal.calibration_poses(d, 30, candidates=candidates, load=LOAD, free=cal.BENCH)
-    held = mech.workspace.random_poses(d, 20, 2, max_translation=3.0, max_rotation=0.003)
+    candidates = mech.workspace.random_poses(d, 200, 1, max_translation=3.0, max_rotation=0.003)
+    chosen = cal.calibration_poses(d, 40, candidates=candidates, load=LOAD, free=cal.BENCH)
+    held = mech.workspace.random_poses(d, 40, 2, max_translation=3.0, max_rotation=0.003)
     held_inputs = np.asarray(mech.solve_inverse(d, held, LOAD).inputs)
     euler_bernoulli = mech.BeamModel(shear=False, bowing=False, rotary_inertia=False)
     train, test = (ms.simulate(machine, q, LOAD, seed, bench, *frames, model=euler_bernoulli)
                    for q, seed in ((chosen.inputs, 3), (held_inputs, 4)))
     ratios = {}
-    for name, free in (("bench", cal.BENCH), ("common radius", cal.COMPLIANT)):
-        fit = cal.calibrate(d, train, free)
+    for name, free, theory in (("bench", cal.BENCH, mech.BeamModel(shear=False)),
+                               ("common radius", cal.COMPLIANT, mech.BeamModel())):
+        fit = cal.calibrate(d, train, free, beam_model=theory)
         assert fit.converged, fit.summary()
         error = np.stack([np.asarray(mech.tolerance.pose_error(d, p, t))
                           for p, t in zip(fit.predict(test.inputs, LOAD), test.poses,
