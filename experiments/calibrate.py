@@ -23,7 +23,8 @@ For each layout and each of `machines` machines (quick: 1 of (b)):
 4. Calibrations from the drawing (`mechanism.calibrate`): rigid (the geometry and the frames), the
    compliant default (`calibration.COMPLIANT`), and the model chosen by `select_model` among
    `calibration.CANDIDATES` with Timoshenko and Euler-Bernoulli elements (criterion BIC; the full
-   run also by 4-fold cross-validation on the first layout's first machine; quick:
+   run also `COMPLIANT` against `BENCH` by 4-fold cross-validation on the first layout's first
+   machine, Euler-Bernoulli; quick:
    `calibration.BENCH` with either element theory, the OpenSees bench only).
 5. Held-out RMS per axis over the noise; for the chosen model the curve of held-out error
    against the number of D-optimal poses (the fewest that reach the goal, 1.5 x the noise).
@@ -186,7 +187,9 @@ def run_layout(layout, cfg, benches, rng, progress):
                               for n, f in fits.items()}}
             if cfg["cv"] and k == 0 and bench == cfg["benches"][0] \
                     and layout == cfg["layouts"][0]:
-                cv = cal.select_model(drawing, train, cfg["select_from"], criterion="cv")
+                cv = cal.select_model(drawing, train, (cal.COMPLIANT, cal.BENCH),
+                                      beam_models=(mech.BeamModel(shear=False),),
+                                      criterion="cv")
                 entry["cross_validation"] = cv.summary().splitlines()
             machines.append(entry)
             selections.append(selection)
