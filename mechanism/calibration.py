@@ -143,7 +143,9 @@ chi^2 = 121.790491 +- 2e-6)."""
 _AXES = "xyz"
 
 
-def _component_names(free):
+def component_names(free) -> tuple:
+    """The names of the components of the parameter groups `free`, in the order of the fit's
+    vector ("base_point_errors[0].x", "hinge_radii[3].platform", "metrology_frame.rz")."""
     names = []
     for name in free:
         shape = PARAMETERS[name].shape
@@ -499,7 +501,7 @@ def _report(design, free, scales, y, jac, basis, gauge_rows, data, model, beam_m
         vt = vt @ basis.T                         # the reduced directions in the full parameters
     null = s < UNIDENTIFIABLE_RTOL * s[0]
     basis_null = _echelon(vt[null]) if np.any(null) else np.zeros((0, y.size))
-    names = _component_names(free)
+    names = component_names(free)
     if jac.shape[0] > rows:                       # a prior: the posterior covariance
         _, s_all, vt_all = np.linalg.svd(jac, full_matrices=False)
         if basis is not None:
@@ -562,7 +564,7 @@ def null_space_of_offsets(design: Design, free) -> np.ndarray:
     `design`, (k, p) rows in scaled units: where `base_point_errors` and `slider_offsets` are both
     freed, for each limb i the slider offset o_i against B_i's error along a_i (the slider end
     is B_i + dB_i + (q + o_i) a_i: dB_i = -t a_i with o_i = t moves nothing). Empty otherwise."""
-    names = _component_names(free)
+    names = component_names(free)
     if not {"base_point_errors", "slider_offsets"} <= set(free):
         return np.zeros((0, len(names)))
     scales = _scales(design, free)
@@ -597,7 +599,7 @@ def frame_null_space(design: Design, free) -> np.ndarray:
     apart only through the load's direction and arm against the machine (tilting the base by
     1 mrad turns the 27 N load by 1 mrad: a 0.03 N change), far below a bench's noise. Empty where
     no pair is freed."""
-    names = _component_names(free)
+    names = component_names(free)
     scales = _scales(design, free)
     have = set(free)
     c0 = np.array([0.0, 0.0, float(geometry.home_height(design))])
@@ -671,10 +673,12 @@ def _rows(start, free, scales, model, beam_model, data, basis):
 
 def identification_rows(design: Design, poses, load=None, free=None, model="compliant",
                         position_std=DEFAULT_POSITION_STD,
-                        rotation_std=DEFAULT_ROTATION_STD, beam_model: BeamModel = BeamModel()):
+                        rotation_std=DEFAULT_ROTATION_STD, beam_model: BeamModel = BeamModel(),
+                        gauge: bool = True):
     """Each pose's rows of the scaled identification Jacobian (n, 6, m) at `design` (as
-    `calibrate` linearises it, the poses' inputs the design's inverse under `load`; m the free
-    parameters less the frames' gauge, `frame_null_space`), and those inputs (n, 6) mm."""
+    `calibrate` linearises it, the poses' inputs the design's inverse under `load`, or rigid IK
+    for the rigid model; m the free parameters less the frames' gauge, `frame_null_space`, or
+    every one with `gauge=False`), and those inputs (n, 6) mm."""
     free = tuple(free) if free is not None else (COMPLIANT if model == "compliant"
                                                  else GEOMETRIC)
     poses = np.asarray(poses, np.float64).reshape(-1, 6)
@@ -692,7 +696,7 @@ def identification_rows(design: Design, poses, load=None, free=None, model="comp
     data = Measurements(jnp.asarray(inputs), jnp.asarray(poses), jnp.asarray(load),
                         jnp.full(n, position_std), jnp.full(n, rotation_std))
     scales = jnp.asarray(_scales(start, free))
-    basis = _gauge_basis(start, free)[1]
+    basis = _gauge_basis(start, free)[1] if gauge else None
     return np.asarray(_rows(start, free, scales, model, beam_model, data,
                             None if basis is None else jnp.asarray(basis))), inputs
 

@@ -175,8 +175,8 @@ class _Masses(NamedTuple):
 
 
 def _masses(design: Design, geo: _Geometry, payload_kg: float) -> _Masses:
-    """Limb elements (6, n_e): density of their material (hinge or strut) times area. Node 1: the
-    platform, a rigid disc of radius r = `platform_radius` and thickness t = `platform_thickness` in the
+    """Limb elements (6, n_e): density of their material (hinge or strut) times area. Node 1:
+    the platform, a rigid disc of radius r = `platform_radius` and thickness t = `platform_thickness` in the
     strut material, m = pi r^2 t rho, inertia m (3 r^2 + t^2) / 12 about x and y and m r^2 / 2
     about z (about its centre, base axes), plus the payload (kg), a point mass at the centre."""
     rho_h = float(design.hinge_material.density)
@@ -320,6 +320,15 @@ def opensees_forward(design: Design, inputs, load=None, steps: int = 1, tol: flo
     residual = float(ops.testNorm()[-1]) if ok else float("inf")
     return FESolution(_fit_pose(geo, centre, moved), np.asarray(inputs, float), ok, 1, residual,
                       time.perf_counter() - t0)
+
+
+def opensees_forward_many(design: Design, inputs, load=None, steps: int = 1,
+                          tol: float = 1e-10) -> list:
+    """`opensees_forward` at each row of slider inputs (n, 6) mm, the model's geometry built
+    once: a list of n `FESolution`s."""
+    geo = _geometry(design)
+    return [opensees_forward(design, q, load, steps, tol, geo)
+            for q in np.asarray(inputs, float).reshape(-1, 6)]
 
 
 def opensees_modes(design: Design, inputs, load=None, payload_kg: float = 0.0,

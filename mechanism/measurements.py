@@ -210,8 +210,7 @@ def simulate(machine, inputs, load=None, rng=None, bench: str = "model", metrolo
         pose, ok = np.asarray(eq.pose), np.asarray(eq.converged)
     elif bench == "opensees":
         from . import fe
-        geo = fe._geometry(machine)
-        solved = [fe.opensees_forward(machine, q, load, geo=geo) for q in inputs]
+        solved = fe.opensees_forward_many(machine, inputs, load)
         pose = np.array([s.pose for s in solved])
         ok = np.array([s.converged for s in solved])
     else:

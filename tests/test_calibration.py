@@ -223,15 +223,11 @@ def test_the_frames_null_space_is_the_predicted_one():
     free = cal.GEOMETRIC + cal.FRAMES
     d = design_mod.with_errors(mech.paper_design("b"))
     null = cal.frame_null_space(d, free)
-    assert null.shape == (12, len(cal._component_names(free)))
+    assert null.shape == (12, len(cal.component_names(free)))
     for model, bound in (("rigid", 1e-12), ("compliant", 1e-4)):
-        inputs = (np.asarray(mech.rigid_ik(d, poses)[0]) if model == "rigid"
-                  else np.asarray(mech.solve_inverse(d, poses, LOAD).inputs))
-        data = ms.Measurements(*(jnp.asarray(x) for x in ms.measurements(
-            inputs, poses, LOAD if model == "compliant" else None)))
-        scales = jnp.asarray(cal._scales(d, free))
-        jac = np.asarray(cal._rows(d, free, scales, model, mech.BeamModel(), data, None))
-        jac = jac.reshape(-1, scales.shape[0])
+        rows, _ = cal.identification_rows(d, poses, LOAD if model == "compliant" else None,
+                                          free, model, gauge=False)
+        jac = rows.reshape(-1, null.shape[1])
         s = np.linalg.svd(jac, compute_uv=False)
         ratios = np.linalg.norm(jac @ null.T, axis=0) / (s[0] * np.linalg.norm(null, axis=1))
         assert np.all(ratios < bound), (model, ratios)

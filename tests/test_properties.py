@@ -108,7 +108,7 @@ _WRONG_TYPES = ["5", True, None, [1.0, 2.0], {"x": 1.0}, [[0.0] * 6]]
 _NON_FINITE = ["NaN", "Infinity", "-Infinity", "1e999", "-1e999", "1" + "0" * 400]
 _BAD_UNITS = ["m", "in", "", "MPa", "deg", "rad", "mm", "1", "kg/m3", 1, None, ["mm"],
               {"unit": "mm"}]
-_VERSIONS = [5, 0, 2.5, True, False, "4", None, [4], {"version": 4}]
+_VERSIONS = [6, 0, 2.5, True, False, "5", None, [5], {"version": 5}]
 
 
 class _Token:
