@@ -209,18 +209,24 @@ def _as_built_outputs(design, poses):
 
 @pytest.mark.heavy   # 40 s cold: the default run stays under its 10 minutes (562 s with it)
 def test_derivatives_by_the_error_fields_match_finite_differences():
-    """Through the compliant inverse (the as-built home and clamps, the struts' stretch: the
-    forward solve shares that mesh and the implicit rule) and rigid IK."""
-    built = dataclasses.replace(_drawn(), **_errors())
+    """Through the compliant inverse (the as-built home and clamps, the struts' stretch, each
+    hinge's radius and each strut's stiffness: the forward solve shares that mesh and the
+    implicit rule) and rigid IK (which the two compliance fields do not move: exactly zero)."""
+    rng = np.random.default_rng(4)
+    built = dataclasses.replace(_drawn(), **_errors(),
+                                hinge_radius_errors=rng.uniform(-0.005, 0.005, (6, 2)),
+                                strut_stiffness_errors=rng.uniform(-0.05, 0.05, 6))
     groups = {name: idx for name, idx in gradcheck.leaf_groups(built).items()
               if name in mech.design.ERROR_FIELDS}
-    assert len(groups) == 4
+    assert len(groups) == 6
     report = gradcheck.check_gradients(_as_built_outputs, built, args=(POSES[1:],),
                                        groups=groups, steps=(1e-5, 1e-6))
-    assert len(report) == 8
+    assert len(report) == 12
     worst = max(r.error for r in report.values())
     assert worst < 1e-6, {k: r.error for k, r in report.items()}
-    assert all(abs(r.ad) > 0 for r in report.values())
+    compliance = ("rigid_ik:hinge_radius_errors", "rigid_ik:strut_stiffness_errors")
+    assert all(abs(r.ad) > 0 for k, r in report.items() if k not in compliance)
+    assert all(report[k].ad == 0 and report[k].fd == 0 for k in compliance)
 
 
 
