@@ -397,8 +397,9 @@ def _fit(start, free, scales, model, beam_model, data, basis, rtol, atol, max_st
         step = jnp.linalg.lstsq(jac, r, rcond=UNIDENTIFIABLE_RTOL)[0]
         trial = _objective(z - step, args)
         better = jnp.sum(trial ** 2) <= jnp.sum(r ** 2)     # False where NaN: a failed solve
-        return (jnp.where(better, z - step, z), jac,
-                jnp.where(better, jnp.sum((jac @ step) ** 2), jnp.inf))  # chi^2's decrease
+        # chi^2's predicted decrease: small at a minimum, whether the step (at round-off) is
+        # kept or not; large where it was refused away from one
+        return jnp.where(better, z - step, z), jac, jnp.sum((jac @ step) ** 2)
 
     # Gauss-Newton polish (minimum-norm steps, unidentifiable directions left alone): LM stops
     # where its steps fall below rtol, measured up to 4e-8 of the tolerances short of the root on
