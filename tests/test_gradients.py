@@ -76,15 +76,15 @@ def test_compliant_gradients_match_finite_differences():
     # experiments.check_gradients on the first 2 of its 10 random cases (one per structure, every
     # float parameter perturbed, six-component loads; the experiment runs all 10, the suite 2 to
     # stay within its time): forward-solve pose, corrected inputs, peak hinge stress and platform
-    # stiffness, forward mode, each against central differences for every group (27 design
+    # stiffness, forward mode, each against central differences for every group (29 design
     # fields, pose, inputs, load).
     for i, case in enumerate(study.cases(2)):
         report = study.check_mechanism(case)
-        # 27 design fields (yield strengths, densities, the platform thickness and the PZT stroke
-        # limits included: zero derivatives for the statics' mass fields; the four as-built error
+        # 29 design fields (yield strengths, densities, the platform thickness and the PZT stroke
+        # limits included: zero derivatives for the statics' mass fields; the six as-built error
         # fields too: zero for these drawings, whose models do not carry them, checked on an
         # as-built machine by tests/test_as_built.py), pose, inputs, load
-        assert len(report) == 4 * 30
+        assert len(report) == 4 * 32
         name, check = gradcheck.worst(report)
         assert check.error <= study.BAR, (i, name, check)
         # the derivatives compared are not all zero: the load moves every quantity
