@@ -176,9 +176,10 @@ class _Masses(NamedTuple):
 
 def _masses(design: Design, geo: _Geometry, payload_kg: float) -> _Masses:
     """Limb elements (6, n_e): density of their material (hinge or strut) times area. Node 1:
-    the platform, a rigid disc of radius r = `platform_radius` and thickness t = `platform_thickness` in the
-    strut material, m = pi r^2 t rho, inertia m (3 r^2 + t^2) / 12 about x and y and m r^2 / 2
-    about z (about its centre, base axes), plus the payload (kg), a point mass at the centre."""
+    the platform, a rigid disc of radius r = `platform_radius` and thickness t =
+    `platform_thickness` in the strut material, m = pi r^2 t rho, inertia m (3 r^2 + t^2) / 12
+    about x and y and m r^2 / 2 about z (about its centre, base axes), plus the payload (kg), a
+    point mass at the centre."""
     rho_h = float(design.hinge_material.density)
     rho_s = float(design.strut_material.density)
     for part, rho in (("hinge", rho_h), ("strut", rho_s)):

@@ -214,8 +214,8 @@ def test_every_pose_of_the_region_is_served_up_to_its_edges(cik):
     """The documented region (every rigid input within the strokes, rotations within the cap),
     drawn independently of the fit: 20 000 poses by rejection from a box three times the fitted
     box's span, and each axis's extreme ones pushed to within 1e-9 mm of the region's edge by
-    bisection on rigid IK: every one is served (status 0), within 5 nm of `solve_inverse` at the edges (the goal;
-    the fit's own error near 1 nm)."""
+    bisection on rigid IK: every one is served (status 0), within 5 nm of `solve_inverse` at
+    the edges (the goal; the fit's own error near 1 nm)."""
     arrays = cik.arrays
     design = reference_design("b")
     span = arrays["upper"][:3] - arrays["lower"][:3]
