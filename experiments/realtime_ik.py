@@ -31,7 +31,7 @@ from mechanism import realtime  # noqa: E402
 from . import cli  # noqa: E402
 
 
-FULL = {"bases": realtime.BASES, "samples": 80_000, "validation": 4_000, "held_out": 10_000,
+FULL = {"bases": realtime.BASES, "samples": 120_000, "validation": 4_000, "held_out": 10_000,
         "calls": 2_000, "repeats": 5, "c_loops": 20}
 QUICK = {"bases": ((1, 4, 4, 4), (2, 4, 4, 4)), "samples": 4_000, "validation": 1_000,
          "held_out": 1_000, "calls": 500, "repeats": 3, "c_loops": 50}

@@ -121,10 +121,10 @@ def _status(arrays, poses, inputs, real):
 
 
 def _lines(arrays, inputs, points, centre):
-    """Rows [u_i, (P_i - c) x u_i / r] (n, 6, 6) of the rigid limbs' unit lines."""
+    """Rows [u_i, (P_i - c) x u_i / r] (n, 6, 6) of the rigid limbs' unit lines (|P_i - the
+    slider end| is the limb length L_i at the rigid inputs: no norm taken)."""
     ends = arrays["base"] + inputs[..., None] * arrays["directions"]
-    u = points - ends
-    u = u / np.sqrt(np.sum(u * u, axis=-1))[..., None]
+    u = (points - ends) / arrays["lengths"][:, None]
     return np.concatenate([u, np.cross(points - centre[:, None, :], u) / arrays["moment_scale"]],
                           axis=-1)
 
@@ -198,7 +198,7 @@ def _scalars(arrays):
                   "mid": [lower[j] + upper[j] for j in range(6)],
                   "span": [upper[j] - lower[j] for j in range(6)],
                   "cells": arrays["cells"].tolist(), "covered": arrays["covered"].tolist(),
-                  "limbs": [(*m, *b, *a, length * length) for m, b, a, length in zip(
+                  "limbs": [(*m, *b, *a, length * length, 1.0 / length) for m, b, a, length in zip(
                       arrays["platform"].tolist(), arrays["base"].tolist(),
                       arrays["directions"].tolist(), arrays["lengths"].tolist(), strict=True)],
                   **_split_basis(arrays["exponents"]), "degree": int(arrays["exponents"].max())}
@@ -233,7 +233,7 @@ def _rigid_one(arrays, pose):
     z = z + arrays["home_height"]
     smin, smax, scale = arrays["stroke_min"], arrays["stroke_max"], arrays["moment_scale"]
     bs, wws, lines, inside = [], [], [], True
-    for m0, m1, m2, b0, b1, b2, a0, a1, a2, square in k["limbs"]:
+    for m0, m1, m2, b0, b1, b2, a0, a1, a2, square, n in k["limbs"]:
         d0 = r00 * m0 + r01 * m1 + r02 * m2                 # P_i - c
         d1 = r10 * m0 + r11 * m1 + r12 * m2
         d2 = r20 * m0 + r21 * m1 + r22 * m2
@@ -247,7 +247,6 @@ def _rigid_one(arrays, pose):
         s = 0.0 if large == 0 else -cc / large
         inside = inside and smin <= s <= smax
         u0, u1, u2 = -w0 - s * a0, -w1 - s * a1, -w2 - s * a2
-        n = 1.0 / math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
         u0, u1, u2 = u0 * n, u1 * n, u2 * n
         lines.extend((u0, u1, u2, (d1 * u2 - d2 * u1) / scale, (d2 * u0 - d0 * u2) / scale,
                       (d0 * u1 - d1 * u0) / scale))
@@ -515,21 +514,23 @@ def load(path) -> CorrectedIK:
 class Basis(NamedTuple):
     """A polynomial space for W: translation degree <= `translation`, rotation degree <=
     `rotation`, total <= `total`, on `cells` x `cells` x `cells` cells of the translation box
-    (one polynomial per cell, no continuity imposed)."""
+    (one polynomial per cell, no continuity imposed). `caps`, where given, lowers the
+    translation degree further per rotation degree: caps[k] for the rotation parts of degree k."""
 
     cells: int
     translation: int
     rotation: int
     total: int
+    caps: tuple = ()
 
 
-BASES = (Basis(2, 4, 4, 5), Basis(2, 5, 4, 5), Basis(2, 5, 4, 6), Basis(2, 6, 4, 6),
-         Basis(2, 6, 4, 7), Basis(2, 7, 4, 7))
-"""`fit`'s default candidates, cheapest first. Measured on the paper's (a), 50 000 samples,
-10 000 held-out poses: rotation degree 3 stalls at 20-30 nm whatever the translation degree;
-(2, 6, 4, 6) (812 terms a cell) 3.7 nm against 4.4 nm for one global (1, 7, 4, 7) (1358 terms)
-and 5.8 nm for total degree 7 (1716 terms, 20 000 samples); 3 x 3 x 3 cells at (5, 4, 5) 8 nm.
-With 80 000 samples (a) takes (2, 5, 4, 6) (784 terms, 3.7 nm), (b) (2, 4, 4, 5) (420, 1.6 nm)."""
+BASES = (Basis(2, 4, 4, 5), Basis(2, 5, 4, 5), Basis(2, 5, 4, 6, (5, 5, 4, 3, 1)),
+         Basis(2, 5, 4, 6), Basis(2, 6, 4, 6), Basis(2, 6, 4, 7), Basis(2, 7, 4, 7))
+"""`fit`'s default candidates, cheapest first (420, 441, 694, 784, 812, 1322, 1358 terms a
+cell). Rotation degree 3 stalls at 20-30 nm whatever the translation degree; at rotation degree
+4 the translation degree of the degree-4 rotation parts can drop to 1 (694 terms, 4.9 nm max
+on 15 000 held-out poses of the paper's (a), plain least squares) where dropping it to 0 or the
+degree-3 parts' to 2 costs 13 / 7.4 nm. The measurements: experiments/README.md, realtime_ik."""
 
 
 def _graded(degree: int) -> list:
@@ -545,7 +546,9 @@ def _exponents(basis: Basis) -> np.ndarray:
     first's (so that a term's values are one rotation value times a contiguous run)."""
     rotation = [r for r in _graded(min(basis.rotation, basis.total))]
     translation = _graded(basis.translation)
-    terms = [t + r for r in rotation for t in translation if sum(t) <= basis.total - sum(r)]
+    caps = tuple(basis.caps) + (basis.translation,) * (basis.rotation + 1)
+    terms = [t + r for r in rotation for t in translation
+             if sum(t) <= min(basis.total - sum(r), caps[sum(r)])]
     return np.array(terms, np.int64).reshape(-1, 6)
 
 
@@ -705,9 +708,12 @@ def _least_squares(basis, targets):
     return np.linalg.solve(r, q.T @ targets)
 
 
-def _fit_cells(arrays, poses, targets, least):
+def _fit_cells(arrays, poses, targets, least, inputs=None, steps=0):
     """Per-cell coefficients (cells, 6, terms) and covered flags (cells,) (cells with samples);
-    None where a covered cell has fewer than `least` samples."""
+    None where a covered cell has fewer than `least` samples. With `inputs` (n, 6) mm and
+    `steps` > 0: that many reweighted refits toward the least max error in the inputs (Lawson's
+    iteration, weights times the square root of each sample's max error: the plain update,
+    weights times the error, fits the sampled edges at the cost of the poses between them)."""
     cell, x = _cells(arrays, poses)
     count = int(np.prod(arrays["cells"]))
     coefficients = np.zeros((count, 6, len(arrays["exponents"])))
@@ -718,14 +724,22 @@ def _fit_cells(arrays, poses, targets, least):
             continue
         if at.sum() < least:
             return None
-        coefficients[c] = _least_squares(_basis(arrays, x[at]), targets[at]).T
+        basis, weight = _basis(arrays, x[at]), np.ones(int(at.sum()))
+        for step in range(steps + 1 if inputs is not None else 1):
+            root = np.sqrt(weight)[:, None]
+            coefficients[c] = _least_squares(basis * root, targets[at] * root).T
+            if step < steps:
+                error = np.max(np.abs(_inputs_at(arrays, poses[at], basis @ coefficients[c].T)[0]
+                                      - inputs[at]), axis=1)
+                weight = weight * np.sqrt(error + 1e-3 * error.max())
+                weight /= weight.mean()
         covered[c] = 1
     return coefficients, covered
 
 
 def fit(design: Design, load=None, region: Region | None = None, bases=BASES,
-        samples: int = 80_000, validation: int = 4_000, tolerance: float = 2.5e-6,
-        seed: int = 0,
+        samples: int = 120_000, validation: int = 4_000, tolerance: float = 2.5e-6,
+        seed: int = 0, minimax_steps: int = 5,
         config: SolverConfig = SolverConfig(),  # noqa: B008 (frozen, hashable)
         model: BeamModel | None = None) -> CorrectedIK:
     """Fits a corrected inverse to `equilibrium.solve_inverse` over a region of the workspace.
@@ -743,6 +757,9 @@ def fit(design: Design, load=None, region: Region | None = None, bases=BASES,
             within `tolerance` is kept, else the one with the smallest. A candidate is skipped
             where a cell holding samples holds fewer than twice its terms.
         samples, validation: Solved poses for the least squares and for choosing the basis.
+        minimax_steps: Reweighted refits per cell toward the least max error (`_fit_cells`;
+            0: plain least squares). Measured on the paper's (a) at 694 terms, 125 000
+            samples: 3.0 nm max over 15 000 held-out poses after 5, 4.9 nm with none.
         tolerance: Target max error on the validation poses, mm: half the 5 nm goal, since
             the max over more poses comes out larger (paper's (a): 1.7 nm over the 4 000
             validation poses, 3.7 nm over 10 000 held-out ones).
@@ -769,6 +786,8 @@ def fit(design: Design, load=None, region: Region | None = None, bases=BASES,
         raise ValueError(f"load must be a finite wrench of shape (6,) [N, N*mm], got {load}")
     if samples < 1 or validation < 1:
         raise ValueError(f"samples ({samples}) and validation ({validation}) must be >= 1")
+    if minimax_steps < 0:
+        raise ValueError(f"minimax_steps must be >= 0, got {minimax_steps}")
     rng = np.random.default_rng(seed)
     arrays = _region_arrays(design, region)
     arrays["lower"], arrays["upper"] = _fitted_box(arrays, region, rng)
@@ -786,7 +805,8 @@ def fit(design: Design, load=None, region: Region | None = None, bases=BASES,
         exponents = _exponents(basis)
         trial = dict(arrays, exponents=exponents, cells=np.full(3, basis.cells, np.int64),
                      covered=np.ones(basis.cells ** 3, np.int64))
-        fitted = _fit_cells(trial, poses[train], targets[train], 2 * len(exponents))
+        fitted = _fit_cells(trial, poses[train], targets[train], 2 * len(exponents),
+                            inputs[train], minimax_steps)
         if fitted is None:
             tried.append({"basis": list(basis), "terms": len(exponents),
                           "skipped": "a cell with fewer samples than twice the terms"})
@@ -808,5 +828,5 @@ def fit(design: Design, load=None, region: Region | None = None, bases=BASES,
             "basis": best[1]._asdict(), "terms": len(best[2]["exponents"]), "samples": samples,
             "validation": validation, "validation_max_mm": best[0], "tried": tried,
             "solve_time_s": solve_time, "least_squares_time_s": time.perf_counter() - t0,
-            "seed": seed}
+            "seed": seed, "minimax_steps": minimax_steps}
     return CorrectedIK(best[2], info)

@@ -164,14 +164,14 @@ def test_c_source_is_c99_with_libm_only(cik):
     assert all("(" in line for line in source.splitlines() if line.startswith("static double"))
 
 
-def _compiled(cik, tmp_path, name):
+def _compiled(cik, tmp_path, name, *flags):
     compiler = _compiler()
     if compiler is None:
         pytest.skip("no C compiler (cc or gcc) on PATH")
     cik.write_c(tmp_path / f"{name}.c")
     subprocess.run([compiler, "-std=c99", "-O2", "-Wall", "-Werror", "-pedantic", "-shared",
-                    "-fPIC", str(tmp_path / f"{name}.c"), "-o", str(tmp_path / f"{name}.so"),
-                    "-lm"], check=True)
+                    "-fPIC", *flags, str(tmp_path / f"{name}.c"), "-o",
+                    str(tmp_path / f"{name}.so"), "-lm"], check=True)
     function = ctypes.CDLL(str(tmp_path / f"{name}.so")).hexaflex_cik
     function.restype = ctypes.c_int
     return function
@@ -181,7 +181,9 @@ def test_every_c_branch_gives_the_numpy_evaluators_numbers(cik, tmp_path):
     """The branches the fitted region does not reach, by evaluators of the same coefficients
     with a widened region: the libm sine and cosine (|angles| up to 0.3 rad > 0.25, where the
     series stops), rigid IK without a real root (status 4) and an input beyond the strokes
-    (status 5), in C and numpy alike (values to 1e-12 mm, codes equal)."""
+    (status 5), in C and numpy alike (values to 1e-12 mm, codes equal); and the plain loops
+    that compilers without vector extensions take (-DHEXAFLEX_CIK_PLAIN), on the fitted region's
+    poses and the widened one's."""
     arrays = {k: v for k, v in cik.arrays.items() if not k.startswith("_")}
     wide = dict(arrays, max_rotation=np.full(3, 0.3), stroke_min=-60.0, stroke_max=60.0,
                 lower=np.r_[np.full(3, -300.0), np.full(3, -0.3)],
@@ -198,9 +200,14 @@ def test_every_c_branch_gives_the_numpy_evaluators_numbers(cik, tmp_path):
     narrow = realtime.CorrectedIK(narrow, cik.info)
     narrow_function = _compiled(narrow, tmp_path, "narrow")
     beyond = np.array([[1.0, 0.0, 0.0, 0.0, 0.0, 0.0]])            # beyond +-0.01 mm: 5
+    plain = _compiled(cik, tmp_path, "plain", "-DHEXAFLEX_CIK_PLAIN")
+    plain_wide = _compiled(wide, tmp_path, "plain_wide", "-DHEXAFLEX_CIK_PLAIN")
+    inside = realtime.sample_region(cik, 50, 9)
     double6 = ctypes.c_double * 6
     for evaluator, c_function, trial in ((wide, function, np.r_[turned, far]),
-                                         (narrow, narrow_function, beyond)):
+                                         (narrow, narrow_function, beyond),
+                                         (cik, plain, inside),
+                                         (wide, plain_wide, np.r_[turned, far])):
         ours, status = evaluator.evaluate(trial)
         for pose, inputs, code in zip(trial, ours, status, strict=True):
             out = double6()
