@@ -659,13 +659,22 @@ def _extremes(arrays, inside, rng, limit, starts=32, rounds=60):
     return lower, upper
 
 
-def sample_region(cik_or_arrays, n: int, rng) -> np.ndarray:
-    """n poses (n, 6) [mm, rad] uniform in a fit's region (rejection from its box)."""
+def sample_region(cik_or_arrays, n: int, rng, rotations: str = "uniform") -> np.ndarray:
+    """n poses (n, 6) [mm, rad] in a fit's region (rejection from its box): uniform, or with
+    `rotations="chebyshev"` each angle drawn from the arcsine density of the Chebyshev points,
+    max_rotation cos(pi u) (the fit's samples: they weight the rotation box's faces, where a
+    polynomial's error peaks; on the paper's (a) at 694 terms 4.3 nm max over 30 000 uniform
+    held-out poses against 6.4 nm from uniform samples)."""
+    if rotations not in ("uniform", "chebyshev"):
+        raise ValueError(f"rotations must be 'uniform' or 'chebyshev', got {rotations!r}")
     arrays = cik_or_arrays.arrays if isinstance(cik_or_arrays, CorrectedIK) else cik_or_arrays
     rng = np.random.default_rng(rng)
     found, count = [], 0
     for _ in range(10_000):
         poses = rng.uniform(arrays["lower"], arrays["upper"], (max(4 * n, 1000), 6))
+        if rotations == "chebyshev":
+            poses[:, 3:] = arrays["max_rotation"] * np.cos(np.pi * rng.uniform(size=(len(poses),
+                                                                                     3)))
         rigid, real = _rigid(arrays, poses)[:2]
         poses = poses[_status(arrays, poses, rigid, real) == 0]
         found.append(poses)
@@ -756,7 +765,8 @@ def fit(design: Design, load=None, region: Region | None = None, bases=BASES,
         bases: Candidate `Basis`es, cheapest first; the first whose validation max error is
             within `tolerance` is kept, else the one with the smallest. A candidate is skipped
             where a cell holding samples holds fewer than twice its terms.
-        samples, validation: Solved poses for the least squares and for choosing the basis.
+        samples, validation: Solved poses for the least squares (rotations from the Chebyshev
+            density, `sample_region`) and for choosing the basis (uniform in the region).
         minimax_steps: Reweighted refits per cell toward the least max error (`_fit_cells`;
             0: plain least squares). Measured on the paper's (a) at 694 terms, 125 000
             samples: 3.0 nm max over 15 000 held-out poses after 5, 4.9 nm with none.
@@ -792,7 +802,8 @@ def fit(design: Design, load=None, region: Region | None = None, bases=BASES,
     arrays = _region_arrays(design, region)
     arrays["lower"], arrays["upper"] = _fitted_box(arrays, region, rng)
     arrays["cells"], arrays["covered"] = np.ones(3, np.int64), np.ones(1, np.int64)
-    poses = sample_region(arrays, samples + validation, rng)
+    poses = np.concatenate([sample_region(arrays, samples, rng, rotations="chebyshev"),
+                            sample_region(arrays, validation, rng)])
     t0 = time.perf_counter()
     inputs = _solve(design, poses, load, config, model)
     solve_time = time.perf_counter() - t0
