@@ -221,11 +221,16 @@ def main(argv=None):
                    help="the bench's code (default: both; quick: opensees)")
     p.add_argument("--machines", type=int, default=None,
                    help="machines per layout (default: 2; quick: 1)")
+    p.add_argument("--curve", action="store_true",
+                   help="the curve of held-out error against n D-optimal poses (12, 20, 30, 40) "
+                        "in a quick run too")
     args = p.parse_args(argv)
     out = cli.start(args)
     cfg = dict(QUICK if args.quick else FULL)
     if args.machines:
         cfg["machines"] = args.machines
+    if args.curve:
+        cfg["curve"] = FULL["curve"]
     if args.layout:
         cfg["layouts"] = ("a", "b") if args.layout == "both" else (args.layout,)
     benches = (cfg["benches"] if args.bench is None else ("opensees", "fine")
