@@ -21,7 +21,7 @@ import numpy as np
 
 import mechanism as mech
 from mechanism import fe
-from mechanism.progress import progress_bar
+from mechanism.core.progress import progress_bar
 
 from . import cli
 
@@ -223,8 +223,8 @@ OPENSEES_NOTE = (
     "same poses, mesh and load; OpenSees elasticBeamColumn + Corotational (Euler-Bernoulli, "
     "linear local strain), platform as stiff corotational spokes, slider motions by Lagrange "
     "multipliers, 1 load step per FE solve (4, 16 where it fails) with Newton to a 1e-10 "
-    "displacement-increment norm, each FE solve from the unloaded mesh (mechanism.fe), inverse "
-    "by Broyden iteration on the inputs to 1e-9 mm/rad of the target (fe.fe_inverse); "
+    "displacement-increment norm, each FE solve from the unloaded mesh (mechanism.verify.fe), "
+    "inverse by Broyden iteration on the inputs to 1e-9 mm/rad of the target (fe.fe_inverse); "
     "max_input_diff against our solve with the same element theory (mech.PLAIN_COROTATIONAL)")
 
 

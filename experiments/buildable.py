@@ -4,13 +4,15 @@ Run `python -m experiments.buildable [--quick] [--seed N] [--out results/buildab
 [--design FILE ...]`.
 
 For (a), (b), the committed optimised design (`optimize.study`) and any design files given:
-1. Clearances (`mechanism.clearance`) at home and at the loop estimator's checking poses of the
+1. Clearances (`mechanism.analysis.clearance`) at home and at the loop estimator's checking poses of
+the
    design's own stress-limited workspace (the compliant inverse under the paper's 27 N): each
    clearance's least value and where, and python-fcl's distances of the same parts at every
-   pose (`mechanism.collision`): the smooth clearances must never lie above fcl's.
+   pose (`mechanism.analysis.collision`): the smooth clearances must never lie above fcl's.
 2. The first resonance with the paper's payload (2.752 kg, its weight the load) at those poses:
-   the exact minimum (`mechanism.modes.modes_at`) against (b)'s.
-3. The error budget (`mechanism.tolerance`, the default tolerance table) at those poses: RMS and
+   the exact minimum (`mechanism.compliant.modes.modes_at`) against (b)'s.
+3. The error budget (`mechanism.bench.tolerance`, the default tolerance table) at those poses: RMS
+and
    99th percentile of the position and rotation errors per pose and over the workspace, the
    tolerances' shares; Monte Carlo over 1000 machines (quick: 200) at 8 of the poses against it.
 4. The solid model at home as STL (`mechanism.export_geometry`).
@@ -29,7 +31,7 @@ from matplotlib.figure import Figure
 
 import mechanism as mech
 from mechanism import clearance, collision, modes, tolerance
-from mechanism.progress import progress_bar
+from mechanism.core.progress import progress_bar
 from optimize import objectives
 from optimize.study import committed_study
 

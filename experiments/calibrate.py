@@ -43,8 +43,8 @@ from matplotlib.figure import Figure
 
 import mechanism as mech
 from mechanism import calibration as cal, fe, measurements as ms, tolerance
+from mechanism.core.progress import progress_bar
 from mechanism.design import with_errors
-from mechanism.progress import progress_bar
 from optimize.objectives import allowable_stress
 
 from . import cli

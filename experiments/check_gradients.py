@@ -5,8 +5,8 @@ Run `python -m experiments.check_gradients [--cases 10] [--quick] [--seed N]
 For each random (design, pose, load) case it checks, per parameter group (every float leaf of the
 design, the pose, the inputs, the load), the derivatives of the forward-solve pose, the inverse
 solve's corrected inputs, the peak hinge stress, the platform stiffness and the rigid workspace
-volume with `mechanism.gradcheck` (2nd/4th-order central differences, steps 1e-2 .. 1e-6 relative),
-and writes `report.json` with the worst relative error per quantity and group.
+volume with `mechanism.core.gradcheck` (2nd/4th-order central differences, steps 1e-2 .. 1e-6
+relative), and writes `report.json` with the worst relative error per quantity and group.
 """
 
 import dataclasses
@@ -20,8 +20,8 @@ import numpy as np
 
 import mechanism as mech
 from mechanism import gradcheck
-from mechanism.units import DEG
-from mechanism.progress import progress_bar
+from mechanism.core.progress import progress_bar
+from mechanism.core.units import DEG
 
 from . import cli
 

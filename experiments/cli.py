@@ -1,5 +1,5 @@
 """The experiments' one command-line convention: `--out`, `--quick`, `--seed`, `--no-progress`
-(tqdm bars on long loops: `mechanism.progress`) and a summary table at the end of every run."""
+(tqdm bars on long loops: `mechanism.core.progress`) and a summary table at the end of every run."""
 
 import argparse
 import pathlib

@@ -58,7 +58,7 @@ DESIGNS = ("a", "b", "optimised", "buildable")
 
 
 def reduced_error(estimator=objectives.FINE):
-    """The reduced modal problem's first frequency against the full one (`mechanism.modes.
+    """The reduced modal problem's first frequency against the full one (`mechanism.compliant.modes.
     reduced_frequencies` / `modes_at` - 1) at each design's checking poses of `estimator`, with
     and without the paper's payload: {design: {payload_kg: {"max", "min", "max_limb_share"}}}."""
     from mechanism import modes

@@ -8,10 +8,12 @@ Run `python -m experiments.dynamics [--quick] [--seed N] [--out results/dynamics
    there: their frequencies agree to round-off.
 2. Across the workspace: the first frequency at random poses (compliant inverse under the load,
    with the payload) for (a) and (b), and the first-frequency maps of the section z = 0
-   (`mechanism.maps.frequency_map`) with their difference: where the layouts differ.
-3. The platform's dynamic compliance (`mechanism.modes.frequency_response`, 1 % modal damping) at
+   (`mechanism.analysis.maps.frequency_map`) with their difference: where the layouts differ.
+3. The platform's dynamic compliance (`mechanism.compliant.modes.frequency_response`, 1 % modal
+damping) at
    home, with and without the payload, as a Bode magnitude.
-4. OpenSees (`mechanism.fe.opensees_modes`): the same model (Euler-Bernoulli, no rotary inertia:
+4. OpenSees (`mechanism.verify.fe.opensees_modes`): the same model (Euler-Bernoulli, no rotary
+inertia:
    `mechanism.PLAIN_COROTATIONAL`) at home and at loaded poses; and how far our default model
    (Timoshenko with rotary inertia) is from it.
 5. The mesh: the first twelve frequencies at home as the hinges and struts are meshed finer.
@@ -30,7 +32,7 @@ from matplotlib.figure import Figure
 
 import mechanism as mech
 from mechanism import fe, modes, plot
-from mechanism.progress import progress_bar
+from mechanism.core.progress import progress_bar
 from optimize import objectives
 from optimize.study import committed_study
 

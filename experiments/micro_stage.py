@@ -3,7 +3,8 @@
 Run `python -m experiments.micro_stage [--quick] [--seed N] [--out results/micro_stage]
 [--design PATH]` (the seed draws the micro motions of 1).
 
-1. PRBM versus beam model (`mechanism.prbm` against `mechanism.solve_micro`), under the paper's
+1. PRBM versus beam model (`mechanism.compliant.prbm` against `mechanism.solve_micro`), under the
+paper's
    27 N: at home and the paper's six poses (sliders at rigid IK), the extensions each model needs
    for random micro motions within +-20 um and +-1 mrad, their difference as a share of the beam
    model's, and the platform stiffness. Then where the PRBM stops being good enough (its
@@ -33,15 +34,14 @@ from matplotlib.figure import Figure
 
 import mechanism as mech
 from mechanism import prbm
+from mechanism.core.progress import progress_bar
 from mechanism.design import PZT_STROKE
-from mechanism.progress import progress_bar
 from optimize import objectives
-from optimize.study import committed_study
 from optimize.optimizer import Problem, Settings, optimize
 from optimize.parametrization import Parametrization
+from optimize.study import committed_study
 
 from . import cli
-
 
 
 TARGET_NM, TARGET_URAD = 1.0, 1.0

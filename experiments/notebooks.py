@@ -15,7 +15,7 @@ import pathlib
 import sys
 import time
 
-from mechanism.progress import progress_bar
+from mechanism.core.progress import progress_bar
 
 from . import cli
 

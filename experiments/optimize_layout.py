@@ -15,10 +15,11 @@ Run `python -m experiments.optimize_layout [--quick] [--seed N] [--out results/o
    max correction with workspace >= (b)'s, checked in OpenSees at three poses (where installed).
 
 `--buildable`: the front again with every constraint of a buildable design
-(`optimize.objectives.BUILDABLE`: the clearances of `mechanism.clearance` and the first natural
-frequency with the 2.752 kg payload no lower than (b)'s, beside stress, stiffness, deflection and
-conditioning) within the bounds from making (`optimize.parametrization.BUILDABLE_BOUNDS`); the
-rows name the constraints active at each design ("active_constraints").
+(`optimize.objectives.BUILDABLE`: the clearances of `mechanism.analysis.clearance` and the first
+natural frequency with the 2.752 kg payload no lower than (b)'s, beside stress, stiffness,
+deflection and conditioning) within the bounds from making
+(`optimize.parametrization.BUILDABLE_BOUNDS`); the rows name the constraints active at each design
+("active_constraints").
 
 Writes pareto.json, summary.json, pareto.png, designs.png (the chosen design beside (b)), the
 designs as JSON files (designs/), the sweep's checkpoints (checkpoints/) and history.json; see
@@ -39,7 +40,7 @@ import numpy as np
 import mechanism as mech
 import mechanism.plot  # noqa: F401
 from mechanism import fe
-from mechanism.progress import progress_bar
+from mechanism.core.progress import progress_bar
 from optimize import baselines, certification, objectives, pareto, plot as optimize_plot
 from optimize.optimizer import Problem, Settings, optimize
 from optimize.parametrization import BOUNDS, BUILDABLE_BOUNDS, Parametrization
@@ -194,7 +195,7 @@ def setting(buildable: bool = False, gaps=None) -> Setting:
     of a buildable design (`objectives.BUILDABLE`: clearances, the first frequency with the
     2.752 kg payload no lower than (b)'s) and the bounds from making
     (`parametrization.BUILDABLE_BOUNDS`); `gaps`: {clearance field: least gap, mm} replacing
-    `mechanism.clearance.Gaps`' defaults (a relaxed limit's study)."""
+    `mechanism.analysis.clearance.Gaps`' defaults (a relaxed limit's study)."""
     b, a = mech.paper_design("b"), mech.paper_design("a")
     par = Parametrization(b, bounds=dict(BUILDABLE_BOUNDS if buildable else BOUNDS))
     certified = certified_limits = None

@@ -2,7 +2,7 @@
 
 Run `python -m experiments.realtime_ik [--quick] [--seed N] [--out results/realtime_ik]`.
 
-Per design ((a), (b)): `mechanism.realtime.fit` at the paper's load over the stroke-limited
+Per design ((a), (b)): `mechanism.bench.realtime.fit` at the paper's load over the stroke-limited
 workspace at orientations within +-1 deg; the error against `solve_inverse` on held-out poses
 drawn uniformly in the region (max, 99.9th percentile, the worst pose and its distance to the
 strokes); one-pose numpy calls per second (median of repeats, BLAS on one thread); the generated
@@ -13,8 +13,9 @@ cik_<design>.c, summary.json and errors.png (histograms of the held-out errors).
 import os
 
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # one core; before numpy loads BLAS
-os.environ.setdefault("OMP_NUM_THREADS", "1")
+if __name__ == "__main__":     # run as a script: BLAS on one core (set before numpy loads it)
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import json  # noqa: E402
 import shutil  # noqa: E402

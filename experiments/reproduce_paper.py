@@ -13,7 +13,7 @@ import numpy as np
 import mechanism as mech
 import mechanism.plot  # noqa: F401
 from mechanism import reference, workspace as ws_mod
-from mechanism.progress import progress_bar
+from mechanism.core.progress import progress_bar
 from optimize import objectives
 
 from . import cli

@@ -7,7 +7,7 @@ study's).
 1. The worst pose: of the chosen design's (`optimize.study.committed_study`) 64 workspace
    checking poses (`optimize.objectives.design_checking_poses`) under the 27 N load, the one
    whose compliant inverse has the highest peak hinge stress, and the limb that carries it; that
-   limb's end motions (`mechanism.solid.worst_pose`).
+   limb's end motions (`mechanism.verify.solid.worst_pose`).
 2. The beam model of that limb under those motions (`solid.beam_limb`): against the mechanism's
    own solve (the same limb's end forces), and on a finer beam mesh.
 3. The mesh-convergence study (`solid.mesh_study`) at the reference fillet `REFERENCE_FILLET`:

@@ -27,7 +27,7 @@ from matplotlib.figure import Figure
 
 import mechanism as mech
 from mechanism import fe, reference
-from mechanism.progress import progress_bar
+from mechanism.core.progress import progress_bar
 from optimize import objectives
 
 from . import cli

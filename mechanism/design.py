@@ -15,9 +15,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import pytree
+from .core import pytree
+from .core.units import DEG, KG_PER_M3
 from .reference import paper_tables
-from .units import DEG, KG_PER_M3
 
 
 N_LIMBS = 6
@@ -78,7 +78,7 @@ class Material:
             nothing is flagged; the paper's designs carry cited values (`paper_design`).
         density: Mass density in t/mm^3 (the toolkit's units: 1 kg/m^3 = 1e-12 t/mm^3,
             `units.KG_PER_M3`); NaN (the default) means none is given, and the modal solves
-            (`mechanism.modes`) refuse the design. The paper's designs carry cited values.
+            (`mechanism.compliant.modes`) refuse the design. The paper's designs carry cited values.
     """
 
     youngs_modulus: jax.Array
@@ -110,11 +110,11 @@ class Material:
 class Design:
     """Geometry, materials and strokes of a six-limb flexure-hinge platform (6-PSS).
 
-    Conventions (see `mechanism.geometry`): limb i is attached to the base at angle t_i measured from
-    +y towards -x, t = [a/2, a/2 + b, 180 - b/2, 180 + b/2, -(a/2 + b), -a/2] with a = `alpha` and
-    b = 120 deg - alpha; its platform point sits at angle t_i + `platform_offsets[i]`. Slider i moves
-    along the unit vector [cos(phi) cos(tau), sin(phi) cos(tau), sin(tau)], phi = `slider_angles[i]`
-    measured from +x towards +y, tau = `slider_tilts[i]` out of the base plane.
+    Conventions (see `mechanism.geometry`): limb i is attached to the base at angle t_i measured
+    from +y towards -x, t = [a/2, a/2 + b, 180 - b/2, 180 + b/2, -(a/2 + b), -a/2] with a = `alpha`
+    and b = 120 deg - alpha; its platform point sits at angle t_i + `platform_offsets[i]`. Slider i
+    moves along the unit vector [cos(phi) cos(tau), sin(phi) cos(tau), sin(tau)], phi =
+    `slider_angles[i]` measured from +x towards +y, tau = `slider_tilts[i]` out of the base plane.
 
     Attributes:
         platform_radius: Moving platform radius r in mm.
@@ -136,7 +136,7 @@ class Design:
             strut's size run about its mid-stroke, -0.016 .. +0.016 mm (`PZT_STROKE`).
         platform_thickness: Thickness t of the moving platform in mm, a rigid disc of radius
             `platform_radius` in the strut material, its mid-plane through the attachment points
-            (its mass and inertia: `mechanism.mass.platform_mass`); default 10 mm.
+            (its mass and inertia: `mechanism.compliant.mass.platform_mass`); default 10 mm.
         base_point_errors: (6, 3) as-built errors of the base points B_i, mm, base frame.
         platform_point_errors: (6, 3) as-built errors of the platform points M_i, mm, platform
             frame.
@@ -392,7 +392,8 @@ def _paper_table1():
 def paper_design(layout: str, elements_per_hinge: int = 2, elements_per_strut: int = 1) -> Design:
     """The paper's structure (a) (two sliders per rail) or (b) (radial sliders), Table I values.
 
-    Geometry as decoded in `mechanism.geometry`: platform offsets d = +-10 deg alternating, Poisson's ratios
+    Geometry as decoded in `mechanism.geometry`: platform offsets d = +-10 deg alternating,
+    Poisson's ratios
     0.30 (beryllium bronze hinges) and 0.33 (hard aluminium struts), strokes -5..+5 mm; yield
     strengths 862 MPa (beryllium bronze) and 290 MPa (hard aluminium), cited at
     `BERYLLIUM_BRONZE_YIELD`; densities 8250 and 2700 kg/m^3, cited at

@@ -31,8 +31,8 @@ import pathlib
 
 import numpy as np
 
+from .core.units import KG_PER_M3
 from .design import N_LIMBS, Design, Material
-from .units import KG_PER_M3
 
 
 VERSION = 5

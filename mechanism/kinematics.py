@@ -11,11 +11,12 @@ leading axes with `vmap`; `jax.vmap` over designs works as well (see `design.sta
 import jax
 import jax.numpy as jnp
 
-from . import batching, geometry, implicit, linalg, pytree
+from . import geometry
+from .core import batching, implicit, linalg, pytree
+from .core.newton import SolverConfig, newton
+from .core.rotation import euler_to_matrix
+from .core.solution import Result, Solution, combine, flag
 from .design import Design, drawing
-from .newton import SolverConfig, newton
-from .rotation import euler_to_matrix
-from .solution import Result, Solution, combine, flag
 
 
 FK_CONFIG = SolverConfig(tol=1e-11, max_iterations=50, max_backtracks=12, refresh="always")

@@ -31,8 +31,8 @@ import matplotlib.ticker
 import numpy as np
 from matplotlib.figure import Figure
 
-from .units import rad_to_deg
-from .workspace import workspace_boundary, workspace_section
+from .analysis.workspace import workspace_boundary, workspace_section
+from .core.units import rad_to_deg
 
 
 def figure_and_axes(ax, figsize, **subplot):
@@ -175,7 +175,7 @@ def plot_mechanism(design, eq, magnify: float = 10.0, ax=None, title: str | None
     from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
     from . import geometry
-    from .equilibrium import limb_shapes
+    from .compliant.equilibrium import limb_shapes
 
     if np.shape(eq.pose) != (6,):
         raise ValueError(f"plot_mechanism draws one equilibrium, got poses {np.shape(eq.pose)}")
@@ -370,7 +370,7 @@ def plot_mode_shapes(design, modes, which=None, amplitude: float | None = None,
     """
     from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
-    from .equilibrium import limb_shapes
+    from .compliant.equilibrium import limb_shapes
 
     freq = np.asarray(modes.frequencies_hz)
     if freq.ndim != 1:

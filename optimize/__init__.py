@@ -21,12 +21,9 @@ Module map (module: the concept it holds):
                       correction map, hinge stresses (`widget()`: ipywidgets, the notebooks extra)
 """
 
-import jax
-
-
-jax.config.update("jax_enable_x64", True)
+import mechanism  # noqa: F401  (turns on float64 in JAX: its one place)
 
 from . import certification, objectives, optimizer, pareto  # noqa: E402, F401
-from .certification import certify as certify, certified_limits as certified_limits  # noqa: E402
+from .certification import certified_limits as certified_limits, certify as certify  # noqa: E402
 from .optimizer import Problem as Problem, Settings as Settings, optimize as optimize  # noqa: E402
 from .parametrization import BOUNDS as BOUNDS, Parametrization as Parametrization  # noqa: E402

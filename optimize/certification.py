@@ -2,8 +2,8 @@
 
 A design claims a region: every pose whose translation lies in its stress-limited workspace at
 zero orientation (boundary included; the star-shaped set {t d : 0 <= t <= R(d)}, R the
-stress-limited radius along d, `mechanism.workspace.stress_limited_radii`) and whose angles lie
-within +-`Estimator.orientation_range` each. Its pose-dependent constraints (`POSE_CONSTRAINTS`:
+stress-limited radius along d, `mechanism.analysis.workspace.stress_limited_radii`) and whose angles
+lie within +-`Estimator.orientation_range` each. Its pose-dependent constraints (`POSE_CONSTRAINTS`:
 hinge and strut stress, the stroke, conditioning, the platform stiffness, the first frequency
 with the payload, the clearances) must hold at every one of them: a semi-infinite program
 (finitely many design variables, infinitely many constraints; Hettich and Kortanek,
@@ -64,8 +64,8 @@ stroke on (b): -0.004); the correction is the objective, and its magnitude is wh
 BOUNDARY_TOL = 1e-6
 """The hinge stress's tolerance in a certificate, a share of the allowable (0.6 kPa of 575 MPa):
 the region's boundary is where the stress reaches the allowable, found by regula falsi and a
-linear interpolation (`mechanism.workspace.stress_limited_radii`), so the stress on it exceeds
-the allowable by that interpolation's error (measured on (b): 1.8e-9 at the fine rays)."""
+linear interpolation (`mechanism.analysis.workspace.stress_limited_radii`), so the stress on it
+exceeds the allowable by that interpolation's error (measured on (b): 1.8e-9 at the fine rays)."""
 
 
 def pose_constraint_names(estimator: Estimator) -> list:

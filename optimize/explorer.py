@@ -20,8 +20,8 @@ from matplotlib.figure import Figure
 
 import mechanism as mech
 import mechanism.plot  # noqa: F401
+from mechanism.core.units import DEG
 from mechanism.design import N_LIMBS, attachment_angles
-from mechanism.units import DEG
 
 from . import objectives
 from .parametrization import BOUNDS

@@ -4,7 +4,7 @@ Each measure is a differentiable scalar built from `mechanism` (this module comp
 its own), under the paper's load, 27 N along -z at the platform centre:
 
 - workspace: the stress-limited constant-orientation volume at zero orientation
-  (`mechanism.workspace.stress_limited_workspace`), mm^3;
+  (`mechanism.analysis.workspace.stress_limited_workspace`), mm^3;
 - correction: |compliant inverse - rigid IK| (the paper's "corrected values", every input) at the
   checking poses, at the fractions `Estimator.fractions` of each boundary ray of the design's own
   stress-limited workspace: its smooth maximum (a log-sum-exp, an upper bound of the maximum by
@@ -17,16 +17,17 @@ its own), under the paper's load, 27 N along -z at the platform centre:
   platform on each checking pose with the sliders at rigid IK (`micro_extensions`), the
   corrected values left for the micro stage to absorb, as a share of the PZT stroke
   (`Measures.micro_stroke`, <= 1: the micro stage absorbs every correction);
-- optionally (`Estimator.clearances`) the parts' clearances (`mechanism.clearance`: limb to
+- optionally (`Estimator.clearances`) the parts' clearances (`mechanism.analysis.clearance`: limb to
   limb, limb to platform, limb to base, carriage to carriage) at the checking poses' equilibria
   and at home, their smooth minima (lower bounds, `Measures.clearance`), each constrained to at
   least its least gap (`Estimator.gaps`);
 - optionally (`Estimator.dynamics`) the first natural frequency at the checking poses
-  (`first_frequency_at`): the modes (`mechanism.modes.modes_at`) about the loaded equilibria
-  of the compliant inverse solve already made for the correction, with `Estimator.payload_kg` at
-  the platform centre, their smooth minimum over the poses and modes (`Measures.first_frequency`,
-  Hz, a lower bound of the exact minimum by at most `FREQUENCY_TEMPERATURE_HZ` * ln(count)), and
-  the constraint first_frequency >= `Limits.min_frequency`.
+  (`first_frequency_at`): the modes (`mechanism.compliant.modes.modes_at`) about the loaded
+  equilibria of the compliant inverse solve already made for the correction, with
+  `Estimator.payload_kg` at the platform centre, their smooth minimum over the poses and modes
+  (`Measures.first_frequency`, Hz, a lower bound of the exact minimum by at most
+  `FREQUENCY_TEMPERATURE_HZ` * ln(count)), and the constraint first_frequency >=
+  `Limits.min_frequency`.
 
 The allowable stress is the hinge's yield strength over `SAFETY_FACTOR`.
 """
@@ -41,10 +42,11 @@ import numpy as np
 
 import mechanism as mech
 from mechanism import batching, clearance as mech_clearance, modes as mech_modes
+from mechanism.analysis.workspace import stress_limited_workspace
+from mechanism.compliant.linear_model import linear_system
+from mechanism.core import smooth
 from mechanism.design import attachment_angles
 from mechanism.kinematics import condition_one, stroke_share
-from mechanism.linear_model import linear_system
-from mechanism.workspace import stress_limited_workspace
 
 
 LOAD_N = float(np.linalg.norm(mech.reference.paper_load()[:3]))
@@ -89,10 +91,10 @@ where the correction's temperature, 1e-3 mm against corrections of about 0.02 mm
 
 FREQUENCY_MODES = 2
 """Modes per pose in `first_frequency_at`: the lowest pair (equal at home for a three-fold design,
-so both are needed for a derivative that is exact there, `mechanism.modes`). The third lies far
-above (structure (b) at home: 803 Hz against 494, 539 Hz against 90 with the 2.752 kg payload),
-where its weight in the smooth minimum, exp(-gap / T), is nil; the modal solve costs the same
-for any count (one dense eigendecomposition per pose)."""
+so both are needed for a derivative that is exact there, `mechanism.compliant.modes`). The third
+lies far above (structure (b) at home: 803 Hz against 494, 539 Hz against 90 with the 2.752 kg
+payload), where its weight in the smooth minimum, exp(-gap / T), is nil; the modal solve costs the
+same for any count (one dense eigendecomposition per pose)."""
 
 
 def load_wrench(load_n=LOAD_N):
@@ -122,13 +124,13 @@ class Estimator:
             2.752 kg): set the two consistently.
         clearances: Also measure the clearances (`Measures.clearance`) at the checking poses
             and home, and constrain them (`constraints`).
-        gaps: The least clearances, mm (`mechanism.clearance.Gaps`: 2 mm between limbs and
+        gaps: The least clearances, mm (`mechanism.analysis.clearance.Gaps`: 2 mm between limbs and
             from the platform by default).
-        carriage: The carriages' size, mm (`mechanism.clearance.Carriage`, 25 x 25 x 10).
+        carriage: The carriages' size, mm (`mechanism.analysis.clearance.Carriage`, 25 x 25 x 10).
         reduced_modes: With `dynamics`: the first frequency of the platform-condensed problem
-            (`mechanism.modes.reduced_frequencies`, a 6x6 eigenproblem per pose) instead of
-            the full modal solve, lowered by `mechanism.modes.REDUCED_BOUND` (it is an upper
-            bound, within 0.012 % of the full one with the paper's payload on (a), (b) and the
+            (`mechanism.compliant.modes.reduced_frequencies`, a 6x6 eigenproblem per pose) instead
+            of the full modal solve, lowered by `mechanism.compliant.modes.REDUCED_BOUND` (it is an
+            upper bound, within 0.012 % of the full one with the paper's payload on (a), (b) and the
             committed designs: experiments/README.md, design_cost). Needs a payload: without
             one its error was measured at 1.3-11 %.
         modal_fractions: With `reduced_modes`: the fractions (of `fractions`) whose checking
@@ -276,8 +278,8 @@ class Measures(NamedTuple):
         reduced_share: With `Estimator.reduced_modes`: the largest limb share of the reduced
             first mode's energy over the poses (a diagnostic).
         clearance: With `Estimator.clearances`: each clearance of
-            `mechanism.clearance.Clearances` (in its order, `CLEARANCE_CONSTRAINTS`), its smooth
-            minimum over the checking poses' equilibria and home (the straight limbs), mm
+            `mechanism.analysis.clearance.Clearances` (in its order, `CLEARANCE_CONSTRAINTS`), its
+            smooth minimum over the checking poses' equilibria and home (the straight limbs), mm
             (`clearance_at`); None otherwise.
     """
 
@@ -327,7 +329,7 @@ def scaled_stiffness_eigenvalues(design, k):
 
 def region_poses(design, coordinates, load, estimator):
     """Poses (n, 6) [mm, rad] of region coordinates (n, 7): a unit direction d (3), a fraction
-    s of the stress-limited boundary's radius R(d) along it (`mechanism.workspace.
+    s of the stress-limited boundary's radius R(d) along it (`mechanism.analysis.workspace.
     stress_limited_radii` at the estimator's samples) and the angles (3), rad: [s R(d) d, angles].
     Returns (poses, converged, result bits); differentiable in the design through R."""
     d = coordinates[:, :3] / jnp.linalg.norm(coordinates[:, :3], axis=1, keepdims=True)
@@ -345,9 +347,9 @@ def home_coordinates(n: int) -> np.ndarray:
 
 
 def smooth_max(x, temperature):
-    """temperature * log(sum(exp(x / temperature))): >= max(x), by at most temperature * ln(n)."""
-    x = jnp.ravel(x)
-    return temperature * jax.nn.logsumexp(x / temperature)
+    """temperature * log(sum(exp(x / temperature))): >= max(x), by at most temperature * ln(n)
+    (`mechanism.core.smooth.smooth_max` over every entry)."""
+    return smooth.smooth_max(x, temperature)
 
 
 def min_eigenvalue(k):
@@ -410,13 +412,14 @@ def micro_stroke_at(design, poses, load, temperature=LOOP.temperature):
 def first_frequency_at(design, poses, load, payload_kg=0.0,
                        temperature=FREQUENCY_TEMPERATURE_HZ, eq=None, reduced=False):
     """`Measures.first_frequency` at given poses (n, 6): the smooth minimum
-    (`mechanism.modes.smooth_min`, `temperature` in Hz) over the poses and their
-    `FREQUENCY_MODES` lowest modes of the natural frequencies (`mechanism.modes.modes_at`) about
-    the compliant inverse equilibria at the poses under `load`, with `payload_kg` at the platform
-    centre (its weight is not added: `load` carries it), Hz; and whether every solve converged
-    (the equilibrium and finite frequencies). A lower bound of the exact minimum, by at most
-    `temperature` * ln(n * FREQUENCY_MODES); an unstable equilibrium gives a negative frequency
-    (`mechanism.modes`). Differentiable in the design, the poses, the load and the payload.
+    (`mechanism.compliant.modes.smooth_min`, `temperature` in Hz) over the poses and their
+    `FREQUENCY_MODES` lowest modes of the natural frequencies (`mechanism.compliant.modes.modes_at`)
+    about the compliant inverse equilibria at the poses under `load`, with `payload_kg` at the
+    platform centre (its weight is not added: `load` carries it), Hz; and whether every solve
+    converged (the equilibrium and finite frequencies). A lower bound of the exact minimum, by at
+    most `temperature` * ln(n * FREQUENCY_MODES); an unstable equilibrium gives a negative frequency
+    (`mechanism.compliant.modes`). Differentiable in the design, the poses, the load and the
+    payload.
 
     Args:
         design: The mechanism (materials with densities).
@@ -427,9 +430,9 @@ def first_frequency_at(design, poses, load, payload_kg=0.0,
         eq: The inverse equilibria at the poses under the load, already solved
             (`mechanism.solve_inverse`; `measures` passes the checking poses'); solved here
             where None.
-        reduced: The platform-condensed problem (`mechanism.modes.reduced_frequencies`),
-            lowered by `mechanism.modes.REDUCED_BOUND`, from the closed-form tangents; then
-            also returns the largest limb share of the first mode's energy and the condensed
+        reduced: The platform-condensed problem (`mechanism.compliant.modes.reduced_frequencies`),
+            lowered by `mechanism.compliant.modes.REDUCED_BOUND`, from the closed-form tangents;
+            then also returns the largest limb share of the first mode's energy and the condensed
             platform stiffnesses (n, 6, 6) (third and fourth values).
     """
     if eq is None:
@@ -444,9 +447,9 @@ def first_frequency_at(design, poses, load, payload_kg=0.0,
 
 
 def clearance_at(design, eq, estimator: Estimator = LOOP):
-    """`Measures.clearance`: the smooth minima (`mechanism.clearance.smooth_clearances`) of the
-    clearances at the equilibria `eq` (a batch) and at home (the straight limbs, the unloaded
-    equilibrium), (6,) mm in `mechanism.clearance.FIELDS` order; differentiable."""
+    """`Measures.clearance`: the smooth minima (`mechanism.analysis.clearance.smooth_clearances`)
+    of the clearances at the equilibria `eq` (a batch) and at home (the straight limbs, the unloaded
+    equilibrium), (6,) mm in `mechanism.analysis.clearance.FIELDS` order; differentiable."""
     nodes = mech_clearance.limb_nodes(design, eq)
     home = mech_clearance.rigid_limb_nodes(design, jnp.zeros(6))
     centre, rotation = mech_clearance.pose_frame(design, jnp.zeros(6))
@@ -459,8 +462,9 @@ def clearance_at(design, eq, estimator: Estimator = LOOP):
 
 def _lowest_frequencies(design, eq, payload_kg):
     """The `FREQUENCY_MODES` lowest frequencies (n, FREQUENCY_MODES), Hz, and whether each
-    modal solve converged (n,), at a batch of n equilibria (`mechanism.modes.modes_at`, which
-    runs one pose per chunk: see `mechanism.modes._MODES` on CPU LAPACK under vmap)."""
+    modal solve converged (n,), at a batch of n equilibria (`mechanism.compliant.modes.modes_at`,
+    which runs one pose per chunk: see `mechanism.compliant.modes._MODES` on CPU LAPACK under
+    vmap)."""
     m = mech_modes.modes_at(design, eq, payload_kg, n_modes=FREQUENCY_MODES)
     return m.frequencies_hz, m.converged
 
@@ -721,7 +725,7 @@ def report(design, limits: Limits, estimator: Estimator = FINE, load_n=LOAD_N) -
         "min_stiffness" (N/mm), "home_deflection_mm", "max_condition", "kinematic_workspace_mm3",
         "worst_constraint", "feasible"}, and "first_frequency_Hz" where the estimator measures
         it (`Estimator.dynamics`), "clearance_<name>_mm" for each of
-        `mechanism.clearance.FIELDS` where it measures them (`Estimator.clearances`), and
+        `mechanism.analysis.clearance.FIELDS` where it measures them (`Estimator.clearances`), and
         "active_constraints": the names (`constraint_names`) of those within `ACTIVE_TOL` of
         their limits.
     """

@@ -17,7 +17,7 @@ The run returns the best design whose loop-estimator constraints all hold (`Run.
 among every design it measured (each step's start and each outer iteration's end).
 
 The loop runs on the host: each evaluation is one call of the problem's compiled value-and-
-gradient program (whose solves split over every device, `mechanism.batching`), each update one
+gradient program (whose solves split over every device, `mechanism.core.batching`), each update one
 call of optax's small jitted update, and the line search is Python between them. No program
 calls another back, so a process with any number of devices runs it.
 
@@ -56,7 +56,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from mechanism.progress import progress_bar
+from mechanism.core.progress import progress_bar
 
 from . import objectives
 from .objectives import Estimator, Limits

@@ -29,8 +29,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mechanism.core.units import DEG
 from mechanism.design import N_LIMBS, Design, attachment_angles
-from mechanism.units import DEG
 
 
 @dataclasses.dataclass(frozen=True)
@@ -97,8 +97,8 @@ BUILDABLE_BOUNDS = {
         "plane and the carriages' decide")),
 }
 """Bounds from making, not from fitting (the buildable-design study): where the clearances
-(`mechanism.clearance`, `optimize.objectives.Estimator.clearances`) constrain a quantity, its
-bound is what can be made or fits; the rest as `BOUNDS`."""
+(`mechanism.analysis.clearance`, `optimize.objectives.Estimator.clearances`) constrain a quantity,
+its bound is what can be made or fits; the rest as `BOUNDS`."""
 
 PER_LIMB = ("platform_offsets", "slider_angles", "slider_tilts")
 SYMMETRIES = ("three_fold", "per_limb")

@@ -3,16 +3,17 @@ import pathlib
 
 # The suite compiles as users compile: XLA's default flags, plus the toolkit's own option that
 # importing `mechanism` adds to XLA_FLAGS for them and for the tests alike
-# (`mechanism.batching.XLA_FLAGS`).
+# (`mechanism.core.batching.XLA_FLAGS`).
 import jax
 
+# every check runs in float64: importing mechanism turns it on (its one place)
+import mechanism
 
-jax.config.update("jax_enable_x64", True)  # every check runs in float64
+
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
 # Local runs share compiled programs through JAX's persistent cache (a gitignored folder), unless
 # HEXAFLEX_CACHE_DIR names another.
-import mechanism  # noqa: E402
 
 
 mechanism.enable_compilation_cache(os.environ.get("HEXAFLEX_CACHE_DIR")

@@ -1,5 +1,5 @@
 """Shared test helpers: reference designs, finite differences, optional packages and FE codes
-(random poses: `mechanism.workspace.random_poses`)."""
+(random poses: `mechanism.analysis.workspace.random_poses`)."""
 
 import numpy as np
 

@@ -1,5 +1,5 @@
 """Constraints over the whole claimed workspace (`optimize.certification`) and the reduced modal
-problem (`mechanism.modes.reduced_frequencies`)."""
+problem (`mechanism.compliant.modes.reduced_frequencies`)."""
 
 import dataclasses
 

@@ -1,5 +1,5 @@
-"""Clearances (`mechanism.clearance`) against python-fcl, an independent collision library (its
-analytic capsule distances, GJK for the capsule against the platform's cylinder and for boxes):
+"""Clearances (`mechanism.analysis.clearance`) against python-fcl, an independent collision library
+(its analytic capsule distances, GJK for the capsule against the platform's cylinder and for boxes):
 the exact clearances agree with fcl's, and the smooth ones never report clearance where fcl
 finds contact, over dense poses of (a), (b), the committed optimised design, the buildable
 study's chosen design and crowded variants that do collide."""
@@ -12,12 +12,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import need_package
 
 import mechanism as mech
 from mechanism import clearance as cl, collision, gradcheck
 from optimize.study import committed_study
-
-from helpers import need_package
 
 
 def _crowded_limbs():
@@ -199,7 +198,7 @@ def _rigid_smooth(design, poses):
 @pytest.mark.parametrize("name", ["b", "optimised"])
 def test_smooth_clearances_derivatives_match_finite_differences(name):
     """The smooth clearances of the straight limbs at 8 poses, every design field against
-    central differences (`mechanism.gradcheck`): (b) is mirror-symmetric, where exact minima
+    central differences (`mechanism.core.gradcheck`): (b) is mirror-symmetric, where exact minima
     and maxima of tied pairs have no derivative (the smooth ones do)."""
     design = DESIGNS[name]()
     poses = jnp.asarray(mech.workspace.random_poses(design, 8, 11, 2.0, 2.0 * mech.units.DEG))
@@ -210,7 +209,6 @@ def test_smooth_clearances_derivatives_match_finite_differences(name):
 
 _ESTIMATOR_GRADIENT = """
 import json, jax, jax.numpy as jnp, numpy as np
-jax.config.update("jax_enable_x64", True)
 import mechanism as mech
 from optimize import objectives
 from optimize.parametrization import Parametrization

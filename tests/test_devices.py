@@ -21,8 +21,8 @@ import numpy as np
 import pytest
 
 import mechanism as mech
-from mechanism.units import DEG
-from mechanism.workspace import random_poses
+from mechanism.analysis.workspace import random_poses
+from mechanism.core.units import DEG
 
 
 LOAD = np.array([0.0, 0.0, -27.0, 0.0, 0.0, 500.0])   # N, N*mm: the paper's 27 N and a moment

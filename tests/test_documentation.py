@@ -46,8 +46,8 @@ def test_every_public_function_has_a_docstring():
 
     missing = []
     for pkg in (mechanism, optimize):
-        for info in pkgutil.iter_modules(pkg.__path__):
-            mod = importlib.import_module(f"{pkg.__name__}.{info.name}")
+        for info in pkgutil.walk_packages(pkg.__path__, f"{pkg.__name__}."):
+            mod = importlib.import_module(info.name)
             if not (mod.__doc__ or "").strip():
                 missing.append(mod.__name__)
             for name, obj in vars(mod).items():

@@ -176,9 +176,8 @@ def test_rigid_limit_of_short_slender_hinges():
 def test_poses_across_the_workspace_converge_from_the_rigid_start(layout):
     # 32 positions at 95 % of the way to the workspace boundary (zero orientation) and 32 random
     # poses with rotations up to 2 deg, all under the paper's load.
-    from mechanism.workspace import random_poses
-
     from mechanism import workspace as W
+    from mechanism.analysis.workspace import random_poses
 
     d = design(layout)
     ws = W.workspace(d, n_theta=4, n_phi=8)
@@ -201,7 +200,7 @@ def test_batch_spread_over_devices_matches_one_device():
     import subprocess
     import sys
 
-    from mechanism.workspace import random_poses
+    from mechanism.analysis.workspace import random_poses
     design = mech.paper_design("b")
     poses = random_poses(design, 40, np.random.default_rng(7))
     load = LOAD.tolist()

@@ -1,13 +1,12 @@
-"""The solid model (`mechanism.export`): the STL re-imported (trimesh) and the STEP file
+"""The solid model (`mechanism.analysis.export`): the STL re-imported (trimesh) and the STEP file
 (build123d, where installed) against the design's own dimensions, computed here by hand."""
 
 import numpy as np
 import pytest
+from helpers import need_package
 
 import mechanism as mech
 from mechanism import export
-
-from helpers import need_package
 
 
 def _volumes(design, n=None):

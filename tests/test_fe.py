@@ -13,7 +13,7 @@ from helpers import need_fe_code as _need
 
 import mechanism as mech
 from mechanism import fe, frame, rotation, section
-from mechanism.frame_solve import FRAME_CONFIG
+from mechanism.beams.frame_solve import FRAME_CONFIG
 
 
 LOAD = mech.reference.paper_load()   # the paper's 27 N along -z (Section IV), N and N*mm

@@ -9,7 +9,7 @@ from scipy import integrate, optimize
 
 import mechanism as mech
 from mechanism import frame, rotation, section
-from mechanism.frame_solve import FRAME_CONFIG as FRAME
+from mechanism.beams.frame_solve import FRAME_CONFIG as FRAME
 
 
 L, R_SEC, E = 100.0, 0.5, 200_000.0

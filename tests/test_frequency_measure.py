@@ -2,8 +2,8 @@
 `Estimator.dynamics`): a smooth lower bound of the exact minimum over poses and modes, its
 normalised constraint, and its gradient through the optimiser's own compiled programs.
 
-References: the modal solve's own lowest frequencies (`mechanism.modes.modes_at`) at the same
-equilibria; central differences of the values-only program for the gradient."""
+References: the modal solve's own lowest frequencies (`mechanism.compliant.modes.modes_at`) at the
+same equilibria; central differences of the values-only program for the gradient."""
 
 import math
 import time

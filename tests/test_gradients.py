@@ -1,4 +1,4 @@
-"""Implicit derivatives against central finite differences (mechanism.gradcheck), float64.
+"""Implicit derivatives against central finite differences (mechanism.core.gradcheck), float64.
 
 The reference is finite differences of the same quantities from separate converged solves at
 perturbed parameters: independent of the implicit-differentiation code under test. The checker

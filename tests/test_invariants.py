@@ -7,11 +7,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import need_fe_code
 
 import mechanism as mech
 from mechanism import equilibrium, fe, limb as limb_mod, rotation
-
-from helpers import need_fe_code
 
 
 LOAD = np.array([6.0, -4.0, -27.0, 0.0, 0.0, 150.0])  # a sideways force and a moment about z

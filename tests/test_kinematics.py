@@ -6,7 +6,7 @@ from helpers import reference_design
 
 import mechanism as mech
 from mechanism import reference, rotation
-from mechanism.workspace import random_poses
+from mechanism.analysis.workspace import random_poses
 
 
 @pytest.mark.parametrize("row", reference.table2_rows(),

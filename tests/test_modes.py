@@ -17,8 +17,8 @@ import pytest
 
 import mechanism as mech
 from mechanism import beam, frame, modes, section
-from mechanism.mass import platform_mass
-from mechanism.units import KG
+from mechanism.compliant.mass import platform_mass
+from mechanism.core.units import KG
 
 
 STEEL = {"youngs_modulus": 2.0e5, "shear_modulus": 2.0e5 / 2.6, "density": 7.85e-9}
@@ -225,6 +225,7 @@ def test_first_twelve_frequencies_match_opensees():
     # without rotary inertia, mechanism.PLAIN_COROTATIONAL here), its eigenvalue analysis at the
     # same equilibrium: within 1 % (the bar), at home and at a loaded pose with the payload.
     from helpers import need_fe_code
+
     from mechanism import fe
     need_fe_code(fe.opensees_available(), "openseespy (with libblas3/liblapack3)")
     d, home = _home("a")
@@ -324,7 +325,8 @@ def _lowest(params):
 def test_frequency_gradients_match_finite_differences():
     # d/d(every design field, the inputs, the load, the payload) of the smooth minimum of the
     # lowest frequencies (Hz), reverse mode through the equilibrium's implicit derivatives and
-    # the eigenvalue rule, against central differences of separate solves (mechanism.gradcheck):
+    # the eigenvalue rule, against central differences of separate solves
+    # (mechanism.core.gradcheck):
     # at home under the load with the payload, where the lowest pair is repeated.
     from mechanism import gradcheck
     d, home = _home("a")

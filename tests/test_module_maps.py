@@ -1,6 +1,7 @@
 """The packages' module maps are complete and true: the map in each package's docstring
-("Module map (module: the concept it holds):", one line per module) names exactly the package's
-modules, each once, and every module it names imports."""
+("Module map (module: the concept it holds):", one line per module, dotted below a subpackage:
+`core.batching`) names exactly the package's modules, subpackages' included, each once, and
+every module it names imports."""
 
 import ast
 import importlib
@@ -25,7 +26,7 @@ def module_map(package: str) -> list:
     for line in lines[starts[0] + 1:]:
         if not line.strip():
             break
-        entry = re.match(r"    (\w+)(\s{2,}|$)", line)      # an entry; deeper lines continue one
+        entry = re.match(r"    ([\w.]+)(\s{2,}|$)", line)   # an entry; deeper lines continue one
         if entry:
             names.append(entry.group(1))
         else:
@@ -34,7 +35,9 @@ def module_map(package: str) -> list:
 
 
 def modules(package: str) -> set:
-    return {p.stem for p in (ROOT / package).glob("*.py") if p.stem != "__init__"}
+    """The package's modules, dotted relative to it (`core.batching`), subpackages included."""
+    return {".".join(p.relative_to(ROOT / package).with_suffix("").parts)
+            for p in (ROOT / package).rglob("*.py") if p.stem != "__init__"}
 
 
 @pytest.mark.parametrize("package", PACKAGES)

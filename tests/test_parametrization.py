@@ -9,7 +9,7 @@ import pytest
 
 import mechanism as mech
 from mechanism import geometry
-from mechanism.units import DEG
+from mechanism.core.units import DEG
 from optimize.parametrization import BOUNDS, Parametrization
 
 

@@ -25,8 +25,8 @@ from hypothesis import HealthCheck, Phase, assume, given, settings, strategies a
 
 import mechanism as mech
 from mechanism import geometry, maps, pytree, rotation
+from mechanism.core.units import DEG
 from mechanism.design import N_LIMBS, design_margins
-from mechanism.units import DEG
 from optimize import optimizer, pareto
 from optimize.parametrization import BOUNDS, PER_LIMB, Parametrization
 

@@ -1,8 +1,9 @@
-"""The corrected-IK artifact (`mechanism.realtime`): against solve_inverse (the reference for the
-fit), its C source against the numpy evaluator (the reference for C), files, region and errors."""
+"""The corrected-IK artifact (`mechanism.bench.realtime`): against solve_inverse (the reference for
+the fit), its C source against the numpy evaluator (the reference for C), files, region and errors."""
 
 import ctypes
 import json
+import pathlib
 import shutil
 import subprocess
 import sys
@@ -13,6 +14,7 @@ from helpers import reference_design
 
 import mechanism as mech
 from mechanism import realtime
+from mechanism.bench import realtime_eval
 
 
 LOAD = mech.reference.paper_load()
@@ -82,7 +84,9 @@ def test_c_source_gives_the_numpy_evaluators_numbers(cik, poses, tmp_path):
     assert list(status[-3:]) == [2, 3, 1]
     assert len(set(cik.cells(poses))) == 8    # every cell exercised
     # A cell without samples is outside the region, in numpy and in C alike.
-    arrays = {k: v for k, v in cik.arrays.items() if not k.startswith("_")}   # not the cache
+    # one-pose calls (above) leave the caller's dict as the file makes it: no cache in it
+    assert set(cik.arrays) == set(realtime.CorrectedIK.from_json(cik.to_json()).arrays)
+    arrays = dict(cik.arrays)
     arrays["covered"] = np.array(arrays["covered"])
     arrays["covered"][realtime.CorrectedIK(arrays, {}).cells(poses[:1])] = 0
     hole = realtime.CorrectedIK(arrays, cik.info)
@@ -109,11 +113,17 @@ def test_save_load_round_trip_and_the_stand_alone_evaluator(cik, poses, tmp_path
             f"a = cik_eval.load({str(path)!r})\n"
             f"p = np.array(json.loads(sys.stdin.read()))\n"
             "print(json.dumps(cik_eval.evaluate(a, p)[0].tolist()))\n"
+            "k = cik_eval.scalars(a)\n"
+            "print(json.dumps([cik_eval.evaluate_one(a, q, k)[0] for q in p[:10]]))\n"
             "assert not any(m.startswith('mechanism') for m in sys.modules)\n")
     run = subprocess.run([sys.executable, "-c", code], input=json.dumps(poses[:50].tolist()),
                          capture_output=True, text=True, cwd=tmp_path, check=True,
                          env={"PATH": "/usr/bin:/bin"})
-    assert np.array_equal(np.array(json.loads(run.stdout)), cik.evaluate(poses[:50])[0])
+    batch, one = (json.loads(line) for line in run.stdout.splitlines())
+    assert np.array_equal(np.array(batch), cik.evaluate(poses[:50])[0])
+    assert np.array_equal(np.array(one), np.array([cik(p) for p in poses[:10]]))
+    # the shipped file is the library's own evaluator module, as it is
+    assert (tmp_path / "cik_eval.py").read_text() == pathlib.Path(realtime_eval.__file__).read_text()
 
 
 def test_outside_the_region_is_flagged_never_extrapolated(cik):
@@ -184,7 +194,7 @@ def test_every_c_branch_gives_the_numpy_evaluators_numbers(cik, tmp_path):
     (status 5), in C and numpy alike (values to 1e-12 mm, codes equal); and the plain loops
     that compilers without vector extensions take (-DHEXAFLEX_CIK_PLAIN), on the fitted region's
     poses and the widened one's."""
-    arrays = {k: v for k, v in cik.arrays.items() if not k.startswith("_")}
+    arrays = dict(cik.arrays)
     wide = dict(arrays, max_rotation=np.full(3, 0.3), stroke_min=-60.0, stroke_max=60.0,
                 lower=np.r_[np.full(3, -300.0), np.full(3, -0.3)],
                 upper=np.r_[np.full(3, 300.0), np.full(3, 0.3)],

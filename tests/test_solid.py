@@ -1,4 +1,4 @@
-"""The limb as a solid (`mechanism.solid`): the C3D10 pipeline (gmsh mesh, CalculiX deck, the
+"""The limb as a solid (`mechanism.verify.solid`): the C3D10 pipeline (gmsh mesh, CalculiX deck, the
 reactions read back) against closed-form beam theory on a plain cylinder, the invalid requests,
 a failed run flagged, and (slow) design (a)'s limb against the beam model and its compensated
 drawing."""

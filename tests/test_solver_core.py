@@ -3,7 +3,7 @@ frame solve's implicit derivatives, and the module boundaries.
 
 References: result codes are checked against conditions computed independently here (strokes
 from rigid IK, yield strengths from `Design`'s materials); the frame gradient against central
-finite differences of separate converged solves (`mechanism.gradcheck`).
+finite differences of separate converged solves (`mechanism.core.gradcheck`).
 """
 
 import ast
@@ -17,8 +17,8 @@ import pytest
 
 import mechanism as mech
 from mechanism import Result, gradcheck
-from mechanism.units import DEG
-from mechanism.workspace import random_poses
+from mechanism.analysis.workspace import random_poses
+from mechanism.core.units import DEG
 
 
 LOAD = mech.reference.paper_load()   # the paper's 27 N along -z (Section IV), N and N*mm
@@ -243,7 +243,7 @@ def _module_aliases(tree):
 
 def test_no_private_name_crosses_a_module():
     files = sorted(p for d in ("mechanism", "optimize", "experiments", "tests")
-                   for p in (ROOT / d).glob("*.py"))
+                   for p in (ROOT / d).rglob("*.py"))
     crossing = {str(p.relative_to(ROOT)): _imported_private_names(p) for p in files}
     crossing = {k: v for k, v in crossing.items() if v}
     assert not crossing, crossing

@@ -19,9 +19,9 @@ import pytest
 
 import mechanism as mech
 from mechanism import Result
+from mechanism.analysis.workspace import random_poses
+from mechanism.core.units import DEG
 from mechanism.kinematics import FK_CONFIG
-from mechanism.units import DEG
-from mechanism.workspace import random_poses
 
 
 LOAD = mech.reference.paper_load()   # the paper's 27 N along -z (Section IV), N and N*mm

@@ -1,4 +1,4 @@
-"""Tolerances and the as-built error budget (`mechanism.tolerance`): first-order sensitivities
+"""Tolerances and the as-built error budget (`mechanism.bench.tolerance`): first-order sensitivities
 against closed-form motions of the rigid mechanism and the scaling of linear elasticity, and
 against Monte Carlo over drawn machines."""
 

@@ -15,7 +15,7 @@ import pytest
 
 import mechanism as mech
 from mechanism import beam, frame, limb, prbm, workspace
-from mechanism.units import DEG
+from mechanism.core.units import DEG
 from optimize import objectives, study
 
 
