@@ -60,7 +60,12 @@ Module map (module: the concept it holds):
                             carriages): smooth, differentiable, conservative
     analysis.collision      the parts' distances by python-fcl (the clearances' independent check)
     analysis.export         the mechanism as a solid model: STL (trimesh), STEP (build123d)
-    verify.fe               the mechanism in OpenSees and CalculiX (independent checks)
+    verify.fe               the mechanism in OpenSees and CalculiX (independent checks): the
+                            three modules below, gathered
+    verify.fe_model         the mesh both codes share, the pose read back (Kabsch), the
+                            results, the FE-driven inverse (Broyden)
+    verify.opensees         the mechanism in OpenSees: static solve, script, modal analysis
+    verify.calculix         the mechanism in CalculiX: deck, run, the .dat reader
     verify.solid_mesh       one limb as a 3D solid: hinge shafts, fillets, strut, clamp bosses,
                             meshed into second-order tetrahedra (gmsh)
     verify.solid            that solid in CalculiX (C3D10, NLGEOM) against the beam model: end
@@ -204,6 +209,33 @@ from .kinematics import (  # noqa: E402
     rigid_ik as rigid_ik,
     within_stroke as within_stroke,
 )
+
+
+# The flat module paths of before the layers (`from mechanism.equilibrium import ...`) keep
+# importing: each imported module is also registered under its old name.
+import sys as _sys  # noqa: E402
+
+for _module in (batching, cache, implicit, linalg, newton, progress, rotation, solution, units, beam,
+                frame, frame_solve, section, condensation, equilibrium, limb, linear_model,
+                macro_micro, mass, modes, prbm, clearance, export, maps, workspace, calibration,
+                measurements, realtime, tolerance):
+    _sys.modules.setdefault(f"{__name__}.{_module.__name__.rsplit('.', 1)[-1]}", _module)
+
+_LAZY = {"fe": "verify", "fe_model": "verify", "opensees": "verify", "calculix": "verify",
+         "solid": "verify", "solid_mesh": "verify", "collision": "analysis",
+         "gradcheck": "core", "smooth": "core", "realtime_c": "bench", "realtime_eval": "bench",
+         "realtime_fit": "bench", "plot": None}
+"""Modules imported when first named (`from mechanism import fe`, `mech.fe`): those of optional
+extras (OpenSees, CalculiX, gmsh, python-fcl, matplotlib's figures) and the rarely used."""
+
+
+def __getattr__(name):
+    layer = _LAZY.get(name)
+    if name not in _LAZY:
+        raise AttributeError(f"module 'mechanism' has no attribute {name!r}")
+    import importlib
+
+    return importlib.import_module(f"{__name__}.{layer}.{name}" if layer else f"{__name__}.{name}")
 
 
 if os.environ.get(cache.ENV):

@@ -44,10 +44,10 @@ import numpy as np
 from ..beams import beam, frame as frame_mod
 from ..beams.frame_solve import solve_frame
 from ..compliant import limb
-from ..core.rotation import euler_to_matrix, exp_so3, log_so3
+from ..core.rotation import euler_to_matrix, exp_so3, left_jacobian_inverse, log_so3
 from ..design import Design, drawing
 from ..kinematics import as_built_home, home_inputs
-from .fe import CALCULIX_TIMEOUT_S, run_ccx
+from .calculix import CALCULIX_TIMEOUT_S, read_dat_blocks, run_ccx
 from .solid_mesh import (
     FILLET_SIZE,
     HINGE_MATERIAL,
@@ -369,28 +369,9 @@ def calculix_stiffness_deck(design: Design, mesh: SolidMesh, name: str = "hexafl
     return "\n".join(out) + "\n"
 
 
-def _read_blocks(dat: str, header: str) -> list:
-    """Every block titled `header` of a CalculiX .dat file, in order: [{node: (3,) values}]."""
-    out = []
-    for block in dat.split(header)[1:]:
-        values = {}
-        for line in block.splitlines()[1:]:
-            parts = line.split()
-            if not parts:
-                if values:
-                    break
-                continue
-            try:
-                values[int(parts[0])] = np.array([float(v) for v in parts[1:4]])
-            except ValueError:
-                break
-        out.append(values)
-    return out
-
-
 def _read_block(dat: str, header: str) -> dict:
     """The last block titled `header` of a CalculiX .dat file: {node: (3,) values}."""
-    blocks = _read_blocks(dat, header)
+    blocks = read_dat_blocks(dat, header)
     return blocks[-1] if blocks else {}
 
 
@@ -457,14 +438,9 @@ class SolidLimb(NamedTuple):
 def _moment_from_conjugate(w, g):
     """The physical moment m (3,) N*mm from the generalised force g conjugate to the rotation
     vector w (3,) rad of a rigid body turning by exp([w]x): g = J_l(w)^T m, J_l the left
-    Jacobian of SO(3)."""
-    t = float(np.linalg.norm(w))
-    k = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-    if t < 1e-8:
-        jl = np.eye(3) + 0.5 * k
-    else:
-        jl = (np.eye(3) + (1 - np.cos(t)) / t**2 * k + (t - np.sin(t)) / t**3 * (k @ k))
-    return np.linalg.solve(jl.T, g)
+    Jacobian of SO(3) (`rotation.left_jacobian_inverse`)."""
+    inverse = np.asarray(left_jacobian_inverse(jnp.asarray(w, jnp.float64)))
+    return inverse.T @ np.asarray(g)
 
 
 def solve_solid_limb(design: Design, mesh: SolidMesh, motion: LimbMotion,
@@ -545,7 +521,7 @@ def solid_stiffness(design: Design, mesh: SolidMesh, workdir=None) -> LimbStiffn
     """The solid limb's linear end stiffness in CalculiX (`calculix_stiffness_deck`)."""
     t0 = time.perf_counter()
     ok, dat, _ = run_ccx(calculix_stiffness_deck(design, mesh), workdir)
-    blocks = _read_blocks(dat, " forces (fx,fy,fz)")
+    blocks = read_dat_blocks(dat, " forces (fx,fy,fz)")
     _, (ref1, rot1) = _clamp_nodes(mesh)
     seconds = time.perf_counter() - t0
     if not ok or len(blocks) != 4 or not all(ref1 in b and rot1 in b for b in blocks):
