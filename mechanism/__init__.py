@@ -95,6 +95,7 @@ and those below it (tests/test_layers.py). Every module stays reachable as `mech
 """
 
 import os
+import sys
 
 import jax
 
@@ -106,10 +107,6 @@ from .core import batching as _batching  # noqa: E402
 
 _batching.use_toolkit_xla_flags()   # before JAX's backend starts: see batching.XLA_FLAGS
 
-# The layers, bottom up (a module imports only its own layer and those below it;
-# tests/test_layers.py checks it): core, the model (design, design_file, reference, geometry,
-# kinematics), beams, compliant, analysis, verify, bench, plot. The modules of optional
-# extras (verify: OpenSees, CalculiX, gmsh; analysis.collision, bench.realtime_c) load when used.
 from . import design, design_file, geometry, kinematics, reference  # noqa: E402, F401
 from .analysis import clearance, export, maps, workspace  # noqa: E402, F401
 from .analysis.export import export_geometry as export_geometry  # noqa: E402
@@ -212,14 +209,13 @@ from .kinematics import (  # noqa: E402
 
 
 # The flat module paths of before the layers (`from mechanism.equilibrium import ...`) keep
-# importing: each imported module is also registered under its old name.
-import sys as _sys  # noqa: E402
-
-for _module in (batching, cache, implicit, linalg, newton, progress, rotation, solution, units, beam,
-                frame, frame_solve, section, condensation, equilibrium, limb, linear_model,
+# importing: each eagerly imported module is also registered under its old name.
+for _module in (batching, cache, implicit, linalg, newton, progress, rotation, solution, units,
+                beam, frame, frame_solve, section, condensation, equilibrium, limb, linear_model,
                 macro_micro, mass, modes, prbm, clearance, export, maps, workspace, calibration,
                 measurements, realtime, tolerance):
-    _sys.modules.setdefault(f"{__name__}.{_module.__name__.rsplit('.', 1)[-1]}", _module)
+    sys.modules.setdefault(f"{__name__}.{_module.__name__.rsplit('.', 1)[-1]}", _module)
+del _module
 
 _LAZY = {"fe": "verify", "fe_model": "verify", "opensees": "verify", "calculix": "verify",
          "solid": "verify", "solid_mesh": "verify", "collision": "analysis",

@@ -100,3 +100,10 @@ def home_height(design: Design):
     """
     gap = _drawn_base_points(design)[:, :2] - _drawn_platform_points(design)[:, :2]
     return jnp.sqrt(design.limb_length**2 - jnp.mean(jnp.sum(gap**2, axis=-1)))
+
+
+def neighbour_distances(radius, angles):
+    """Distances (mm) between neighbouring points at `angles` (rad, from +y towards -x) on a
+    circle of `radius` (mm), in the order of the limbs (point i and i + 1, cyclic)."""
+    gap = angles - jnp.roll(angles, -1)
+    return 2.0 * radius * jnp.abs(jnp.sin(0.5 * gap))

@@ -43,9 +43,10 @@ import numpy as np
 import mechanism as mech
 from mechanism import batching, clearance as mech_clearance, modes as mech_modes
 from mechanism.analysis.workspace import stress_limited_workspace
-from mechanism.compliant.linear_model import linear_system
+from mechanism.compliant.linear_model import home_stiffness, min_eigenvalue  # noqa: F401 (its name here too)
 from mechanism.core import smooth
 from mechanism.design import attachment_angles
+from mechanism.geometry import neighbour_distances
 from mechanism.kinematics import condition_one, stroke_share
 
 
@@ -350,32 +351,6 @@ def smooth_max(x, temperature):
     """temperature * log(sum(exp(x / temperature))): >= max(x), by at most temperature * ln(n)
     (`mechanism.core.smooth.smooth_max` over every entry)."""
     return smooth.smooth_max(x, temperature)
-
-
-def min_eigenvalue(k):
-    """Smallest eigenvalue of a symmetric matrix, with the derivative v^T dK v of its eigenvector
-    v: well defined where the eigenvalue is repeated (the x-y pair of a three-fold design), where
-    `jnp.linalg.eigh`'s own derivative divides by the zero gap."""
-    k = 0.5 * (k + k.T)
-    w, v = jnp.linalg.eigh(jax.lax.stop_gradient(k))
-    v0 = v[:, 0]
-    return w[0] + v0 @ (k - jax.lax.stop_gradient(k)) @ v0
-
-
-def home_stiffness(design, load):
-    """(smallest eigenvalue of the home stiffness with rotations scaled by r, N/mm; |platform
-    centre displacement| under `load` by that stiffness, mm): see `Measures`."""
-    k = linear_system(design)[0]
-    scale = jnp.concatenate([jnp.ones(3), jnp.full(3, 1.0 / design.platform_radius)])
-    stiffness = min_eigenvalue(k * scale[:, None] * scale[None, :])
-    return stiffness, jnp.linalg.norm(jnp.linalg.solve(k, load)[:3])
-
-
-def neighbour_distances(radius, angles):
-    """Distances (mm) between neighbouring points at `angles` (rad, from +y towards -x) on a
-    circle of `radius` (mm), in the order of the limbs (point i and i + 1, cyclic)."""
-    gap = angles - jnp.roll(angles, -1)
-    return 2.0 * radius * jnp.abs(jnp.sin(0.5 * gap))
 
 
 def _flat_margins(design):

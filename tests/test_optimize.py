@@ -87,8 +87,8 @@ def test_min_eigenvalue_derivative_on_a_repeated_eigenvalue():
     import jax
     import jax.numpy as jnp
 
-    d = jax.grad(lambda t: objectives.min_eigenvalue(jnp.diag(jnp.array([1.0, 1.0, 3.0]) + t
-                                                               * jnp.array([1.0, 1.0, 0.0]))))
+    k = lambda t: jnp.diag(jnp.array([1.0, 1.0, 3.0]) + t * jnp.array([1.0, 1.0, 0.0]))  # noqa: E731
+    d = jax.grad(lambda t: mech.linear_model.min_eigenvalue(k(t)))
     assert float(d(0.0)) == pytest.approx(1.0, abs=1e-12)
 
 

@@ -146,10 +146,8 @@ def correction_map(design: Design, plane: str = "xy", n: int = 21, load=None,
 def stroke_map(design: Design, plane: str = "xy", n: int = 21, load=None,
                orientation=(0.0, 0.0, 0.0), **solve_options) -> SectionMap:
     """The PZT extensions the micro stage needs with the sliders at rigid IK (`solve_micro`),
-    as a share of half the stroke, and the hinge stresses, over a workspace section.
-
-    Args:
-        As `correction_map`.
+    as a share of half the stroke, and the hinge stresses, over a workspace section. Arguments
+    as `correction_map`'s.
 
     Returns:
         SectionMap with `stroke_share` (dimensionless; <= 1 inside the stroke) and
@@ -168,12 +166,10 @@ def frequency_map(design: Design, plane: str = "xy", n: int = 21, load=None, pay
                   orientation=(0.0, 0.0, 0.0), extent=None, **options) -> SectionMap:
     """The first natural frequency over a workspace section: at each grid point the compliant
     inverse under the load (the sliders where they put the loaded platform there), then its
-    modes (`modes.modes_at`, sliders clamped), and the hinge stresses.
-
-    Args:
-        As `correction_map`; `payload_kg` a point mass at the platform centre (kg; its weight
-        belongs in `load`); `extent` as `section_grid`'s; `options` also `actuator_stiffness`,
-        `slider_kg` of `modes_at`.
+    modes (`modes.modes_at`, sliders clamped), and the hinge stresses. Arguments as
+    `correction_map`'s; `payload_kg` a point mass at the platform centre (kg; its weight belongs
+    in `load`); `extent` as `section_grid`'s; `options` also `actuator_stiffness`, `slider_kg`
+    of `modes_at`.
 
     Returns:
         SectionMap with `first_frequency` (Hz; the lowest, which is a platform mode for the

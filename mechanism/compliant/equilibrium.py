@@ -322,26 +322,6 @@ _SOLVES = {mode: batching.batched_pair(
                                                                        "micro")}
 
 
-def batch_with_load(name: str, x, load):
-    """A (..., 6) input and a wrench broadcast to it, as flat (n, 6) batches and the leading
-    shape; checks shapes and finiteness (concrete values) and raises ValueError."""
-    flat, lead = batching.as_batch(name, x)
-    load = np.zeros(6) if load is None else load
-    xnp = jnp if batching.is_traced(load) else np
-    if xnp.shape(load)[-1:] != (6,):
-        raise ValueError("load must be a wrench [Fx, Fy, Fz N, Mx, My, Mz N*mm], got shape "
-                         f"{xnp.shape(load)}")
-    return flat, batching.broadcast_batch("load", load, lead), lead
-
-
-def extensions_batch(extensions, lead):
-    """Strut extensions (mm) broadcast to the leading shape and flattened to (n, 6), zero where
-    None; concrete values checked for shape and finiteness (ValueError)."""
-    if extensions is None:
-        return np.zeros((int(np.prod(lead, dtype=int)), 6))
-    return batching.broadcast_batch("extensions", extensions, lead)
-
-
 def solve_forward(design: Design, inputs, load=None, extensions=None,
                   config: SolverConfig = SolverConfig(),
                   model: BeamModel = BeamModel()) -> Equilibrium:
@@ -367,8 +347,8 @@ def solve_forward(design: Design, inputs, load=None, extensions=None,
         where not converged the derivatives are zero, and where the last iterate is not finite
         the state returned is the starting one.
     """
-    flat, load, lead = batch_with_load("inputs", inputs, load)
-    return _SOLVES["forward"](design, ((flat, extensions_batch(extensions, lead)), load),
+    flat, load, lead = batching.batch_with_load("inputs", inputs, load)
+    return _SOLVES["forward"](design, ((flat, batching.extensions_batch(extensions, lead)), load),
                               (config, model), lead)
 
 
@@ -389,8 +369,8 @@ def solve_inverse(design: Design, pose, load=None, extensions=None,
         `.result` (codes: see `Equilibrium`), `.iterations`, `.residual`, stresses, state;
         differentiable as in `solve_forward`.
     """
-    flat, load, lead = batch_with_load("pose", pose, load)
-    return _SOLVES["inverse"](design, ((flat, extensions_batch(extensions, lead)), load),
+    flat, load, lead = batching.batch_with_load("pose", pose, load)
+    return _SOLVES["inverse"](design, ((flat, batching.extensions_batch(extensions, lead)), load),
                               (config, model), lead)
 
 
@@ -413,7 +393,7 @@ def solve_micro(design: Design, pose, inputs, load=None, config: SolverConfig = 
         stroke, UNREACHABLE where rigid IK has no real solution at the pose); differentiable in
         design, pose, inputs and load as in `solve_forward`.
     """
-    flat, load, lead = batch_with_load("pose", pose, load)
+    flat, load, lead = batching.batch_with_load("pose", pose, load)
     inputs = batching.broadcast_batch("inputs", inputs, lead)
     return _SOLVES["micro"](design, ((flat, inputs), load), (config, model), lead)
 

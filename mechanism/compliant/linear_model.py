@@ -19,7 +19,6 @@ from ..core.rotation import euler_to_matrix, log_so3, skew
 from ..design import Design
 from ..kinematics import as_built_home, ik_one
 from . import condensation, limb as limb_mod
-from .equilibrium import batch_with_load
 
 
 def linear_system(design: Design, model: BeamModel = BeamModel()):
@@ -81,7 +80,7 @@ def linear_inverse(design: Design, pose, load=None, model: BeamModel = BeamModel
     Returns:
         (inputs, inputs - rigid_ik(pose)) in mm, shapes (..., 6).
     """
-    flat, load, lead = batch_with_load("pose", pose, load)
+    flat, load, lead = batching.batch_with_load("pose", pose, load)
     return batching.unbatch(_linear_inverse(design, flat, load, model), lead)
 
 
@@ -89,5 +88,25 @@ def linear_forward(design: Design, inputs, load=None, model: BeamModel = BeamMod
     """Linear stiffness model: slider inputs (mm) and load (N, N*mm) -> platform displacement
     [dx, dy, dz in mm, rotation vector in rad] from home (the as-built home,
     `kinematics.as_built_home`, for an as-built design), shape (..., 6)."""
-    flat, load, lead = batch_with_load("inputs", inputs, load)
+    flat, load, lead = batching.batch_with_load("inputs", inputs, load)
     return batching.unbatch(_linear_forward(design, flat, load, model), lead)
+
+
+def min_eigenvalue(k):
+    """Smallest eigenvalue of a symmetric matrix, with the derivative v^T dK v of its eigenvector
+    v: well defined where the eigenvalue is repeated (the x-y pair of a three-fold design), where
+    `jnp.linalg.eigh`'s own derivative divides by the zero gap."""
+    k = 0.5 * (k + k.T)
+    w, v = jnp.linalg.eigh(jax.lax.stop_gradient(k))
+    v0 = v[:, 0]
+    return w[0] + v0 @ (k - jax.lax.stop_gradient(k)) @ v0
+
+
+def home_stiffness(design, load):
+    """(smallest eigenvalue of the home stiffness `linear_system` with rotations scaled by the
+    platform radius r, N/mm; |platform centre displacement| under `load` [N, N*mm] by that
+    stiffness, mm): the stiffness measure of `optimize.objectives.Measures`."""
+    k = linear_system(design)[0]
+    scale = jnp.concatenate([jnp.ones(3), jnp.full(3, 1.0 / design.platform_radius)])
+    stiffness = min_eigenvalue(k * scale[:, None] * scale[None, :])
+    return stiffness, jnp.linalg.norm(jnp.linalg.solve(k, load)[:3])

@@ -29,7 +29,7 @@ from ..core.rotation import euler_to_matrix, log_so3
 from ..core.solution import SOLVER_FAILURES, Solution
 from ..design import Design
 from ..kinematics import rigid_ik
-from .equilibrium import batch_with_load, solve_forward, solve_inverse, solve_micro
+from .equilibrium import solve_forward, solve_inverse, solve_micro
 from .linear_model import linear_inverse
 
 
@@ -124,7 +124,7 @@ def solve_macro_micro(design: Design, pose, load=None, macro: str = "rigid",
     """
     if macro not in MACROS:
         raise ValueError(f"macro must be one of {MACROS}, got {macro!r}")
-    batch_with_load("pose", pose, load)           # shapes and finiteness, before any solve
+    batching.batch_with_load("pose", pose, load)           # shapes and finiteness, before any solve
     inputs, macro_bits = macro_inputs(design, pose, load, macro, config, model)
     micro = solve_micro(design, pose, inputs, load, config, model)
     check = solve_forward(design, inputs, load, micro.extensions, config, model)

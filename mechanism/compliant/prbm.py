@@ -42,7 +42,7 @@ from ..core.solution import Result, Solution, combine, flag
 from ..design import Design
 from ..kinematics import extension_flag, fk_one, ik_one, rigid_ik, stroke_flag
 from . import limb as limb_mod
-from .equilibrium import batch_with_load, extensions_batch, solve_forward, solve_micro, stiffness_at
+from .equilibrium import solve_forward, solve_micro, stiffness_at
 
 
 PRBM_CONFIG = SolverConfig(tol=1e-9, max_iterations=30, refresh="always")
@@ -220,15 +220,15 @@ def prbm_forward(design: Design, inputs, extensions=None, load=None,
     """The PRBM's platform pose for slider inputs (mm) and strut extensions (mm, default zero)
     under a platform wrench (N, N*mm, default zero), (6,) or (..., 6); differentiable in all of
     them and the design (implicit derivatives)."""
-    flat, load, lead = batch_with_load("inputs", inputs, load)
-    return _FORWARD(design, (flat, extensions_batch(extensions, lead), load), (config,), lead)
+    flat, load, lead = batching.batch_with_load("inputs", inputs, load)
+    return _FORWARD(design, (flat, batching.extensions_batch(extensions, lead), load), (config,), lead)
 
 
 def prbm_inverse(design: Design, pose, inputs, load=None,
                  config: SolverConfig = PRBM_CONFIG) -> PRBMSolution:
     """The PRBM's strut extensions (mm) that put the platform on `pose` with the sliders at
     `inputs` (mm) under a platform wrench (N, N*mm); differentiable."""
-    flat, load, lead = batch_with_load("pose", pose, load)
+    flat, load, lead = batching.batch_with_load("pose", pose, load)
     inputs = batching.broadcast_batch("inputs", inputs, lead)
     return _MICRO(design, (flat, inputs, load), (config,), lead)
 

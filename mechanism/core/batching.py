@@ -126,6 +126,26 @@ def broadcast_batch(name: str, x, lead, width: int = 6):
 
 
 @functools.partial(jit, static_argnums=1)
+def batch_with_load(name: str, x, load):
+    """A (..., 6) input and a wrench broadcast to it, as flat (n, 6) batches and the leading
+    shape; checks shapes and finiteness (concrete values) and raises ValueError."""
+    flat, lead = as_batch(name, x)
+    load = np.zeros(6) if load is None else load
+    xnp = jnp if is_traced(load) else np
+    if xnp.shape(load)[-1:] != (6,):
+        raise ValueError("load must be a wrench [Fx, Fy, Fz N, Mx, My, Mz N*mm], got shape "
+                         f"{xnp.shape(load)}")
+    return flat, broadcast_batch("load", load, lead), lead
+
+
+def extensions_batch(extensions, lead):
+    """Strut extensions (mm) broadcast to the leading shape and flattened to (n, 6), zero where
+    None; concrete values checked for shape and finiteness (ValueError)."""
+    if extensions is None:
+        return np.zeros((int(np.prod(lead, dtype=int)), 6))
+    return broadcast_batch("extensions", extensions, lead)
+
+
 def unbatch(tree, lead):
     """The leading axis of every leaf back to the shape `lead` (one compiled call for the tree)."""
     return jax.tree_util.tree_map(lambda a: a.reshape(lead + a.shape[1:]), tree)
