@@ -125,7 +125,6 @@ def broadcast_batch(name: str, x, lead, width: int = 6):
     return xnp.broadcast_to(x, tuple(lead) + (width,)).reshape(-1, width)
 
 
-@functools.partial(jit, static_argnums=1)
 def batch_with_load(name: str, x, load):
     """A (..., 6) input and a wrench broadcast to it, as flat (n, 6) batches and the leading
     shape; checks shapes and finiteness (concrete values) and raises ValueError."""
@@ -146,6 +145,7 @@ def extensions_batch(extensions, lead):
     return broadcast_batch("extensions", extensions, lead)
 
 
+@functools.partial(jit, static_argnums=1)
 def unbatch(tree, lead):
     """The leading axis of every leaf back to the shape `lead` (one compiled call for the tree)."""
     return jax.tree_util.tree_map(lambda a: a.reshape(lead + a.shape[1:]), tree)
