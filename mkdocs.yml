@@ -14,7 +14,7 @@ plugins:
   - search
   - mkdocs-jupyter:
       execute: false
-      include: ["notebooks/*.ipynb"]
+      include: ["*.ipynb"]
       include_source: true
   - mkdocstrings:
       handlers:

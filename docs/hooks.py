@@ -29,6 +29,7 @@ def on_files(files, config):
     # before this hook, renders them); their executed copies, where there are any, are read instead
     executed = pathlib.Path(os.environ.get("HEXAFLEX_NOTEBOOKS", ROOT / "results" / "notebooks"))
     for file in files:
-        if file.src_uri.startswith("notebooks/") and (executed / file.name).is_file():
-            file.abs_src_path = str(executed / file.name)
+        copy = executed / pathlib.PurePosixPath(file.src_uri).name
+        if file.src_uri.startswith("notebooks/") and copy.is_file():
+            file.abs_src_path = str(copy)
     return files
