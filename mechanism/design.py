@@ -377,7 +377,7 @@ HARD_ALUMINIUM_YIELD = 290.0
 # - hard aluminium: 2700 kg/m^3, aluminium's nominal density (ASM Handbook Vol. 2, "Properties of
 #   pure metals", Al: 2.70 g/cm^3). 2024-T4 itself is 2780 kg/m^3 (ASM Handbook Vol. 2,
 #   "Properties of wrought aluminum alloys", 2024): 3 % heavier struts and platform than the
-#   default, which follows the issue's (and most catalogues') round figure for aluminium.
+#   default, which takes the round figure of most catalogues for aluminium.
 BERYLLIUM_BRONZE_DENSITY_KG_M3 = 8250.0
 HARD_ALUMINIUM_DENSITY_KG_M3 = 2700.0
 

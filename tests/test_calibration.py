@@ -133,7 +133,7 @@ def test_the_rigid_model_recovers_its_own_machine(rigid_fit):
     error = (fit.values - _truth(built, fit.free)) / np.concatenate(
         [np.full(int(np.prod(scales[f].shape)), scales[f].scale) for f in fit.free])
     # of the parameters' tolerances (1e-10 mm): float64's floor here, the loop closures holding
-    # to 7e-14 mm (measured 3.4e-9; the issue's 1e-9 is below it)
+    # to 7e-14 mm (measured 3.4e-9; 1e-9 is below that floor)
     assert np.max(np.abs(error)) < 1e-8
     assert fit.rms_nm < 1e-3 and fit.rms_urad < 1e-4
     assert fit.unidentifiable == ()
@@ -298,7 +298,7 @@ def test_per_hinge_compliance_matches_opensees():
 
 @pytest.mark.slow
 def test_calibration_on_a_bench_of_another_code_predicts_held_out_poses():
-    """The goal of the issue "Calibration that holds on a bench the model was not built from":
+    """Calibration that holds on a bench the model was not built from:
     a machine of (b) with errors in every group (points, lengths, slider offsets, each hinge's
     radius, both bench frames) measured in OpenSees (Euler-Bernoulli corotational beams, 8
     elements per hinge; where openseespy is absent the toolkit's Euler-Bernoulli model at that
@@ -307,8 +307,8 @@ def test_calibration_on_a_bench_of_another_code_predicts_held_out_poses():
     `select_model` picks there; Timoshenko's shear is the model-form difference that keeps the
     held-out rotations near 2 x, experiments/README.md) on 40 D-optimal poses (of 200
     candidates) predicts 40
-    held-out poses (the issue's bench: 40 and 40) within 1.5 x the noise per axis RMS (the
-    issue's goal; a perfect model of 72 free parameters fitted to 240 residuals predicts at
+    held-out poses within 1.5 x the noise per axis RMS (the goal set for the toolkit's
+    calibration; a perfect model of 72 free parameters fitted to 240 residuals predicts at
     about sqrt(1 + 72 / 240) = 1.14 x, and pure noise over 120 samples per axis group scatters
     by some 6 %). The common hinge radius of `COMPLIANT` does not (its held-out rotation error is
     a bias above 2 x)."""

@@ -76,7 +76,7 @@ def test_cantilever_converges_to_euler_bernoulli():
     assert np.all(errors > -1e-9), errors           # consistent masses converge from above
     assert np.all(errors[-1] < 5e-6), errors
     assert np.all(errors[2:-1] < errors[1:-2] / 12), errors   # as h^4: 16x per halving
-    # the rounded values within their 5 digits
+    # the closed-form values, rounded to 5 digits, within those digits
     np.testing.assert_allclose(np.sqrt(found[-1] * 2 * np.pi * length**2 / scale),
                                [1.8751, 4.6941, 7.8548], atol=5e-5)
 

@@ -48,8 +48,8 @@ from ..kinematics import ik_one, platform_points_world
 
 
 LIMB_GAP_MM = 2.0
-"""Least surface distance between two limbs and between a limb and the platform, mm: the issue's
-default; about the hinges' worst deflection off the straight limb under the load (0.3 mm for the
+"""Least surface distance between two limbs and between a limb and the platform, mm: about the
+hinges' worst deflection off the straight limb under the load (0.3 mm for the
 paper's designs) and a machining margin."""
 
 TEMPERATURE_MM = 0.05
@@ -59,7 +59,7 @@ count: T ln 2 = 0.03 mm for two equal ones)."""
 
 
 class Carriage(NamedTuple):
-    """A slider's carriage, mm: a compact linear stage 25 mm square (the issue's default) and
+    """A slider's carriage, mm: a compact linear stage 25 mm square (a miniature stage's footprint) and
     10 mm high (the carriage of a miniature profile rail, e.g. size 9-12)."""
 
     length: float = 25.0

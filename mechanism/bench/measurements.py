@@ -28,7 +28,7 @@ import numpy as np
 VERSION = 1
 
 DEFAULT_POSITION_STD = 2e-5
-"""mm: 20 nm, a laser-interferometer or capacitive-gauge bench's noise (issue 26's bench)."""
+"""mm: 20 nm, a laser-interferometer or capacitive-gauge bench's noise."""
 DEFAULT_ROTATION_STD = 1e-7
 """rad: 0.1 urad, an autocollimator's noise."""
 
