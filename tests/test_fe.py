@@ -21,12 +21,6 @@ POSES = {"a": mech.pose_from_degrees([0, 2, 0, 0, 0, 1]),     # Table II poses
          "b": mech.pose_from_degrees([0, 0, 0, 3, 3, 3])}
 
 
-def _error_ratio(achieved, target):
-    # verify_fe's definition: rotations scaled by the platform radius (20 mm in both designs).
-    scale = np.array([1, 1, 1, 20, 20, 20.0])
-    return np.max(np.abs((achieved - target) * scale)) / np.max(np.abs(target * scale))
-
-
 @pytest.mark.parametrize("structure", ["a", "b"])
 def test_opensees_reaches_our_inverse_pose(structure):
     # Same mesh, same element theory (Euler-Bernoulli, plain corotational strain): our inputs
@@ -38,7 +32,7 @@ def test_opensees_reaches_our_inverse_pose(structure):
     ours = mech.solve_inverse(design, pose, load=LOAD, model=mech.PLAIN_COROTATIONAL)
     achieved = fe.opensees_forward(design, np.asarray(ours.inputs), LOAD)
     assert achieved.converged and bool(ours.converged)
-    assert _error_ratio(achieved.pose, pose) <= 1e-3
+    assert fe.error_ratio(achieved.pose, pose, design.platform_radius) <= 1e-3
     driven = fe.fe_inverse(fe.opensees_forward, design, pose, LOAD)
     assert driven.converged and driven.residual < 1e-9
     rigid = np.asarray(mech.rigid_ik(design, pose)[0])
@@ -96,7 +90,8 @@ def test_calculix_within_its_solid_expansion_gap(structure, case, calculix_sprea
     achieved = fe.calculix_forward(design, np.asarray(ours.inputs), LOAD)
     rigid = fe.calculix_forward(design, np.asarray(mech.rigid_ik(design, pose)[0]), LOAD)
     assert achieved.converged and rigid.converged
-    ours_ratio, rigid_ratio = _error_ratio(achieved.pose, pose), _error_ratio(rigid.pose, pose)
+    ours_ratio = fe.error_ratio(achieved.pose, pose, design.platform_radius)
+    rigid_ratio = fe.error_ratio(rigid.pose, pose, design.platform_radius)
     assert ours_ratio < spread * rigid_ratio
     if case != "table":
         for sol in (achieved, rigid):
@@ -291,5 +286,6 @@ def test_opensees_reaches_our_inverse_pose_on_an_as_built_machine():
     achieved = fe.opensees_forward(design, np.asarray(ours.inputs), LOAD)
     missed = fe.opensees_forward(design, np.asarray(drawn.inputs), LOAD)
     assert achieved.converged and missed.converged and bool(ours.converged)
-    assert _error_ratio(achieved.pose, pose) <= 1e-3
-    assert _error_ratio(missed.pose, pose) > 30 * _error_ratio(achieved.pose, pose)
+    reached = fe.error_ratio(achieved.pose, pose, design.platform_radius)
+    assert reached <= 1e-3
+    assert fe.error_ratio(missed.pose, pose, design.platform_radius) > 30 * reached
