@@ -46,8 +46,7 @@ _OPTIONAL_BEFORE = {1: ("extension_min", "extension_max", "platform_thickness", 
 `Design`'s and `Material`'s defaults."""
 _ANGLE_UNITS = {"deg": math.pi / 180.0, "rad": 1.0}
 _DENSITY_UNITS = {"kg/m^3": KG_PER_M3, "t/mm^3": 1.0}
-# field: (unit, shape); shape None for an int count
-_FIELDS = {
+FIELDS = {
     "platform_radius": ("mm", ()), "base_radius": ("mm", ()), "alpha": ("deg", ()),
     "platform_offsets": ("deg", (N_LIMBS,)), "slider_angles": ("deg", (N_LIMBS,)),
     "slider_tilts": ("deg", (N_LIMBS,)), "hinge_radius": ("mm", ()), "hinge_length": ("mm", ()),
@@ -59,18 +58,21 @@ _FIELDS = {
     "strut_stiffness_errors": ("1", (N_LIMBS,)), "elements_per_hinge": ("1", None),
     "elements_per_strut": ("1", None),
 }
-_MATERIAL = {"youngs_modulus": "MPa", "poisson_ratio": "1", "yield_strength": "MPa",
-             "density": "kg/m^3"}
+"""A design file's fields: (unit, shape); shape None for an int count."""
+MATERIAL_KEYS = {"youngs_modulus": "MPa", "poisson_ratio": "1", "yield_strength": "MPa",
+                 "density": "kg/m^3"}
+"""A material's keys in a design file and their units."""
 _NOT_GIVEN = {"yield_strength": math.inf, "density": math.nan}
 """What null reads as, per material key."""
-_MATERIALS = ("hinge_material", "strut_material")
+MATERIALS = ("hinge_material", "strut_material")
+"""A design file's materials (objects of `MATERIAL_KEYS`)."""
 
 
 def save_design(design: Design, path) -> pathlib.Path:
     """Writes `design` (concrete values) to `path` as JSON (see the module docstring), through a
     temporary file renamed into place; returns the path."""
     out = {"hexaflex_design": VERSION}
-    for name, (unit, shape) in _FIELDS.items():
+    for name, (unit, shape) in FIELDS.items():
         value = getattr(design, name)
         if shape is None:
             out[name] = {"value": int(value), "unit": unit}
@@ -81,10 +83,10 @@ def save_design(design: Design, path) -> pathlib.Path:
                          else {"value": radians.tolist(), "unit": "rad"})
         else:
             out[name] = {"value": np.asarray(value, np.float64).tolist(), "unit": unit}
-    for name in _MATERIALS:
+    for name in MATERIALS:
         material = getattr(design, name)
         entry = {}
-        for key, unit in _MATERIAL.items():
+        for key, unit in MATERIAL_KEYS.items():
             value = float(getattr(material, key))
             if not math.isfinite(value):
                 entry[key] = {"value": None, "unit": unit}
@@ -124,18 +126,18 @@ def load_design(path) -> Design:
                          f"{VERSION} (or an earlier {sorted(_OPTIONAL_BEFORE)})")
     absent = _OPTIONAL_BEFORE.get(version, ())
     _check_keys(path, "the design", data,
-                {"hexaflex_design", *_FIELDS, *_MATERIALS} - set(absent))
+                {"hexaflex_design", *FIELDS, *MATERIALS} - set(absent))
     fields = {name: _read(path, name, data[name], unit, shape)
-              for name, (unit, shape) in _FIELDS.items() if name not in absent}
-    for name in _MATERIALS:
+              for name, (unit, shape) in FIELDS.items() if name not in absent}
+    for name in MATERIALS:
         entry = data[name]
         if not isinstance(entry, dict):
-            raise ValueError(f"{path}: {name} must be an object of {sorted(_MATERIAL)}")
-        keys = set(_MATERIAL) - set(absent)
+            raise ValueError(f"{path}: {name} must be an object of {sorted(MATERIAL_KEYS)}")
+        keys = set(MATERIAL_KEYS) - set(absent)
         _check_keys(path, name, entry, keys)
         values = {key: _read(path, f"{name}.{key}", entry[key], unit, (),
                              null=_NOT_GIVEN.get(key))
-                  for key, unit in _MATERIAL.items() if key in keys}
+                  for key, unit in MATERIAL_KEYS.items() if key in keys}
         try:
             fields[name] = Material(**values)
         except ValueError as error:   # Material's message names the key, not which material

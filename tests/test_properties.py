@@ -137,11 +137,11 @@ def _corruptions(draw):
     """Every kind of corruption at every field it applies to, each with a bad value drawn:
     (edit of the parsed file, the field that the error must name, dotted for a material's)."""
     fmt = mech.design_file
-    leaves = [(n,) for n in fmt._FIELDS] + [(m, k) for m in fmt._MATERIALS for k in fmt._MATERIAL]
+    leaves = [(n,) for n in fmt.FIELDS] + [(m, k) for m in fmt.MATERIALS for k in fmt.MATERIAL_KEYS]
 
     def units_read(where):   # the units `load_design` accepts: the field's own, rad for an angle,
         # t/mm^3 for a density
-        unit = fmt._MATERIAL[where[1]] if len(where) == 2 else fmt._FIELDS[where[0]][0]
+        unit = fmt.MATERIAL_KEYS[where[1]] if len(where) == 2 else fmt.FIELDS[where[0]][0]
         return {"deg": ["deg", "rad"], "kg/m^3": ["kg/m^3", "t/mm^3"]}.get(unit, [unit])
 
     def entry(data, where):
@@ -159,11 +159,11 @@ def _corruptions(draw):
         value = entry(data, where)["value"]
         entry(data, where)["value"] = -abs(value or 1.0)   # null (no yield strength): -1
 
-    out = [edit((n,), lambda d, w: d.pop(w[0])) for n in ("hexaflex_design", *fmt._FIELDS,
-                                                            *fmt._MATERIALS)]
-    out += [edit((m, k), lambda d, w: d[w[0]].pop(w[1])) for m in fmt._MATERIALS
-            for k in fmt._MATERIAL]
-    for place in ((), *[(m,) for m in fmt._MATERIALS]):
+    out = [edit((n,), lambda d, w: d.pop(w[0])) for n in ("hexaflex_design", *fmt.FIELDS,
+                                                            *fmt.MATERIALS)]
+    out += [edit((m, k), lambda d, w: d[w[0]].pop(w[1])) for m in fmt.MATERIALS
+            for k in fmt.MATERIAL_KEYS]
+    for place in ((), *[(m,) for m in fmt.MATERIALS]):
         name = draw(st.sampled_from(["colour", "mass", "z", "Hinge_radius"]))
         out.append((lambda d, place=place, name=name: (d[place[0]] if place else d).update(
             {name: {"value": 1.0, "unit": "mm"}}), name))
@@ -172,23 +172,23 @@ def _corruptions(draw):
                  if not (v is None and where[-1] in ("yield_strength", "density"))]
         out.append(edit(where, set_value(draw(st.sampled_from(wrong)))))   # null: none given
         # a 401-digit integer overflows a float, but is an integer (as element counts are)
-        tokens = _NON_FINITE[:-1] if fmt._FIELDS.get(where[0], ("", ()))[1] is None else \
+        tokens = _NON_FINITE[:-1] if fmt.FIELDS.get(where[0], ("", ()))[1] is None else \
             _NON_FINITE
         out.append(edit(where, set_value(_Token(draw(st.sampled_from(tokens))))))
         unit = draw(st.sampled_from([u for u in _BAD_UNITS if u not in units_read(where)]))
         out.append(edit(where, lambda d, w, unit=unit: entry(d, w).update(unit=unit)))
-    for name in (*fmt._FIELDS, *fmt._MATERIALS):
+    for name in (*fmt.FIELDS, *fmt.MATERIALS):
         out.append(edit((name,), lambda d, w, v=draw(st.sampled_from(_WRONG_TYPES)):
                         d.update({w[0]: v})))
-    for name in (n for n, (_, shape) in fmt._FIELDS.items() if shape == (N_LIMBS,)):
+    for name in (n for n, (_, shape) in fmt.FIELDS.items() if shape == (N_LIMBS,)):
         out.append(edit((name,), set_value([0.0] * draw(st.sampled_from([0, 1, 5, 7, 12])))))
     positive = [(n,) for n in ("platform_radius", "base_radius", "hinge_radius", "hinge_length",
                                "strut_radius", "strut_length", "platform_thickness",
                                "elements_per_hinge", "elements_per_strut")] + [
-        (m, k) for m in fmt._MATERIALS for k in ("youngs_modulus", "yield_strength", "density")]
+        (m, k) for m in fmt.MATERIALS for k in ("youngs_modulus", "yield_strength", "density")]
     out += [edit(where, negative) for where in positive]
     out += [edit((m, "poisson_ratio"), set_value(draw(st.sampled_from([0.5, 0.7, -1.0, -3.0]))))
-            for m in fmt._MATERIALS]
+            for m in fmt.MATERIALS]
     out += [edit(("hexaflex_design",), lambda d, w, v=v: d.update(hexaflex_design=v))
             for v in _VERSIONS]
     return out
