@@ -21,6 +21,7 @@ import numpy as np
 
 import mechanism as mech
 from mechanism import fe
+from mechanism.analysis.derivative_cases import objective_gradient, objective_value
 from mechanism.core.progress import progress_bar
 
 from . import cli
@@ -37,17 +38,6 @@ def _median_ms(fn, args_list, repeats=1):
             jax.block_until_ready(fn(*args))
             times.append(1e3 * (time.perf_counter() - t0))
     return statistics.median(times)
-
-
-def corrected_objective(design, poses):
-    """sum(corrected^2) over the poses (mm^2) at the paper's load, and the converged flags."""
-    eq = mech.solve_inverse(design, poses, load=LOAD)
-    return jax.numpy.sum(eq.corrected ** 2), eq.converged
-
-
-objective_value = jax.jit(lambda d, p: corrected_objective(d, p)[0])
-# Reverse mode with respect to the design, with the flags (tests/test_gradients.py uses it too).
-objective_gradient = jax.jit(jax.grad(corrected_objective, has_aux=True))
 
 
 def gradient_timing(design, poses, repeats=5, step=1e-6):

@@ -60,6 +60,8 @@ Module map (module: the concept it holds):
                             carriages): smooth, differentiable, conservative
     analysis.collision      the parts' distances by python-fcl (the clearances' independent check)
     analysis.export         the mechanism as a solid model: STL (trimesh), STEP (build123d)
+    analysis.derivative_cases  random designs and poses for derivative checks, the checks,
+                            the benchmark's objective and its gradient
     verify.fe               the mechanism in OpenSees and CalculiX (independent checks): the
                             three modules below, gathered
     verify.fe_model         the mesh both codes share, the pose read back (Kabsch), the
@@ -220,7 +222,7 @@ del _module
 _LAZY = {"fe": "verify", "fe_model": "verify", "opensees": "verify", "calculix": "verify",
          "solid": "verify", "solid_mesh": "verify", "collision": "analysis",
          "gradcheck": "core", "smooth": "core", "realtime_c": "bench", "realtime_eval": "bench",
-         "realtime_fit": "bench", "plot": None}
+         "realtime_fit": "bench", "derivative_cases": "analysis", "plot": None}
 """Modules imported when first named (`from mechanism import fe`, `mech.fe`): those of optional
 extras (OpenSees, CalculiX, gmsh, python-fcl, matplotlib's figures) and the rarely used."""
 

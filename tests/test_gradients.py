@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 import mechanism as mech
-from experiments import benchmark, check_gradients as study
 from mechanism import gradcheck
+from mechanism.analysis import derivative_cases as study
 
 
 def test_checker_finds_a_wrong_derivative():
@@ -104,9 +104,9 @@ def test_gradient_through_vmap_equals_per_pose_gradients():
     poses = np.concatenate([rng.uniform(-1.5, 1.5, (64, 3)),
                             np.deg2rad(rng.uniform(-1, 1, (64, 3)))], axis=1)
     poses[17] = [0.0, 0.0, 60.0, 0.0, 0.0, 0.0]        # far beyond reach
-    batch, flags = benchmark.objective_gradient(design, jnp.asarray(poses))
+    batch, flags = study.objective_gradient(design, jnp.asarray(poses))
     assert not flags[17] and int(np.sum(flags)) == 63
-    singles = [benchmark.objective_gradient(design, jnp.asarray(poses[k:k + 1]))
+    singles = [study.objective_gradient(design, jnp.asarray(poses[k:k + 1]))
                for k in range(64)]
     assert [bool(ok[0]) for _, ok in singles] == list(np.asarray(flags))
     assert all(np.all(np.asarray(g) == 0.0) for g in jax.tree_util.tree_leaves(singles[17][0]))
