@@ -177,6 +177,7 @@ from .core import (  # noqa: E402, F401
     linalg,
     newton,
     progress,
+    pytree,
     rotation,
     solution,
     units,
@@ -212,7 +213,8 @@ from .kinematics import (  # noqa: E402
 
 # The flat module paths of before the layers (`from mechanism.equilibrium import ...`) keep
 # importing: each eagerly imported module is also registered under its old name.
-for _module in (batching, cache, implicit, linalg, newton, progress, rotation, solution, units,
+for _module in (batching, cache, implicit, linalg, newton, progress, pytree, rotation, solution,
+                units,
                 beam, frame, frame_solve, section, condensation, equilibrium, limb, linear_model,
                 macro_micro, mass, modes, prbm, clearance, export, maps, workspace, calibration,
                 measurements, realtime, tolerance):

@@ -81,11 +81,13 @@ def test_the_import_graph_reader_sees_an_upward_import(tmp_path):
 
 
 # the modules `import mechanism as mech` reached as mech.<name> before the layers (notebooks,
-# experiments and users' scripts use them)
-ALIASES = ("batching beam cache calibration clearance condensation design design_file equilibrium "
-           "export frame frame_solve geometry implicit kinematics limb linalg linear_model "
-           "macro_micro maps mass measurements modes newton prbm progress realtime reference "
-           "rotation section solution tolerance units workspace").split()
+# experiments and users' scripts use them), the modules of optional extras too (imported when
+# first named)
+ALIASES = ("batching beam cache calibration clearance collision condensation design design_file "
+           "equilibrium export fe frame frame_solve geometry gradcheck implicit kinematics limb "
+           "linalg linear_model macro_micro maps mass measurements modes newton plot prbm "
+           "progress pytree realtime realtime_c reference rotation section solid solid_mesh "
+           "solution tolerance units workspace").split()
 
 
 def test_every_module_keeps_its_alias():
