@@ -297,6 +297,7 @@ def test_per_hinge_compliance_matches_opensees():
 
 
 @pytest.mark.slow
+@pytest.mark.heavy   # OpenSees solves and two calibrations: 155-355 s on one worker
 def test_calibration_on_a_bench_of_another_code_predicts_held_out_poses():
     """Calibration that holds on a bench the model was not built from:
     a machine of (b) with errors in every group (points, lengths, slider offsets, each hinge's
