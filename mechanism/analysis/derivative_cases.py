@@ -78,6 +78,8 @@ def workspace_volume(design):
 
 
 def check_mechanism(case, mode="forward"):
+    """`gradcheck.check_gradients` of `mechanism_quantities` at one (design, pose, load) case (the
+    inputs from its inverse solve), in `mode` ("forward" or "reverse"): its report."""
     design, pose, load = case
     inputs = np.asarray(solve_inverse(design, pose, load=load, config=TOL).inputs)
     return gradcheck.check_gradients(mechanism_quantities, (design, pose, inputs, load),
@@ -85,6 +87,7 @@ def check_mechanism(case, mode="forward"):
 
 
 def check_workspace(design):
+    """`gradcheck.check_gradients` of the coarse rigid `workspace_volume` (mm^3): its report."""
     return gradcheck.check_gradients(workspace_volume, design, floor=FLOOR)
 
 
