@@ -275,21 +275,21 @@ def test_entry_points_past_the_largest_bucket_on_two_devices(tmp_path):
 @pytest.mark.slow
 @pytest.mark.heavy
 def test_entry_points_at_large_batches(tmp_path):
-    # Each batched entry point at 1030 and 4100 poses on 2 CPU devices and at 1030 on one, and a
-    # design gradient through each at 1030 on both: none hangs or aborts (the modal solve of 1000
-    # poses on 2 devices aborted before batching kept sharded arrays out of every program it
-    # runs but the collective-free bucket programs), and both device counts give the same
-    # numbers at 1030. One device runs no collective, so its 4100 is left out (CI's time: the
-    # test was 1299 s of the heavy tier's 1716 s with it).
+    # Each batched entry point at 1030 poses (past the largest bucket on 2 devices, 8 * 2 * 64 =
+    # 1024: two bucket calls) on 2 CPU devices and on one, and a design gradient through each at
+    # 1030 on both: none hangs or aborts (the modal solve of 1000 poses on 2 devices aborted
+    # before batching kept sharded arrays out of every program it runs but the collective-free
+    # bucket programs), and both device counts give the same numbers. (4100 poses on 2 devices,
+    # five bucket calls, took most of this test's 1245 s in CI and exercised no path that 1030
+    # does not: left to experiments.benchmark's --batch.)
     one = run_entry_points(1, [1030], 1030, tmp_path / "one.npz", timeout=1500)
-    two = run_entry_points(2, [1030, 4100], 1030, tmp_path / "two.npz", timeout=1500)
+    two = run_entry_points(2, [1030], 1030, tmp_path / "two.npz", timeout=1500)
     assert sum(line.startswith("done ") for line in one) == 9 + 8
-    assert sum(line.startswith("done ") for line in two) == 2 * 9 + 8
-    large = {k: v for k, v in np.load(tmp_path / "two.npz").items() if k.endswith("_4100")}
-    assert np.all(large["converged_4100"])
+    assert sum(line.startswith("done ") for line in two) == 9 + 8
+    large = dict(np.load(tmp_path / "two.npz"))
+    assert np.all(large["converged_1030"])
     for key, value in large.items():
         finite = np.mean(np.isfinite(np.asarray(value, float)))
         assert finite > 0.5 if key.startswith("frequency_map") else finite == 1.0, key
-    _compare_devices(dict(np.load(tmp_path / "one.npz")),
-                     {k: v for k, v in np.load(tmp_path / "two.npz").items()
-                      if not k.endswith("_4100")}, (1030,))
+    _compare_devices(dict(np.load(tmp_path / "one.npz")), dict(np.load(tmp_path / "two.npz")),
+                     (1030,))

@@ -19,8 +19,29 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 DONE = "the README's examples ran"
 
 
-def readme_blocks() -> list:
-    return re.findall(r"^```python\n(.*?)^```", (ROOT / "README.md").read_text(), re.S | re.M)
+SKIP = "# not run by tests/test_readme.py"
+
+
+def readme_blocks(skipped: bool = False) -> list:
+    """The README's ```python blocks, in order: those it runs, or (skipped=True) those marked as
+    too costly to run here (their first line starts with SKIP, and says where they are checked)."""
+    blocks = re.findall(r"^```python\n(.*?)^```", (ROOT / "README.md").read_text(), re.S | re.M)
+    return [b for b in blocks if b.startswith(SKIP) == skipped]
+
+
+def test_the_skipped_examples_name_what_the_library_has():
+    # a block left out of the run still compiles, and every name it imports exists
+    import ast
+    import importlib
+
+    skipped = readme_blocks(skipped=True)
+    assert len(skipped) <= 1, "run the README's examples; leave out only the costliest"
+    for block in skipped:
+        for node in ast.walk(ast.parse(block)):
+            if isinstance(node, ast.ImportFrom):
+                module = importlib.import_module(node.module)
+                missing = [a.name for a in node.names if not hasattr(module, a.name)]
+                assert not missing, (node.module, missing)
 
 
 def test_the_readme_has_its_examples():
