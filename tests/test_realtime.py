@@ -113,8 +113,7 @@ def test_save_load_round_trip_and_the_stand_alone_evaluator(cik, poses, tmp_path
             f"a = cik_eval.load({str(path)!r})\n"
             f"p = np.array(json.loads(sys.stdin.read()))\n"
             "print(json.dumps(cik_eval.evaluate(a, p)[0].tolist()))\n"
-            "k = cik_eval.scalars(a)\n"
-            "print(json.dumps([cik_eval.evaluate_one(a, q, k)[0] for q in p[:10]]))\n"
+            "print(json.dumps([cik_eval.evaluate_one(a, q)[0] for q in p[:10]]))\n"
             "assert not any(m.startswith('mechanism') for m in sys.modules)\n")
     run = subprocess.run([sys.executable, "-c", code], input=json.dumps(poses[:50].tolist()),
                          capture_output=True, text=True, cwd=tmp_path, check=True,

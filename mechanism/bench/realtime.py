@@ -19,7 +19,6 @@ Rz(rz) Ry(ry) Rx(rx), as in `kinematics`).
 """
 
 import dataclasses
-import functools
 import json
 import pathlib
 
@@ -35,8 +34,7 @@ from .realtime_eval import (
     evaluate,
     evaluate_one,
     rigid_inputs,
-    rigid_one,
-    scalars,
+    status_of,
 )
 from .realtime_fit import (
     BASES as BASES,
@@ -53,7 +51,7 @@ _NAMES = ("x", "y", "z", "rx", "ry", "rz")
 def evaluator_source() -> str:
     """The stand-alone numpy evaluator (`realtime_eval`'s source: numpy and json only, no
     `mechanism`): `evaluate(arrays, poses) -> (inputs mm, status)`, `load(path) -> arrays`,
-    `evaluate_one(arrays, pose, scalars(arrays))`."""
+    `evaluate_one(arrays, pose)`."""
     return pathlib.Path(realtime_eval.__file__).read_text()
 
 
@@ -105,10 +103,6 @@ class CorrectedIK:
     arrays: dict
     info: dict
 
-    @functools.cached_property
-    def _scalars(self):
-        return scalars(self.arrays)      # the one-pose path's plain-Python copies, once
-
     def __call__(self, pose) -> np.ndarray:
         """Slider inputs (6,) mm of one pose [x, y, z mm, rx, ry, rz rad], (6,).
 
@@ -117,7 +111,7 @@ class CorrectedIK:
                 region (never extrapolates; the message names the field).
         """
         pose = _as_pose(pose)
-        inputs, status = evaluate_one(self.arrays, pose, self._scalars)
+        inputs, status = evaluate_one(self.arrays, pose)
         if status:
             raise ValueError(f"pose outside the corrected-IK region: "
                              f"{_why(self.arrays, pose, status)}")
@@ -133,11 +127,11 @@ class CorrectedIK:
 
     def in_region(self, pose) -> bool:
         """Whether one pose (6,) [mm, rad] lies in the fitted region (False for non-finite)."""
-        return rigid_one(self.arrays, _as_pose(pose), self._scalars)[0] == 0
+        return status_of(self.arrays, _as_pose(pose))[0] == 0
 
     def evaluate_one(self, pose):
         """The flag form for one pose (6,): (inputs (6,) mm or None outside, status code)."""
-        inputs, status = evaluate_one(self.arrays, pose, self._scalars)
+        inputs, status = evaluate_one(self.arrays, pose)
         return (None if inputs is None else np.array(inputs)), status
 
     def cells(self, poses) -> np.ndarray:

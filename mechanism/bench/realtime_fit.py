@@ -21,7 +21,7 @@ from .realtime_eval import (
     inputs_at,
     polynomial,
     rigid_inputs,
-    status_codes,
+    status_of,
     unit_lines,
 )
 
@@ -217,8 +217,7 @@ def sample_region(cik_or_arrays, n: int, rng, rotations: str = "uniform") -> np.
         if rotations == "chebyshev":
             poses[:, 3:] = arrays["max_rotation"] * np.cos(np.pi * rng.uniform(size=(len(poses),
                                                                                      3)))
-        rigid, real = rigid_inputs(arrays, poses)[:2]
-        poses = poses[status_codes(arrays, poses, rigid, real) == 0]
+        poses = poses[status_of(arrays, poses) == 0]
         found.append(poses)
         count += len(poses)
         if count >= n:
@@ -367,7 +366,7 @@ def fit(design: Design, load=None, region: Region | None = None, bases=BASES,
             continue
         trial["coefficients"], trial["covered"] = fitted
         at = poses[check]
-        status = status_codes(trial, at, *rigid_inputs(trial, at)[:2])
+        status = status_of(trial, at)
         inside = status == 0          # validation poses in a cell without samples: not fitted
         result = inputs_at(trial, at[inside], polynomial(trial, at[inside]))[0]
         error = float(np.max(np.abs(result - inputs[check][inside])))
