@@ -44,7 +44,6 @@ from matplotlib.figure import Figure
 import mechanism as mech
 from mechanism import calibration as cal, fe, measurements as ms, tolerance
 from mechanism.core.progress import progress_bar
-from mechanism.design import with_errors
 from optimize.objectives import allowable_stress
 
 from . import cli
@@ -87,28 +86,9 @@ def workspace_poses(design, n, rng, load):
 def built(drawing, deviations, rng):
     """A machine of the tolerance table, each hinge at its own radius, its sliders' offsets; its
     bench frames (metrology, target)."""
-    fine = dataclasses.replace(drawing, **FINE)
-    machine = tolerance.built_machine(fine, deviations, rng.uniform(-OFFSET, OFFSET, 6))
-    r = tolerance.Tolerances().hinge_radius
-    machine = with_errors(machine, hinge_radius_errors=rng.uniform(-r, r, (6, 2)))
-    frames = [np.r_[rng.uniform(-FRAME_ERROR[0], FRAME_ERROR[0], 3),
-                    rng.uniform(-FRAME_ERROR[1], FRAME_ERROR[1], 3)] for _ in range(2)]
-    return machine, frames
-
-
-def held_out_errors(design, predicted, data):
-    """Prediction minus reading (n, 6) [mm, rad] (`tolerance.pose_error`)."""
-    return np.stack([np.asarray(tolerance.pose_error(design, p, t))
-                     for p, t in zip(predicted, data.poses, strict=True)])
-
-
-def per_axis(errors):
-    """Per-axis RMS over the noise: (position, rotation) and the six axes."""
-    e = np.concatenate(errors)
-    noise = np.r_[np.full(3, ms.DEFAULT_POSITION_STD), np.full(3, ms.DEFAULT_ROTATION_STD)]
-    axes = np.sqrt(np.mean(e ** 2, axis=0)) / noise
-    return (float(np.sqrt(np.mean(axes[:3] ** 2))), float(np.sqrt(np.mean(axes[3:] ** 2))),
-            axes.tolist())
+    machine = tolerance.random_machine(dataclasses.replace(drawing, **FINE), deviations, rng,
+                                       slider_offset=OFFSET)
+    return machine, ms.random_frames(rng, *FRAME_ERROR)
 
 
 def plot(results, path):
@@ -172,11 +152,11 @@ def run_layout(layout, cfg, benches, rng, progress):
                                          beam_models=cfg["beam_models"])
             fits["selected"] = selection.calibration
             seconds = time.perf_counter() - t
-            errors.setdefault("drawing", []).append(held_out_errors(
-                drawing, mech.solve_forward(drawing, held.inputs, load).pose, held))
+            errors.setdefault("drawing", []).append(tolerance.pose_errors(
+                drawing, mech.solve_forward(drawing, held.inputs, load).pose, held.poses))
             for name, fit in fits.items():
-                errors.setdefault(name, []).append(held_out_errors(
-                    drawing, fit.predict(held.inputs, load), held))
+                errors.setdefault(name, []).append(tolerance.pose_errors(
+                    drawing, fit.predict(held.inputs, load), held.poses))
             entry = {"seconds": seconds, "selection": selection.summary().splitlines(),
                      "chosen": list(selection.free),
                      "beam_model": repr(selection.beam_model),
@@ -197,13 +177,14 @@ def run_layout(layout, cfg, benches, rng, progress):
                 fit = selection.calibration if n == cfg["train"] else cal.calibrate(
                     drawing, train.subset(slice(0, n)), selection.free,
                     beam_model=selection.beam_model)
-                curve_errors.setdefault(n, []).append(held_out_errors(
-                    drawing, fit.predict(held.inputs, load), held))
+                curve_errors.setdefault(n, []).append(tolerance.pose_errors(
+                    drawing, fit.predict(held.inputs, load), held.poses))
         rows = {}
         for name, e in errors.items():
-            position, rotation, axes = per_axis(e)
+            position, rotation, axes = ms.noise_ratios(np.concatenate(e))
             rows[name] = {"position": position, "rotation": rotation, "axes": axes}
-        curve = [{"n": n, **dict(zip(("position", "rotation"), per_axis(e)[:2], strict=True))}
+        curve = [{"n": n, **dict(zip(("position", "rotation"),
+                                     ms.noise_ratios(np.concatenate(e))[:2], strict=True))}
                  for n, e in curve_errors.items()]
         reached = [c["n"] for c in curve if max(c["position"], c["rotation"]) <= GOAL]
         out[f"({layout}) {bench}"] = {"rows": rows, "curve": curve,

@@ -65,19 +65,6 @@ int main(int argc, char **argv)
 """
 
 
-def held_out_errors(design, cik, n, seed):
-    """Errors |cik - solve_inverse| (n, 6) mm at n poses uniform in the region, the poses, and
-    each pose's distance to the strokes (mm, over the six rigid inputs)."""
-    poses = realtime.sample_region(cik, n, seed)
-    eq = mech.solve_inverse(design, poses, mech.reference.paper_load())
-    ours, status = cik.evaluate(poses)
-    assert np.all(status == 0) and np.all(np.asarray(eq.converged))
-    rigid = cik.rigid(poses)[0]
-    margin = np.min(np.minimum(rigid - cik.arrays["stroke_min"], cik.arrays["stroke_max"] - rigid),
-                    axis=1)
-    return np.abs(ours - np.asarray(eq.inputs)), poses, margin, np.asarray(eq.corrected)
-
-
 def numpy_rate(cik, poses, calls, repeats):
     """Median one-pose calls per second of `cik(pose)` (in_region check included): by the wall
     clock and by the process's CPU time (the latter leaves out the time the shared core spent on
@@ -135,8 +122,8 @@ def main(argv=None):
                            validation=plan["validation"], seed=args.seed)
         fit_time = time.perf_counter() - t0
         cik.save(out / f"cik_{name}.json")
-        errors, poses, margin, corrected = held_out_errors(design, cik, plan["held_out"],
-                                                           args.seed + 1000)
+        errors, poses, margin, corrected = realtime.held_out(cik, design, plan["held_out"],
+                                                             args.seed + 1000)
         per_pose = errors.max(axis=1)
         worst = int(np.argmax(per_pose))
         rate, cpu_rate = numpy_rate(cik, poses, plan["calls"], plan["repeats"])

@@ -58,29 +58,8 @@ QUICK = {"sizes": ((0.5, REFERENCE_FILLET / 4, 3.0), (0.42, REFERENCE_FILLET / 6
 
 
 def _row(r: solid.SolidComparison) -> dict:
-    """A comparison as JSON, with the Kt of the equivalent shoulder pairs (clamp side 0 and 3,
-    strut side 1 and 2: the same section forces by the limb's symmetry at the worst pose), and
-    `kt_matched`, the clamp side's with the solid's end moments scaled to the beam's (what the
-    same fillet gives on a hinge lengthened to the beam's bending stiffness, to first order)."""
-    out = r.summary()
-    out["hinge_length"] = r.hinge_length
-    out["kt_clamp_side"] = float(np.mean(r.kt[[0, 3]]))
-    out["kt_strut_side"] = float(np.mean(r.kt[[1, 2]]))
-    out["kt_pair_spread"] = float(max(abs(r.kt[0] - r.kt[3]), abs(r.kt[1] - r.kt[2])) / 2)
-    out["kt_matched"] = out["kt_clamp_side"] / (1.0 + float(np.mean(r.moment_ratio)))
-    return out
-
-
-def _axial_excess(design, row) -> dict:
-    """The solid's axial compliance beyond the beam model's (linear terms of `row`): in all,
-    per shoulder (four), and as the extra length of each hinge that would give it (mm)."""
-    if row["solid_stiffness"] is None:
-        return {"mm_per_N": None, "per_shoulder_mm_per_N": float("nan"),
-                "hinge_length_mm": float("nan")}
-    extra = 1.0 / row["solid_stiffness"][0] - 1.0 / row["beam_stiffness"][0]
-    area = np.pi * float(design.hinge_radius) ** 2
-    return {"mm_per_N": extra, "per_shoulder_mm_per_N": extra / 4,
-            "hinge_length_mm": extra / 2 * float(design.hinge_material.youngs_modulus) * area}
+    """A comparison as JSON, with its hinge length and its shoulders' Kt (`shoulder_kt`)."""
+    return {**r.summary(), "hinge_length": r.hinge_length, **r.shoulder_kt()}
 
 
 def _percent(v):
@@ -182,7 +161,7 @@ def main(argv=None):
     drawing_ok = check["converged"] and check["limb_kt"] <= kt_limit
 
     finest = convergence[-1]
-    excess = _axial_excess(design, finest)
+    excess = studied[-1].axial_excess(design)
     summary = {
         "design": args.design or "optimize.study.committed_study (gradient_03)",
         "worst_pose": {"index": worst.index, "pose_mm_rad": worst.pose.tolist(),

@@ -42,7 +42,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import mechanism as mech
-from mechanism import clearance as mech_clearance, modes as mech_modes
+from mechanism import batching, clearance as mech_clearance, modes as mech_modes
 from mechanism.kinematics import condition_one
 
 from . import objectives
@@ -109,12 +109,12 @@ def _pose_values(design, poses, limits, estimator, load_n, reduced):
     return values, converged, result
 
 
-@functools.partial(jax.jit, static_argnames=("estimator", "reduced"))
+@functools.partial(batching.jit, static_argnames=("estimator", "reduced"))
 def _values_program(design, poses, limits, estimator, load_n, reduced):
     return _pose_values(design, poses, limits, estimator, load_n, reduced)
 
 
-@functools.partial(jax.jit, static_argnames=("estimator", "reduced"))
+@functools.partial(batching.jit, static_argnames=("estimator", "reduced"))
 def _ascent_program(design, poses, which, limits, estimator, load_n, reduced):
     def picked(p):
         values, converged, result = _pose_values(design, p, limits, estimator, load_n, reduced)
@@ -125,7 +125,7 @@ def _ascent_program(design, poses, which, limits, estimator, load_n, reduced):
     return grad, aux
 
 
-@functools.partial(jax.jit, static_argnames=("estimator",))
+@functools.partial(batching.jit, static_argnames=("estimator",))
 def _radii_program(design, directions, load_n, estimator):
     return mech.workspace.stress_limited_radii(
         design, objectives.load_wrench(load_n), objectives.allowable_stress(design), directions,

@@ -466,7 +466,7 @@ def _design_checking(design, estimator, load_n):
     return checking_poses(ws, estimator)
 
 
-_checking_jit = jax.jit(_design_checking, static_argnames=("estimator",))
+_checking_jit = batching.jit(_design_checking, static_argnames=("estimator",))
 
 
 def measures(design, estimator: Estimator = LOOP, load_n=LOAD_N, active=None) -> Measures:
@@ -647,7 +647,7 @@ def reference_limits(load_n=LOAD_N, estimator: Estimator | None = None) -> Limit
     the platform stiffness over the poses (`Estimator.pose_stiffness`). Over (b)'s whole region
     instead of its checking poses: `optimize.certification.certified_limits`."""
     b = mech.paper_design("b")
-    stiffness, deflection = jax.jit(home_stiffness)(b, load_wrench(load_n))
+    stiffness, deflection = _home_stiffness_jit(b, load_wrench(load_n))
     limits = Limits(float(allowable_stress(b)), float(stiffness), float(deflection))
     if estimator is not None and (estimator.dynamics or estimator.pose_stiffness):
         m = evaluate(b, estimator, load_n)
@@ -658,7 +658,8 @@ def reference_limits(load_n=LOAD_N, estimator: Estimator | None = None) -> Limit
     return limits
 
 
-_measures_jit = jax.jit(measures, static_argnames=("estimator",))
+_measures_jit = batching.jit(measures, static_argnames=("estimator",))
+_home_stiffness_jit = batching.jit(home_stiffness)
 
 
 def evaluate(design, estimator: Estimator = LOOP, load_n=LOAD_N, active=None) -> Measures:

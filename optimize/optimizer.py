@@ -56,6 +56,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from mechanism.core import batching
 from mechanism.core.progress import progress_bar
 
 from . import objectives
@@ -90,7 +91,7 @@ class Problem:
     active: np.ndarray | None = None
 
     def __post_init__(self):
-        self._programs = {"evaluate": jax.jit(self.terms), "objective": _objective_program(self)}
+        self._programs = {"evaluate": batching.jit(self.terms), "objective": _objective_program(self)}
         self.exchange_s = 0.0                      # wall time spent in `exchange`, s
         if self.estimator.active_poses and self.active is None:
             self.active = objectives.home_coordinates(self.estimator.active_poses)
@@ -182,7 +183,7 @@ def _optimizer(method: str, learning_rate: float):
     """(init, update) of `make_optimizer`'s transformation, jitted: a small program of optax's
     arithmetic alone, shared by every problem."""
     opt = make_optimizer(method, learning_rate)
-    return jax.jit(opt.init), jax.jit(opt.update)
+    return batching.jit(opt.init), batching.jit(opt.update)
 
 
 def _objective_program(problem: Problem):
@@ -193,7 +194,7 @@ def _objective_program(problem: Problem):
         ok = jnp.isfinite(value) & jnp.all(jnp.isfinite(grad))
         return jnp.where(ok, value, jnp.inf), jnp.where(ok, grad, 0.0), (f, g, m)
 
-    return jax.jit(program)
+    return batching.jit(program)
 
 
 class Point(typing.NamedTuple):

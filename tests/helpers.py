@@ -1,6 +1,8 @@
 """Shared test helpers: reference designs, finite differences, optional packages and FE codes
 (random poses: `mechanism.analysis.workspace.random_poses`)."""
 
+import pathlib
+
 import numpy as np
 
 import mechanism as mech
@@ -96,3 +98,26 @@ def documented_parameters() -> dict:
                              else 6 if text.startswith("(6,)")
                              else 1)
     return out
+
+
+def run_experiment(module: str, *args, timeout: float = 1800) -> str:
+    """Runs `python -m experiments.<module> *args` from the project root in a fresh Python, as a
+    user does (the tests import no experiment), and returns its stdout; AssertionError with its
+    output tail where it exits nonzero."""
+    import subprocess
+    import sys
+    run = subprocess.run([sys.executable, "-m", f"experiments.{module}", *map(str, args)],
+                         cwd=pathlib.Path(__file__).resolve().parents[1], capture_output=True,
+                         text=True, timeout=timeout)
+    assert run.returncode == 0, (f"experiments.{module} exited {run.returncode}:\n"
+                                 f"{run.stdout[-3000:]}\n{run.stderr[-3000:]}")
+    return run.stdout
+
+
+def random_machine(design, seed: int, slider_offset: float = 0.02, hinge_radii: bool = True):
+    """The tests' machine as built: deviations of the tolerance table (`tolerance.draw`, seed
+    `seed`) made a machine by `tolerance.random_machine` (the sliders' offsets within
+    +-`slider_offset` mm, each hinge's own radius), from `np.random.default_rng(seed)`."""
+    rng = np.random.default_rng(seed)
+    return mech.tolerance.random_machine(design, mech.tolerance.draw(1, seed=seed)[0], rng,
+                                         slider_offset, hinge_radii)

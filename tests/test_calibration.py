@@ -6,6 +6,7 @@ import json
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import random_machine
 
 import mechanism as mech
 from mechanism import calibration as cal, design as design_mod, measurements as ms
@@ -300,8 +301,9 @@ def test_per_hinge_compliance_matches_opensees():
 @pytest.mark.heavy   # OpenSees solves and two calibrations: 155-355 s on one worker
 def test_calibration_on_a_bench_of_another_code_predicts_held_out_poses():
     """Calibration that holds on a bench the model was not built from:
-    a machine of (b) with errors in every group (points, lengths, slider offsets, each hinge's
-    radius, both bench frames) measured in OpenSees (Euler-Bernoulli corotational beams, 8
+    a machine of (b) with errors in every group (`helpers.random_machine`: the tolerance table's
+    points, lengths, slider directions, moduli and hinge radius, +-0.02 mm slider offsets, each
+    hinge's radius; both bench frames: `measurements.random_frames`) measured in OpenSees (Euler-Bernoulli corotational beams, 8
     elements per hinge; where openseespy is absent the toolkit's Euler-Bernoulli model at that
     mesh) with 20 nm / 0.1 urad of noise, over +-3 mm and +-3 mrad; `calibration.BENCH` fitted
     at 2 elements per hinge with the bench's element theory (Euler-Bernoulli: what
@@ -317,13 +319,9 @@ def test_calibration_on_a_bench_of_another_code_predicts_held_out_poses():
 
     d = mech.paper_design("b")
     rng = np.random.default_rng(11)
-    machine = design_mod.with_errors(
-        mech.paper_design("b", elements_per_hinge=8, elements_per_strut=2),
-        base_point_errors=rng.uniform(-0.01, 0.01, (6, 3)),
-        platform_point_errors=rng.uniform(-0.01, 0.01, (6, 3)),
-        limb_length_errors=rng.uniform(-0.02, 0.02, 6), slider_offsets=rng.uniform(-0.02, 0.02, 6),
-        hinge_radius_errors=rng.uniform(-0.005, 0.005, (6, 2)))
-    frames = [np.r_[rng.uniform(-0.05, 0.05, 3), rng.uniform(-5e-4, 5e-4, 3)] for _ in range(2)]
+    machine = random_machine(mech.paper_design("b", elements_per_hinge=8, elements_per_strut=2),
+                             11)
+    frames = ms.random_frames(rng)
     bench = "opensees" if fe.opensees_available() else "model"
     candidates = mech.workspace.random_poses(d, 200, 1, max_translation=3.0, max_rotation=0.003)
     chosen = cal.calibration_poses(d, 40, candidates=candidates, load=LOAD, free=cal.BENCH)
@@ -337,10 +335,7 @@ def test_calibration_on_a_bench_of_another_code_predicts_held_out_poses():
                                ("common radius", cal.COMPLIANT, mech.BeamModel())):
         fit = cal.calibrate(d, train, free, beam_model=theory)
         assert fit.converged, fit.summary()
-        error = np.stack([np.asarray(mech.tolerance.pose_error(d, p, t))
-                          for p, t in zip(fit.predict(test.inputs, LOAD), test.poses,
-                                          strict=True)])
-        ratios[name] = (np.sqrt(np.mean(error[:, :3] ** 2)) / ms.DEFAULT_POSITION_STD,
-                        np.sqrt(np.mean(error[:, 3:] ** 2)) / ms.DEFAULT_ROTATION_STD)
+        error = mech.tolerance.pose_errors(d, fit.predict(test.inputs, LOAD), test.poses)
+        ratios[name] = ms.noise_ratios(error)[:2]
     assert max(ratios["bench"]) <= 1.5, ratios
     assert ratios["common radius"][1] > 2.0, ratios

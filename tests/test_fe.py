@@ -9,7 +9,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from helpers import need_fe_code as _need
+from helpers import need_fe_code as _need, random_machine
 
 import mechanism as mech
 from mechanism import fe, frame, rotation, section
@@ -270,15 +270,12 @@ def test_timoshenko_corotational_against_opensees():
 
 def test_opensees_reaches_our_inverse_pose_on_an_as_built_machine():
     """Every as-built error field in the FE model too: a machine built to the tolerance table
-    (+-0.01 mm points and offsets, +-0.02 mm struts; OpenSees draws each strut at its built
-    length, we impose its error as a stretch) reaches the target in OpenSees with our as-built
-    inputs to 0.1 %, while the drawing's inputs miss it by far more than that."""
+    (`helpers.random_machine`: points, lengths, slider directions, moduli, each hinge's radius,
+    +-0.01 mm offsets; OpenSees draws each strut at its built length, we impose its error as a
+    stretch) reaches the target in OpenSees with our as-built inputs to 0.1 %, while the
+    drawing's inputs miss it by far more than that."""
     _need(fe.opensees_available(), "openseespy (with libblas3/liblapack3)")
-    rng = np.random.default_rng(7)
-    design = dataclasses.replace(
-        mech.paper_design("a"), base_point_errors=rng.uniform(-0.01, 0.01, (6, 3)),
-        platform_point_errors=rng.uniform(-0.01, 0.01, (6, 3)),
-        limb_length_errors=rng.uniform(-0.02, 0.02, 6), slider_offsets=rng.uniform(-0.01, 0.01, 6))
+    design = random_machine(mech.paper_design("a"), 7, slider_offset=0.01)
     pose = POSES["a"]
     ours = mech.solve_inverse(design, pose, load=LOAD, model=mech.PLAIN_COROTATIONAL)
     drawn = mech.solve_inverse(mech.paper_design("a"), pose, load=LOAD,

@@ -126,3 +126,29 @@ def test_the_wheel_holds_every_subpackage(tmp_path):
                          capture_output=True, text=True, cwd=tmp_path, env=env).stdout.split()
     names, inside = int(out[-2]), int(out[-1])
     assert names >= 55 and inside == names, out
+
+
+def test_every_program_of_the_library_compiles_through_batching_jit():
+    """The library's programs compile with the toolkit's compiler options (`batching.jit`): a
+    plain `jax.jit` in `mechanism` or `optimize` (outside batching itself) would compile at
+    other options."""
+    plain = []
+    for path in sorted([*PACKAGE.rglob("*.py"), *(ROOT / "optimize").rglob("*.py")]):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if (isinstance(node, ast.Attribute) and node.attr == "jit"
+                    and isinstance(node.value, ast.Name) and node.value.id == "jax"):
+                plain.append(f"{path.relative_to(ROOT)}:{node.lineno}")
+    assert plain and all(p.startswith("mechanism/core/batching.py:") for p in plain), plain
+
+
+def test_no_test_imports_an_experiment():
+    """Experiments are thin scripts over the library: a test runs one as a user does
+    (`helpers.run_experiment`, a fresh Python), it never imports one."""
+    found = []
+    for path in sorted((ROOT / "tests").glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
+                     [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            found += [f"{path.name}:{node.lineno}" for n in names
+                      if n.split(".")[0] == "experiments"]
+    assert not found, found

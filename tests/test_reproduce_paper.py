@@ -1,16 +1,15 @@
 import json
 
 import pytest
-from helpers import documented_parameters, have_fe_code
+from helpers import documented_parameters, have_fe_code, run_experiment
 
-from experiments import benchmark, reproduce_paper
 from mechanism import fe
 
 
 @pytest.mark.slow
 def test_reproduce_paper_writes_its_files(tmp_path):
-    results = reproduce_paper.main(["--out", str(tmp_path), "--mc-samples", "250000",
-                                    "--skip-mesh-study"])
+    run_experiment("reproduce_paper", "--out", tmp_path, "--mc-samples", 250000,
+                   "--skip-mesh-study")
     rows = json.loads((tmp_path / "table2_rigid.json").read_text())
     assert len(rows) == 12 and {"structure", "pose", "inputs"} <= set(rows[0])
     assert rows[6]["pose"] == [0, 2, 0, 0, 0, 1]  # the fourth pose as read, not as printed
@@ -19,7 +18,6 @@ def test_reproduce_paper_writes_its_files(tmp_path):
     assert ws["b"]["volume_mm3"] > ws["a"]["volume_mm3"] > 0
     assert abs(ws["a"]["relative_difference"]) < 0.02
     assert (tmp_path / "workspace.png").stat().st_size > 10_000
-    assert results["workspace"] == ws
 
     table2 = json.loads((tmp_path / "table2.json").read_text())
     assert len(table2) == 24 and all(r["converged"] for r in table2)
@@ -38,16 +36,16 @@ def test_reproduce_paper_writes_its_files(tmp_path):
 def test_benchmark_small_variant(tmp_path):
     # 8 poses, the batch size of most of the suite's solves (their programs are shared), for the
     # timings and for the gradient and its central differences (2 x 35 objectives)
-    result = benchmark.main(["--out", str(tmp_path), "--batch", "8", "--singles", "3",
-                             "--hinge-elements", "2", "--strut-elements", "1",
-                             "--grad-poses", "8", "--opensees-poses", "1", "--no-first-call"])
+    run_experiment("benchmark", "--out", tmp_path, "--batch", 8, "--singles", 3,
+                   "--hinge-elements", 2, "--strut-elements", 1, "--grad-poses", 8,
+                   "--opensees-poses", 1, "--no-first-call", "--no-progress")
     saved = json.loads((tmp_path / "benchmark.json").read_text())
     for key in ("mesh", "forward_ms_single", "forward_ms_batched", "inverse_ms_single",
                 "inverse_ms_batched", "compile_s", "modes_ms_single", "modes_ms_batched"):
         assert key in saved
     assert saved["modes_ms_single"] > 0 and saved["modes_ms_batched"] > 0
     assert saved["inverse_ms_single"] > 0 and saved["compile_s"] > 0
-    assert result["mesh"]["elements_per_hinge"] == 2
+    assert saved["mesh"]["elements_per_hinge"] == 2
     # The gradient timing ran (on its 8 poses), over every float parameter of a Design: as many
     # as the docstrings of Design and Material document (`helpers.documented_parameters`).
     assert saved["n_params"] == sum(documented_parameters().values())

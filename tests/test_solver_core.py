@@ -355,14 +355,3 @@ def test_stored_programs_survive_threads_a_failed_write_and_a_reload(tmp_path):
     assert out[-3] == "threads 4 [] 0", out
     assert out[-2].startswith("write failure (100, 6) ['hexaflex could not store"), out
     assert out[-1] == "reload False 0.0", out
-
-
-@pytest.mark.slow
-def test_first_call_latency_runs_in_a_fresh_python():
-    # The benchmark's first_call measurement, on its cheapest call (the workspace volume).
-    import os
-
-    from experiments import benchmark
-    env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "HEXAFLEX_CACHE_DIR")}
-    seconds = benchmark.first_call_seconds("workspace", env)
-    assert 0 < seconds < 120

@@ -1,20 +1,20 @@
-"""The FE verification run (experiments.verify_fe), its quick variant on OpenSees alone (the
-CalculiX path is tested in test_fe). Reference: fixed bars (error ratio <= 1e-3
+"""The FE verification run (`python -m experiments.verify_fe`), its quick variant on OpenSees
+alone (the CalculiX path is tested in test_fe). Reference: fixed bars (error ratio <= 1e-3
 of the platform radius, OpenSees' deflection within 0.1 %), not our own outputs."""
 
 import json
 
 import pytest
-from helpers import need_fe_code
+from helpers import need_fe_code, run_experiment
 
-from experiments import verify_fe
 from mechanism import fe
 
 
 @pytest.mark.slow
 def test_quick_run_writes_table3_and_meets_the_bars(tmp_path):
     need_fe_code(fe.opensees_available(), "openseespy (with libblas3/liblapack3)")
-    summary = verify_fe.main(["--quick", "--codes", "opensees", "--out", str(tmp_path)])
+    run_experiment("verify_fe", "--quick", "--codes", "opensees", "--out", tmp_path)
+    summary = json.loads((tmp_path / "summary.json").read_text())
     rows = json.loads((tmp_path / "table3.json").read_text())
     keys = {"structure", "pose", "load_N", "code", "inputs_kind", "achieved", "error",
             "max_error_ratio"}

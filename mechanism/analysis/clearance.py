@@ -41,7 +41,7 @@ import numpy as np
 
 from .. import geometry
 from ..compliant import limb as limb_mod
-from ..core import smooth
+from ..core import batching, smooth
 from ..core.rotation import euler_to_matrix
 from ..design import N_LIMBS, Design
 from ..kinematics import ik_one, platform_points_world
@@ -341,7 +341,7 @@ def margins(c: Clearances, gaps: Gaps = Gaps()) -> Clearances:
     return Clearances(*(x - g for x, g in zip(c, gaps, strict=True)))
 
 
-_HOME = jax.jit(lambda d, c: rigid_clearances(d, jnp.zeros(6), c))
+_HOME = batching.jit(lambda d, c: rigid_clearances(d, jnp.zeros(6), c))
 
 
 def check_clearances(design: Design, gaps: Gaps = Gaps(), carriage: Carriage = Carriage()):

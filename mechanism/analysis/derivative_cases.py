@@ -12,7 +12,7 @@ import numpy as np
 
 from .. import reference
 from ..compliant.equilibrium import solve_forward, solve_inverse, stiffness_at
-from ..core import gradcheck
+from ..core import batching, gradcheck
 from ..core.newton import SolverConfig
 from ..core.units import DEG
 from ..design import Material, paper_design
@@ -97,5 +97,10 @@ def corrected_objective(design, poses):
     return jax.numpy.sum(eq.corrected ** 2), eq.converged
 
 
-objective_value = jax.jit(lambda d, p: corrected_objective(d, p)[0])
-objective_gradient = jax.jit(jax.grad(corrected_objective, has_aux=True))
+@batching.jit
+def objective_value(design, poses):
+    """`corrected_objective`'s value alone (mm^2), compiled."""
+    return corrected_objective(design, poses)[0]
+
+
+objective_gradient = batching.jit(jax.grad(corrected_objective, has_aux=True))

@@ -28,6 +28,7 @@ import numpy as np
 from .. import geometry
 from ..beams.beam import BeamModel
 from ..compliant.equilibrium import solve_forward, solve_inverse
+from ..core import batching
 from ..core.newton import SolverConfig
 from ..core.rotation import euler_to_matrix, exp_so3, matrix_to_euler
 from ..core.solution import Result, describe
@@ -381,7 +382,7 @@ def _check(design, data, free, model):
                          "the design's reach (rigid IK has no real solution)")
 
 
-@functools.partial(jax.jit, static_argnames=("free", "model", "beam_model", "max_steps"))
+@functools.partial(batching.jit, static_argnames=("free", "model", "beam_model", "max_steps"))
 def _fit(start, free, scales, model, beam_model, data, basis, rtol, atol, max_steps):
     import optimistix as optx
 
@@ -663,7 +664,7 @@ class PoseSelection(NamedTuple):
     min_singular_value: float
 
 
-@functools.partial(jax.jit, static_argnames=("free", "model", "beam_model"))
+@functools.partial(batching.jit, static_argnames=("free", "model", "beam_model"))
 def _rows(start, free, scales, model, beam_model, data, basis):
     """The scaled Jacobian of each sample's weighted residual (n, 6, m)."""
     m = scales.shape[0] if basis is None else basis.shape[1]

@@ -175,6 +175,27 @@ def load_measurements(path) -> Measurements:
         raise ValueError(f"{path}: {error}") from None
 
 
+def random_frames(rng, position: float = 0.05, rotation: float = 5e-4) -> list:
+    """The two bench frames (metrology, target) of `simulate` drawn uniformly: each (6,)
+    [offset within +-`position` mm (3), rotation vector within +-`rotation` rad (3)]; `rng` a
+    numpy Generator."""
+    return [np.r_[rng.uniform(-position, position, 3), rng.uniform(-rotation, rotation, 3)]
+            for _ in range(2)]
+
+
+def noise_ratios(errors, position_std=DEFAULT_POSITION_STD,
+                 rotation_std=DEFAULT_ROTATION_STD) -> tuple:
+    """How far errors (n, 6) [mm, rad] (prediction minus reading: `tolerance.pose_errors`) are
+    from the bench's noise: the RMS of each axis over its standard deviation (mm, rad), and of
+    the position and the rotation axes together. Returns (position, rotation, axes (6,) list):
+    1 is an error at the noise, a perfect model's prediction."""
+    e = np.asarray(errors, np.float64).reshape(-1, 6)
+    noise = np.r_[np.full(3, position_std), np.full(3, rotation_std)]
+    axes = np.sqrt(np.mean(e ** 2, axis=0)) / noise
+    return (float(np.sqrt(np.mean(axes[:3] ** 2))), float(np.sqrt(np.mean(axes[3:] ** 2))),
+            axes.tolist())
+
+
 def simulate(machine, inputs, load=None, rng=None, bench: str = "model", metrology=None,
              target=None, position_std=DEFAULT_POSITION_STD,
              rotation_std=DEFAULT_ROTATION_STD, model=None) -> Measurements:

@@ -39,8 +39,10 @@ from .realtime_eval import (
 from .realtime_fit import (
     BASES as BASES,
     Basis as Basis,
+    HeldOut as HeldOut,
     Region as Region,
     fit as fit,
+    held_out as held_out,
     sample_region as sample_region,
 )
 

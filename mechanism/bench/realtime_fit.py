@@ -384,3 +384,41 @@ def fit(design: Design, load=None, region: Region | None = None, bases=BASES,
             "solve_time_s": solve_time, "least_squares_time_s": time.perf_counter() - t0,
             "seed": seed, "minimax_steps": minimax_steps}
     return CorrectedIK(best[2], info)
+
+
+class HeldOut(NamedTuple):
+    """A fitted corrected inverse against `equilibrium.solve_inverse` at poses it was not fitted
+    on (`held_out`).
+
+    Attributes:
+        errors: (n, 6) |evaluator - solve_inverse| of each slider input, mm.
+        poses: (n, 6) the poses [mm, rad], uniform in the region (`sample_region`).
+        stroke_margin: (n,) each pose's distance to the strokes over its six rigid inputs, mm.
+        corrected: (n, 6) solve_inverse's corrected values (inputs - rigid IK), mm.
+    """
+
+    errors: np.ndarray
+    poses: np.ndarray
+    stroke_margin: np.ndarray
+    corrected: np.ndarray
+
+
+def held_out(cik, design: Design, n: int, seed: int = 0, load=None) -> HeldOut:
+    """`HeldOut` errors of a `CorrectedIK` at n poses uniform in its region (seed `seed`) against
+    `solve_inverse` of `design` under `load` (N, N*mm; default the paper's). ValueError where
+    a solve fails (the comparison would mean nothing there)."""
+    load = reference.paper_load() if load is None else load
+    poses = sample_region(cik, n, seed)
+    eq = equilibrium.solve_inverse(design, poses, load)
+    ours, status = cik.evaluate(poses)
+    bad = ~np.asarray(eq.converged)
+    if np.any(bad):
+        raise ValueError(f"solve_inverse failed at {int(bad.sum())} of {n} held-out poses "
+                         f"(first: {describe(Result(int(np.asarray(eq.result)[bad][0])))})")
+    if np.any(status != 0):
+        raise ValueError(f"{int(np.sum(status != 0))} sampled poses outside the region")
+    rigid = cik.rigid(poses)[0]
+    a = cik.arrays
+    margin = np.min(np.minimum(rigid - a["stroke_min"], a["stroke_max"] - rigid), axis=1)
+    return HeldOut(np.abs(ours - np.asarray(eq.inputs)), poses, margin,
+                   np.asarray(eq.corrected))

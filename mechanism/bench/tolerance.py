@@ -29,6 +29,7 @@ import numpy as np
 
 from .. import geometry
 from ..compliant.equilibrium import solve_forward, solve_inverse
+from ..core import batching
 from ..core.rotation import euler_to_matrix, log_so3
 from ..core.units import DEG
 from ..design import N_LIMBS, Design, with_errors, with_leaves
@@ -122,6 +123,20 @@ def pose_error(design: Design, pose, target):
     return jnp.concatenate([c1 - c0, log_so3(r1 @ r0.T)])
 
 
+@batching.jit
+def _pose_errors(design, poses, targets):
+    return jax.vmap(pose_error, in_axes=(None, 0, 0))(design, poses, targets)
+
+
+def pose_errors(design: Design, poses, targets) -> np.ndarray:
+    """`pose_error` of each row: poses (n, 6) against targets (n, 6) [mm, rad] (a bench's
+    prediction against its reading, say), (n, 6) [mm, rad]."""
+    poses, targets = _as_poses(poses), _as_poses(targets)
+    if poses.shape != targets.shape:
+        raise ValueError(f"poses {poses.shape} and targets {targets.shape} differ in shape")
+    return np.asarray(_pose_errors(design, poses, targets))
+
+
 def _geometric_sensitivity_one(design, target):
     inputs = ik_one(design, target)[0]
     zero = jnp.zeros(N_GEOMETRIC)
@@ -143,7 +158,7 @@ def _compliance_poses(design, inputs, load, c):
     return solve_forward(_compliance_design(design, c), inputs, load).pose
 
 
-@jax.jit
+@batching.jit
 def _sensitivities(design, targets, load):
     geometric = jax.vmap(_geometric_sensitivity_one, in_axes=(None, 0))(design, targets)
     eq = solve_inverse(design, targets, load)
@@ -248,7 +263,7 @@ def _rigid_fk_deviated(design, inputs, target, g, iterations=8):
     return pose, jnp.max(jnp.abs(closure(design, inputs, pose, g)))
 
 
-@jax.jit
+@batching.jit
 def _geometric_errors(design, targets, deviations):
     def one_machine(g):
         def one_pose(target):
@@ -259,7 +274,7 @@ def _geometric_errors(design, targets, deviations):
     return jax.lax.map(one_machine, deviations)
 
 
-@jax.jit
+@batching.jit
 def _compliance_errors(design, targets, inputs, load, deviations):
     def one_machine(c):
         eq = solve_forward(_compliance_design(design, c), inputs, load)
@@ -331,3 +346,18 @@ def built_machine(design: Design, deviations, slider_offsets=None) -> Design:
     return with_leaves(_compliance_design(built, g[N_GEOMETRIC:]), {
         "slider_angles": design.slider_angles + angles[:, 0],
         "slider_tilts": design.slider_tilts + angles[:, 1]})
+
+
+def random_machine(design: Design, deviations, rng, slider_offset: float = 0.0,
+                   hinge_radii: bool = True, tolerances: Tolerances = None) -> Design:
+    """A machine as a bench meets it: `built_machine` of `deviations` (69,) (a row of `draw`)
+    with each slider's zero offset drawn uniformly within +-`slider_offset` mm and, with
+    `hinge_radii`, each of its twelve hinges' radius moved on top, uniformly within the table's
+    +-hinge_radius (mm). `rng`: a numpy Generator, drawn in that order (offsets, radii)."""
+    tolerances = Tolerances() if tolerances is None else check_tolerances(tolerances)
+    machine = built_machine(design, deviations, rng.uniform(-slider_offset, slider_offset,
+                                                            N_LIMBS))
+    if not hinge_radii:
+        return machine
+    r = tolerances.hinge_radius
+    return with_errors(machine, hinge_radius_errors=rng.uniform(-r, r, (N_LIMBS, 2)))

@@ -245,7 +245,7 @@ def _start(mode, design, mesh, known):
     return (limbs, inputs, centre, rotation, extensions)
 
 
-@functools.partial(jax.jit, static_argnames=("mode", "config", "model"))
+@functools.partial(batching.jit, static_argnames=("mode", "config", "model"))
 def _history_one(mode, design, known, load, config, model):
     mesh = limb_mod.limb_mesh(design, model)
     it = mesh_newton(mode, mesh, _start(mode, design, mesh, known), load, config)
@@ -413,7 +413,7 @@ class LimbShapes(NamedTuple):
     n_hinge: int
 
 
-@functools.partial(jax.jit, static_argnames=("model",))
+@functools.partial(batching.jit, static_argnames=("model",))
 def _shape_one(design, limbs, inputs, centre, rotation, extensions, model):
     mesh = limb_mod.limb_mesh(design, model)
     _, natural = limb_mod.element_forces(mesh, limbs, inputs, centre, rotation, extensions)

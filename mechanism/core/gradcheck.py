@@ -24,6 +24,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import batching
+
 
 class GroupCheck(NamedTuple):
     """One parameter group: best relative `error`, the `step` (relative) and FD `order` that gave
@@ -71,8 +73,8 @@ def _compiled(fn, mode):           # loop over fresh lambdas does not keep every
     else:
         def derivative(p, c, v, args):
             return jax.jvp(lambda q: phi(q, c, args), (p,), (v,))[1]
-    batch = jax.jit(jax.vmap(phi, in_axes=(0, None, None)))
-    return jax.jit(derivative), batch, functools.partial(jax.eval_shape, outputs)
+    batch = batching.jit(jax.vmap(phi, in_axes=(0, None, None)))
+    return batching.jit(derivative), batch, functools.partial(jax.eval_shape, outputs)
 
 
 def _dot(a, b):

@@ -32,6 +32,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from . import batching
 from .solution import Result, flag
 
 
@@ -126,7 +127,7 @@ def newton(residual, linearise, solve, retract, x0, config: SolverConfig) -> Ite
     """
     # Jitted, so that each is traced once (the starting residual and the line search's share one
     # trace, and so do the tangent's shape and its rebuild).
-    residual, linearise = jax.jit(residual), jax.jit(linearise)
+    residual, linearise = batching.jit(residual), batching.jit(linearise)
     allowance = config.nonmonotone or 0
     r0, aux0 = residual(x0)
     res0 = max_abs(r0)

@@ -628,6 +628,30 @@ class SolidComparison(NamedTuple):
         return {k: (v.tolist() if isinstance(v, np.ndarray) else v)
                 for k, v in self._asdict().items()}
 
+    def shoulder_kt(self) -> dict:
+        """The Kt of the equivalent shoulder pairs (clamp side: shoulders 0 and 3, strut side: 1
+        and 2; the same section forces by the limb's symmetry at the worst pose): each pair's
+        mean, half the larger pair's spread, and `kt_matched`, the clamp side's with the solid's
+        end moments scaled to the beam's (what the same fillet gives on a hinge lengthened to
+        the beam's bending stiffness, to first order)."""
+        clamp = float(np.mean(self.kt[[0, 3]]))
+        return {"kt_clamp_side": clamp, "kt_strut_side": float(np.mean(self.kt[[1, 2]])),
+                "kt_pair_spread": float(max(abs(self.kt[0] - self.kt[3]),
+                                            abs(self.kt[1] - self.kt[2])) / 2),
+                "kt_matched": clamp / (1.0 + float(np.mean(self.moment_ratio)))}
+
+    def axial_excess(self, design: Design) -> dict:
+        """The solid's axial compliance beyond the beam model's (the first linear stiffness
+        term): in all (mm/N), per shoulder (four), and as the extra length of each of the
+        design's two hinges that would give it (mm); None and NaN without the stiffness."""
+        if self.solid_stiffness is None:
+            return {"mm_per_N": None, "per_shoulder_mm_per_N": float("nan"),
+                    "hinge_length_mm": float("nan")}
+        extra = float(1.0 / self.solid_stiffness[0] - 1.0 / self.beam_stiffness[0])
+        area = np.pi * float(design.hinge_radius) ** 2
+        return {"mm_per_N": extra, "per_shoulder_mm_per_N": extra / 4,
+                "hinge_length_mm": extra / 2 * float(design.hinge_material.youngs_modulus) * area}
+
 
 def _relative(a, b):
     """|a - b| / |b| over the last axis."""
