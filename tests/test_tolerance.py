@@ -120,3 +120,44 @@ def test_a_built_machine_closes_its_loops_as_the_deviations_say():
             theirs = np.asarray(tol.closure(design, q, pose, g[:tol.N_GEOMETRIC]))
             np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-12)
         assert float(built.hinge_radius) == float(design.hinge_radius) + g[-3]
+
+
+def test_pose_errors_are_the_rows_pose_error_and_reject_a_shape_mismatch():
+    # the batched form against the one-pose definition, row by row
+    design = mech.paper_design("b")
+    rng = np.random.default_rng(3)
+    poses = mech.workspace.random_poses(design, 5, 1, 2.0, 0.02)
+    targets = poses + rng.uniform(-1e-3, 1e-3, poses.shape)
+    rows = np.stack([np.asarray(tol.pose_error(design, p, t)) for p, t in zip(poses, targets,
+                                                                                strict=True)])
+    np.testing.assert_allclose(tol.pose_errors(design, poses, targets), rows, rtol=0,
+                               atol=1e-15)
+    with pytest.raises(ValueError, match="differ in shape"):
+        tol.pose_errors(design, poses, targets[:4])
+
+
+def test_noise_ratios_of_errors_at_the_noise_are_one():
+    # errors of exactly +-1 standard deviation on every axis: an RMS of 1 sigma (by definition)
+    signs = np.where(np.random.default_rng(0).random((40, 6)) < 0.5, -1.0, 1.0)
+    e = signs * np.r_[np.full(3, mech.measurements.DEFAULT_POSITION_STD),
+                      np.full(3, mech.measurements.DEFAULT_ROTATION_STD)]
+    position, rotation, axes = mech.measurements.noise_ratios(e)
+    assert position == pytest.approx(1.0, abs=1e-12) and rotation == pytest.approx(1.0, abs=1e-12)
+    np.testing.assert_allclose(axes, 1.0, atol=1e-12)
+    assert mech.measurements.noise_ratios(2 * e, position_std=2 * 2e-5)[0] == pytest.approx(1.0)
+
+
+def test_a_random_machine_stays_within_the_tolerance_table():
+    # each drawn deviation within its tolerance (`Tolerances`), the offsets within the given
+    # bound, each hinge its own radius within +-hinge_radius on top of the common one
+    design, t = mech.paper_design("a"), tol.Tolerances()
+    machine = tol.random_machine(design, tol.draw(1, seed=5)[0], np.random.default_rng(5), 0.02)
+    assert np.max(np.abs(np.asarray(machine.base_point_errors))) <= t.attachment
+    assert np.max(np.abs(np.asarray(machine.slider_offsets))) <= 0.02
+    radii = np.asarray(machine.hinge_radius_errors)
+    assert radii.shape == (6, 2) and np.max(np.abs(radii)) <= t.hinge_radius
+    assert len(np.unique(radii)) == 12
+    assert abs(float(machine.hinge_radius - design.hinge_radius)) <= t.hinge_radius
+    plain = tol.random_machine(design, tol.draw(1, seed=5)[0], np.random.default_rng(5),
+                               hinge_radii=False)
+    assert np.all(np.asarray(plain.hinge_radius_errors) == 0)
