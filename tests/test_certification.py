@@ -134,6 +134,7 @@ def test_bad_certification_input_is_refused():
 
 
 @pytest.mark.slow
+@pytest.mark.heavy   # 120 s on one worker of the default run: certify's programs compile
 def test_certification_flags_a_design_infeasible_between_the_loop_poses():
     """Built case: structure (b) with its limb-platform gap set 5 um below the least clearance
     at the loop's 64 checking poses, so the loop's poses all meet it; the certification's dense
@@ -158,6 +159,7 @@ def test_certification_flags_a_design_infeasible_between_the_loop_poses():
 
 
 @pytest.mark.slow
+@pytest.mark.heavy   # 60 s on one worker of the default run
 def test_reduced_modes_derivatives_match_central_differences():
     """The reduced frequencies' and stiffness eigenvalues' derivatives (the shapes held: the
     envelope theorem and one adjoint solve) against central differences of the whole chain

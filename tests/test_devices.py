@@ -227,41 +227,6 @@ def run_entry_points(devices, sizes, gradients, out, timeout):
     return done.stdout.splitlines()
 
 
-def _compare_devices(one, two, sizes):
-    # Every pose converged and every value is finite on both sides (frequency_map's grid is NaN
-    # outside the workspace: most of it is inside), and the design gradients are not zero.
-    for data in (one, two):
-        for size in sizes:
-            assert np.all(data[f"converged_{size}"]), size
-        for key, value in data.items():
-            finite = np.mean(np.isfinite(np.asarray(value, float)))
-            assert finite > 0.5 if key.startswith("frequency_map") else finite == 1.0, key
-        for key in (k for k in data if k.startswith("hinge_radius_")):
-            assert np.all(np.asarray(data[key]) != 0), key
-    # Reference: how a batch is split over devices is bookkeeping (module docstring); a pose's
-    # answer does not depend on it beyond what the Newton tolerance leaves free: a pose runs in
-    # another program (bucket) on each side, and its solve stops anywhere below 1e-7 N of
-    # residual (`SolverConfig.tol`). That is 4e-9 of the 27 N load: taken as the relative bound
-    # of every quantity, against its largest magnitude (a rule of thumb from the tolerance, not a
-    # derived bound; measured worst 1.5e-9, the first frequencies of frequency_map's grid). A
-    # gradient's field is held to its own largest entry, or 1e-12 of the gradient's largest
-    # where the field barely matters (round-off there is not a device's share lost).
-    assert set(one) == set(two)
-    largest = {}
-    for key, value in one.items():
-        if key.startswith("gradient_"):
-            whole = key.rsplit("_", 1)[0]
-            largest[whole] = max(largest.get(whole, 0.0), float(np.max(np.abs(value))))
-    for key in one:
-        a, b = np.asarray(one[key], float), np.asarray(two[key], float)
-        finite = np.isfinite(a)
-        assert np.array_equal(finite, np.isfinite(b)), key
-        scale = max(np.max(np.abs(a[finite]), initial=0.0), 1e-300)
-        if key.startswith("gradient_"):
-            scale = max(scale, 1e-12 * largest[key.rsplit("_", 1)[0]])
-        assert np.max(np.abs(a[finite] - b[finite]), initial=0.0) <= 4e-9 * scale, key
-
-
 @pytest.mark.slow
 def test_entry_points_past_the_largest_bucket_on_two_devices(tmp_path):
     # The default tier's sibling of the heavy check below: every batched entry point at 1030
@@ -276,20 +241,20 @@ def test_entry_points_past_the_largest_bucket_on_two_devices(tmp_path):
 @pytest.mark.heavy
 def test_entry_points_at_large_batches(tmp_path):
     # Each batched entry point at 1030 poses (past the largest bucket on 2 devices, 8 * 2 * 64 =
-    # 1024: two bucket calls) on 2 CPU devices and on one, and a design gradient through each at
-    # 1030 on both: none hangs or aborts (the modal solve of 1000 poses on 2 devices aborted
-    # before batching kept sharded arrays out of every program it runs but the collective-free
-    # bucket programs), and both device counts give the same numbers. (4100 poses on 2 devices,
-    # five bucket calls, took most of this test's 1245 s in CI and exercised no path that 1030
-    # does not: left to experiments.benchmark's --batch.)
-    one = run_entry_points(1, [1030], 1030, tmp_path / "one.npz", timeout=1500)
+    # 1024: two bucket calls) on 2 CPU devices, and a design gradient through each at 1030: none
+    # hangs or aborts (the modal solve of 1000 poses on 2 devices aborted before batching kept
+    # sharded arrays out of every program it runs but the collective-free bucket programs), every
+    # pose converges, every value is finite and the hinge-radius gradients are not zero. That a
+    # split batch gives one device's numbers is `test_a_batch_larger_than_the_largest_bucket`'s
+    # and `test_gradient_through_a_split_batch_equals_one_devices`' (the same program path; a
+    # one-device leg here at 1030 took some 300 s of the heavy tier, compiling every entry point
+    # and its gradient again for one device, and 4100 poses took most of its 1245 s in CI).
     two = run_entry_points(2, [1030], 1030, tmp_path / "two.npz", timeout=1500)
-    assert sum(line.startswith("done ") for line in one) == 9 + 8
     assert sum(line.startswith("done ") for line in two) == 9 + 8
     large = dict(np.load(tmp_path / "two.npz"))
     assert np.all(large["converged_1030"])
     for key, value in large.items():
         finite = np.mean(np.isfinite(np.asarray(value, float)))
         assert finite > 0.5 if key.startswith("frequency_map") else finite == 1.0, key
-    _compare_devices(dict(np.load(tmp_path / "one.npz")), dict(np.load(tmp_path / "two.npz")),
-                     (1030,))
+    for key in (k for k in large if k.startswith("hinge_radius_")):
+        assert np.all(np.asarray(large[key]) != 0), key
