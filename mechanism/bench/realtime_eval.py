@@ -32,15 +32,25 @@ ARRAY_FIELDS = ("base", "directions", "platform", "lengths", "max_rotation", "lo
 INTEGER_FIELDS = ("cells", "covered", "exponents")
 
 
+def _axis_rotations():
+    """Constant parts of the three axis rotations: R_k(t) = E_k + cos t P_k + sin t K_k, each
+    (3, 3, 3) over k (x, y, z)."""
+    e, p, k = np.zeros((3, 3, 3)), np.zeros((3, 3, 3)), np.zeros((3, 3, 3))
+    for axis, (i, j) in enumerate(((1, 2), (2, 0), (0, 1))):
+        e[axis, axis, axis] = 1.0
+        p[axis] = np.eye(3) - e[axis]
+        k[axis, j, i], k[axis, i, j] = 1.0, -1.0
+    return e, p, k
+
+
+_AXES = _axis_rotations()
+
+
 def rotation_matrices(angles):
     """Rz(rz) Ry(ry) Rx(rx) for angles (n, 3) rad, shape (n, 3, 3)."""
-    (cx, cy, cz), (sx, sy, sz) = np.cos(angles).T, np.sin(angles).T
-    out = np.empty(angles.shape[:-1] + (3, 3))
-    szx, czx = sz * sx, cz * sx
-    out[:, 0, 0], out[:, 1, 0], out[:, 2, 0] = cz * cy, sz * cy, -sy
-    out[:, 0, 1], out[:, 1, 1], out[:, 2, 1] = czx * sy - sz * cx, szx * sy + cz * cx, cy * sx
-    out[:, 0, 2], out[:, 1, 2], out[:, 2, 2] = cz * sy * cx + szx, sz * sy * cx - czx, cy * cx
-    return out
+    e, p, k = _AXES
+    m = e + np.cos(angles)[..., None, None] * p + np.sin(angles)[..., None, None] * k
+    return m[:, 2] @ m[:, 1] @ m[:, 0]
 
 
 def quadratic_root(b, c):
@@ -93,8 +103,8 @@ def unit_lines(arrays, inputs, points, centre):
         "lengths"][:, None]
     d = (points - centre[:, None, :]) / arrays["moment_scale"]
     turn, back = [1, 2, 0], [2, 0, 1]
-    return np.concatenate([u, d[..., turn] * u[..., back] - d[..., back] * u[..., turn]],
-                          axis=-1)
+    return np.concatenate([u, d.take(turn, axis=-1) * u.take(back, axis=-1)
+                           - d.take(back, axis=-1) * u.take(turn, axis=-1)], axis=-1)
 
 
 def cell_of(arrays, poses):
