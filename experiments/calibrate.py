@@ -30,8 +30,11 @@ For each layout and each of `machines` machines (quick: 1 of (b)):
    against the number of D-optimal poses (the fewest that reach the goal, 1.5 x the noise).
 
 Writes summary.json and calibration.png; see experiments/README.md. Exits with status 1 where
-the chosen model's held-out RMS is above 1.5 x the noise per axis on a bench, or the rigid one's
-is not.
+the chosen model's held-out RMS is above 1.5 x the noise per axis on a bench (the toolkit's
+calibration goal; a perfect model of 72 free parameters fitted to 240 residuals predicts at about
+sqrt(1 + 72 / 240) = 1.14 x, and pure noise over 120 samples per axis group scatters by some 6 %),
+or the rigid one's is not. CI runs `--quick` (one machine of (b) on the OpenSees bench): the
+calibration on another code's bench is checked there, not in a test of its own.
 """
 
 import dataclasses

@@ -1,15 +1,20 @@
 """Executes every notebook in notebooks/ top to bottom and exports each to HTML.
 
-Run `python -m experiments.notebooks [--quick] [--out results/notebooks] [--only NAME ...]`
-(needs the "notebooks" extra). --quick sets HEXAFLEX_QUICK=1 in the kernels (the notebooks' small
-sizes, as in CI). Each notebook runs in its own kernel with notebooks/ as its working directory;
-the executed copy (.ipynb, with outputs) and its HTML export go to --out, and so do the figures
-(PNG) it displayed, as <notebook>_<n>.png, and summary.json (times). The notebooks in git stay without outputs
-(tests/test_documentation.py). Exits with status 1 where a notebook fails.
+Run `python -m experiments.notebooks [--quick] [--out results/notebooks] [--only NAME ...]
+[--jobs N]` (needs the "notebooks" extra). --quick sets HEXAFLEX_QUICK=1 in the kernels (the
+notebooks' small sizes, as in CI). Each notebook runs in its own kernel, N at a time (default one
+per CPU core, at most 4: a kernel mostly compiles, on one core), the slowest of the last run's
+(summary.json in --out) first, else the last notebook first (the later ones are the heavier),
+its working directory --out. The executed copy (.ipynb, with outputs) and its HTML export go to
+--out, and so do the figures (PNG) it displayed, as <notebook>_<n>.png, and summary.json (times).
+The notebooks in git stay without outputs (tests/test_documentation.py). Exits with status 1
+where a notebook fails.
 """
 
 import base64
+import concurrent.futures
 import json
+import multiprocessing
 import os
 import pathlib
 import sys
@@ -68,11 +73,24 @@ def run_notebook(path: pathlib.Path, out: pathlib.Path, quick: bool, timeout_s: 
             "figures": figures}
 
 
+def _slowest_first(paths, summary):
+    """The notebooks in the order to start them: by the last run's times (`summary`), longest
+    first; the last notebook first where there is none."""
+    try:
+        seconds = {r["notebook"]: r["seconds"] for r in json.loads(summary.read_text())[
+            "notebooks"]}
+    except (OSError, ValueError, KeyError, TypeError):
+        return list(reversed(paths))
+    return sorted(paths, key=lambda p: -seconds.get(p.name, float("inf")))
+
+
 def main(argv=None):
     parser = cli.parser(__doc__, "results/notebooks", "HEXAFLEX_QUICK=1: the notebooks' small "
                         "sizes (as in CI)")
     parser.add_argument("--only", nargs="+", default=None,
                         help="notebook names (stems) to run; default every one")
+    parser.add_argument("--jobs", type=int, default=None,
+                        help="notebooks run at once (default: one per CPU core, at most 4)")
     parser.add_argument("--max-total-s", type=float, default=None,
                         help="fail where all of them together take longer (s); CI: 600")
     args = parser.parse_args(argv)
@@ -84,21 +102,32 @@ def main(argv=None):
     if not paths:
         print("no notebooks to run", file=sys.stderr)
         return 1
-    rows = []
+    jobs = args.jobs or min(4, os.cpu_count() or 1)
+    if jobs < 1:
+        parser.error(f"--jobs must be at least 1, got {jobs}")
+    rows = {}
     t0 = time.perf_counter()
-    for path in progress_bar(paths, not args.no_progress, desc="notebooks"):
-        row = run_notebook(path, out, args.quick)
-        rows.append(row)
-        print(f"{row['notebook']}: {'ok' if row['ok'] else 'FAILED: ' + row['error']} in "
-              f"{row['seconds']:.0f} s, {row['figures']} figures", flush=True)
+    # fresh worker processes (spawn): this one has imported JAX, whose threads a fork would copy
+    with concurrent.futures.ProcessPoolExecutor(max_workers=min(jobs, len(paths)),
+                                                mp_context=multiprocessing.get_context("spawn")
+                                                ) as pool:
+        futures = {pool.submit(run_notebook, path, out, args.quick): path
+                   for path in _slowest_first(paths, out / "summary.json")}
+        for future in progress_bar(concurrent.futures.as_completed(futures), not args.no_progress,
+                                   desc="notebooks", total=len(futures)):
+            row = future.result()
+            rows[row["notebook"]] = row
+            print(f"{row['notebook']}: {'ok' if row['ok'] else 'FAILED: ' + row['error']} in "
+                  f"{row['seconds']:.0f} s, {row['figures']} figures", flush=True)
+    rows = [rows[p.name] for p in paths]
     total = time.perf_counter() - t0
     cli.summary_table(
         f"Summary: notebooks executed{' (HEXAFLEX_QUICK=1)' if args.quick else ''} in "
-        f"{total:.0f} s, written to {out}/",
+        f"{total:.0f} s, {jobs} at a time, written to {out}/",
         [(r["notebook"], "ok" if r["ok"] else "FAILED", f"{r['seconds']:.0f} s", r["figures"])
          for r in rows], header=("notebook", "status", "time", "figures"))
     (out / "summary.json").write_text(json.dumps({"quick": args.quick, "total_s": total,
-                                                  "notebooks": rows}, indent=1))
+                                                  "jobs": jobs, "notebooks": rows}, indent=1))
     slow = args.max_total_s is not None and total > args.max_total_s
     if slow:
         print(f"the notebooks took {total:.0f} s, over the {args.max_total_s:.0f} s allowed",

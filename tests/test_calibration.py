@@ -6,7 +6,6 @@ import json
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import random_machine
 
 import mechanism as mech
 from mechanism import calibration as cal, design as design_mod, measurements as ms
@@ -295,47 +294,3 @@ def test_per_hinge_compliance_matches_opensees():
     np.testing.assert_allclose(ours[:3], theirs.pose[:3], atol=1e-6)
     np.testing.assert_allclose(ours[3:], theirs.pose[3:], atol=1e-7)
     assert np.max(np.abs(ours[:3] - drawn[:3])) > 1e-4
-
-
-@pytest.mark.slow
-@pytest.mark.heavy   # OpenSees solves and two calibrations: 155-355 s on one worker
-def test_calibration_on_a_bench_of_another_code_predicts_held_out_poses():
-    """Calibration that holds on a bench the model was not built from:
-    a machine of (b) with errors in every group (`helpers.random_machine`: the tolerance table's
-    points, lengths, slider directions, moduli and hinge radius, +-0.02 mm slider offsets, each
-    hinge's radius; both bench frames: `measurements.random_frames`) measured in OpenSees (Euler-Bernoulli corotational beams, 8
-    elements per hinge; where openseespy is absent the toolkit's Euler-Bernoulli model at that
-    mesh) with 20 nm / 0.1 urad of noise, over +-3 mm and +-3 mrad; `calibration.BENCH` fitted
-    at 2 elements per hinge with the bench's element theory (Euler-Bernoulli: what
-    `select_model` picks there; Timoshenko's shear is the model-form difference that keeps the
-    held-out rotations near 2 x, experiments/README.md) on 40 D-optimal poses (of 200
-    candidates) predicts 40
-    held-out poses within 1.5 x the noise per axis RMS (the goal set for the toolkit's
-    calibration; a perfect model of 72 free parameters fitted to 240 residuals predicts at
-    about sqrt(1 + 72 / 240) = 1.14 x, and pure noise over 120 samples per axis group scatters
-    by some 6 %). The common hinge radius of `COMPLIANT` does not (its held-out rotation error is
-    a bias above 2 x)."""
-    from mechanism import fe
-
-    d = mech.paper_design("b")
-    rng = np.random.default_rng(11)
-    machine = random_machine(mech.paper_design("b", elements_per_hinge=8, elements_per_strut=2),
-                             11)
-    frames = ms.random_frames(rng)
-    bench = "opensees" if fe.opensees_available() else "model"
-    candidates = mech.workspace.random_poses(d, 200, 1, max_translation=3.0, max_rotation=0.003)
-    chosen = cal.calibration_poses(d, 40, candidates=candidates, load=LOAD, free=cal.BENCH)
-    held = mech.workspace.random_poses(d, 40, 2, max_translation=3.0, max_rotation=0.003)
-    held_inputs = np.asarray(mech.solve_inverse(d, held, LOAD).inputs)
-    euler_bernoulli = mech.BeamModel(shear=False, bowing=False, rotary_inertia=False)
-    train, test = (ms.simulate(machine, q, LOAD, seed, bench, *frames, model=euler_bernoulli)
-                   for q, seed in ((chosen.inputs, 3), (held_inputs, 4)))
-    ratios = {}
-    for name, free, theory in (("bench", cal.BENCH, mech.BeamModel(shear=False)),
-                               ("common radius", cal.COMPLIANT, mech.BeamModel())):
-        fit = cal.calibrate(d, train, free, beam_model=theory)
-        assert fit.converged, fit.summary()
-        error = mech.tolerance.pose_errors(d, fit.predict(test.inputs, LOAD), test.poses)
-        ratios[name] = ms.noise_ratios(error)[:2]
-    assert max(ratios["bench"]) <= 1.5, ratios
-    assert ratios["common radius"][1] > 2.0, ratios

@@ -86,6 +86,10 @@ def test_c_source_gives_the_numpy_evaluators_numbers(cik, poses, tmp_path):
     # A cell without samples is outside the region, in numpy and in C alike.
     # one-pose calls (above) leave the caller's dict as the file makes it: no cache in it
     assert set(cik.arrays) == set(realtime.CorrectedIK.from_json(cik.to_json()).arrays)
+    # the constants `prepared` derives once are those computed without them
+    plain = {k: v for k, v in cik.arrays.items() if not k.startswith("basis_")}
+    assert set(plain) < set(cik.arrays)
+    assert np.array_equal(realtime_eval.evaluate(plain, poses)[0], cik.evaluate(poses)[0])
     arrays = dict(cik.arrays)
     arrays["covered"] = np.array(arrays["covered"])
     arrays["covered"][realtime.CorrectedIK(arrays, {}).cells(poses[:1])] = 0

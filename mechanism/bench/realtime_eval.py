@@ -78,15 +78,19 @@ def rigid_inputs(arrays, poses):
 def status_codes(arrays, poses, inputs, real, cell=None):
     """Status codes (n,) of poses (n, 6) and their rigid inputs (`STATUS`; the first that fails).
     `cell`: the poses' cells (`cell_of`), computed where not given."""
-    finite = np.isfinite(poses).all(axis=1)
-    safe = poses if finite.all() else np.where(finite[:, None], poses, 0.0)
+    finite = np.isfinite(poses)
+    safe = poses if finite.all() else np.where(finite, poses, 0.0)
     cell = cell_of(arrays, safe)[0] if cell is None else cell
-    fails = np.stack([~finite, (np.abs(safe[:, 3:]) > arrays["max_rotation"]).any(axis=1),
-                      ((safe[:, :3] < arrays["lower"][:3]) | (safe[:, :3] > arrays["upper"][:3])
-                       ).any(axis=1) | (arrays["covered"][cell] == 0), ~real.all(axis=1),
-                      ((inputs < arrays["stroke_min"]) | (inputs > arrays["stroke_max"])
-                       ).any(axis=1)], axis=1)
-    return np.where(fails.any(axis=1), fails.argmax(axis=1) + 1, 0)
+    # every check a column, in the order of the codes: the first failing column names the code
+    fails = np.concatenate([~finite, np.abs(safe[:, 3:]) > arrays["max_rotation"],
+                            safe[:, :3] < arrays["lower"][:3], safe[:, :3] > arrays["upper"][:3],
+                            (arrays["covered"][cell] == 0)[:, None], ~real,
+                            inputs < arrays["stroke_min"], inputs > arrays["stroke_max"]], axis=1)
+    first = fails.argmax(axis=1)
+    return np.where(fails[np.arange(len(first)), first], _CODE_OF_COLUMN[first], 0)
+
+
+_CODE_OF_COLUMN = np.repeat(np.arange(1, 6), [6, 3, 7, 6, 12])
 
 
 def status_of(arrays, poses):
@@ -112,21 +116,36 @@ def cell_of(arrays, poses):
     and the pose scaled onto its cell (n, 6), each coordinate in [-1, 1]."""
     lower, upper, cells = arrays["lower"], arrays["upper"], arrays["cells"]
     x = (2.0 * poses - (lower + upper)) / (upper - lower)
-    index = np.clip(np.floor((x[:, :3] + 1.0) * (0.5 * cells)).astype(np.int64), 0, cells - 1)
-    local = x.copy()
-    local[:, :3] = (x[:, :3] + 1.0) * cells - (2.0 * index + 1.0)
+    t = (x[:, :3] + 1.0) * (0.5 * cells)                  # [0, cells] along each axis
+    index = np.minimum(np.maximum(np.floor(t).astype(np.int64), 0), cells - 1)
+    local = np.concatenate([2.0 * (t - index) - 1.0, x[:, 3:]], axis=1)
     return index @ np.array([cells[1] * cells[2], cells[2], 1]), local
 
 
-def chebyshev_basis(arrays, x):
-    """Chebyshev product basis (n, terms) at scaled coordinates x (n, 6) (`cell_of`)."""
-    exponents = arrays["exponents"]
+def basis_index(exponents):
+    """The columns of each term's six Chebyshev factors in `chebyshev_basis`'s table, (6, terms),
+    and the degree: constants of a file (`prepared` keeps them with its arrays)."""
     degree = int(exponents.max()) if exponents.size else 0
-    rows, twice = [np.ones_like(x), x], 2.0 * x
-    for _ in range(2, degree + 1):
-        rows.append(twice * rows[-1] - rows[-2])
-    table = np.concatenate(rows[:degree + 1], axis=1)     # (n, 6 (degree + 1)): T_k(x_j) at 6 k + j
-    index = np.ascontiguousarray((6 * exponents + np.arange(6)).T)
+    return np.multiply(exponents.T, 1, order="C") + (degree + 1) * np.arange(6)[:, None], degree
+
+
+def prepared(arrays) -> dict:
+    """A copy of the evaluator's arrays with the constants the evaluation derives from them
+    (`basis_index`), computed once: `load` returns such a copy (the given dict is not changed)."""
+    index, degree = basis_index(arrays["exponents"])
+    return {**arrays, "basis_index": index, "basis_degree": degree}
+
+
+def chebyshev_basis(arrays, x):
+    """Chebyshev product basis (n, terms) at scaled coordinates x (n, 6) in [-1, 1] (`cell_of`):
+    T_k(x) = cos(k arccos x), the product over the six coordinates of T_e(x_j), e the term's
+    exponents."""
+    if "basis_index" in arrays:
+        index, degree = arrays["basis_index"], arrays["basis_degree"]
+    else:
+        index, degree = basis_index(arrays["exponents"])
+    angle = np.arccos(np.minimum(np.maximum(x, -1.0), 1.0))
+    table = np.cos(angle[..., None] * np.arange(degree + 1)).reshape(len(x), -1)   # 6 (d + 1)
     out = table.take(index[0], axis=1)
     for j in range(1, 6):
         out *= table.take(index[j], axis=1)
@@ -196,7 +215,7 @@ def arrays_from_json(data):
     arrays = {k: float(data[k]) for k in fields}
     for k in ARRAY_FIELDS:
         arrays[k] = np.asarray(data[k]["value"], np.int64 if k in INTEGER_FIELDS else np.float64)
-    return arrays
+    return prepared(arrays)
 
 
 def load(path) -> dict:

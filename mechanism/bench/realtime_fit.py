@@ -20,6 +20,7 @@ from .realtime_eval import (
     chebyshev_basis,
     inputs_at,
     polynomial,
+    prepared,
     rigid_inputs,
     status_of,
     unit_lines,
@@ -383,7 +384,7 @@ def fit(design: Design, load=None, region: Region | None = None, bases=BASES,
             "validation": validation, "validation_max_mm": best[0], "tried": tried,
             "solve_time_s": solve_time, "least_squares_time_s": time.perf_counter() - t0,
             "seed": seed, "minimax_steps": minimax_steps}
-    return CorrectedIK(best[2], info)
+    return CorrectedIK(prepared(best[2]), info)
 
 
 class HeldOut(NamedTuple):
