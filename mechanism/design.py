@@ -370,6 +370,26 @@ _RULES = {
 BERYLLIUM_BRONZE_YIELD = 862.0
 HARD_ALUMINIUM_YIELD = 290.0
 
+SAFETY_FACTOR = 1.5
+"""Allowable hinge stress = yield strength / 1.5. The load is known (27 N, static), the yield is
+a specification minimum (ASTM B196, `mechanism.design`), and the stresses are checked against two
+FE codes to 1e-3: the uncertainty left is in the material and the making of a 0.6-4 mm hinge
+(surface finish, stress concentration at the hinge's ends, which the beam model does not see).
+1.5 is the upper end of the 1.25-1.5 that machine-design texts give for well-known materials
+under well-known static loads (Juvinall and Marshek, Fundamentals of Machine Component Design,
+Sec. 6.12); it is not a fatigue design, which cyclic positioning would need."""
+
+
+def allowable_stress(design) -> jax.Array:
+    """The allowable hinge stress, MPa: yield strength / `SAFETY_FACTOR`."""
+    return design.hinge_material.yield_strength / SAFETY_FACTOR
+
+
+def strut_allowable(design) -> jax.Array:
+    """The allowable strut stress, MPa: the strut material's yield strength / `SAFETY_FACTOR`."""
+    return design.strut_material.yield_strength / SAFETY_FACTOR
+
+
 # Densities, kg/m^3 (converted to t/mm^3 in `paper_design`):
 # - beryllium bronze C17200: 8250 kg/m^3 (0.298 lb/in^3), Materion, "Alloy 25 (C17200) strip"
 #   technical data (physical properties), and ASM Handbook Vol. 2 (1990), "Properties of

@@ -45,7 +45,12 @@ from mechanism import batching, clearance as mech_clearance, modes as mech_modes
 from mechanism.analysis.workspace import stress_limited_workspace
 from mechanism.compliant.linear_model import home_stiffness, min_eigenvalue  # noqa: F401 (its name here too)
 from mechanism.core import smooth
-from mechanism.design import attachment_angles
+from mechanism.design import (  # noqa: F401 (their names here too)
+    SAFETY_FACTOR,
+    allowable_stress,
+    attachment_angles,
+    strut_allowable,
+)
 from mechanism.geometry import neighbour_distances
 from mechanism.kinematics import condition_one, stroke_share
 
@@ -55,15 +60,6 @@ LOAD_N = float(np.linalg.norm(mech.reference.paper_load()[:3]))
 
 _LOAD_DIRECTION = mech.reference.paper_load() / LOAD_N
 """The paper's load per newton of `load_n`: the wrench [0, 0, -1, 0, 0, 0] (N, N mm)."""
-
-SAFETY_FACTOR = 1.5
-"""Allowable hinge stress = yield strength / 1.5. The load is known (27 N, static), the yield is
-a specification minimum (ASTM B196, `mechanism.design`), and the stresses are checked against two
-FE codes to 1e-3: the uncertainty left is in the material and the making of a 0.6-4 mm hinge
-(surface finish, stress concentration at the hinge's ends, which the beam model does not see).
-1.5 is the upper end of the 1.25-1.5 that machine-design texts give for well-known materials
-under well-known static loads (Juvinall and Marshek, Fundamentals of Machine Component Design,
-Sec. 6.12); it is not a fatigue design, which cyclic positioning would need."""
 
 PLATFORM_CLEARANCE_MM = 10.0
 """Least distance between neighbouring platform hinge points: a hinge clamp about 10 mm wide."""
@@ -304,16 +300,6 @@ class Measures(NamedTuple):
     max_strut_stress: jax.Array | None = None
     pose_stiffness: jax.Array | None = None
     reduced_share: jax.Array | None = None
-
-
-def allowable_stress(design) -> jax.Array:
-    """The allowable hinge stress, MPa: yield strength / `SAFETY_FACTOR`."""
-    return design.hinge_material.yield_strength / SAFETY_FACTOR
-
-
-def strut_allowable(design) -> jax.Array:
-    """The allowable strut stress, MPa: the strut material's yield strength / `SAFETY_FACTOR`."""
-    return design.strut_material.yield_strength / SAFETY_FACTOR
 
 
 def scaled_stiffness_eigenvalues(design, k):

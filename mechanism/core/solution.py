@@ -20,7 +20,10 @@ flagged as not physical):
                          modal solve found a mode of zero or negative stiffness: a buckled,
                          unstable equilibrium);
     UNIDENTIFIABLE       a calibration's measurements cannot identify some combinations of its
-                         freed parameters (`calibration.Calibration.unidentifiable`).
+                         freed parameters (`calibration.Calibration.unidentifiable`);
+    NOT_BRACKETED        a search found no limit within its range (`capacity.critical_load`:
+                         neither a loss of stability nor the allowable stress within
+                         `max_factor`): no number is returned as if it were one.
 
 The model is optimistix's `RESULTS` (`optimistix/_solution.py`); a bit set instead of an
 enumeration because the physics conditions are independent of each other.
@@ -48,6 +51,7 @@ class Result(enum.IntFlag):
     OUTSIDE_EXTENSION = 64
     UNSTABLE = 128
     UNIDENTIFIABLE = 256
+    NOT_BRACKETED = 512
 
 
 SOLVER_FAILURES = Result.MAX_ITERATIONS | Result.NONFINITE | Result.LINE_SEARCH_STALLED
@@ -67,6 +71,8 @@ _SENTENCES = {
                      "unstable (a mode of zero or negative stiffness)",
     Result.UNIDENTIFIABLE: "the measurements cannot identify some combinations of the freed "
                            "parameters (`Calibration.unidentifiable` names them)",
+    Result.NOT_BRACKETED: "no limit was found within the search's range (raise its range: "
+                          "the value lies above it)",
 }
 
 

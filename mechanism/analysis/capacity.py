@@ -1,0 +1,206 @@
+"""Load capacity: the load factor on a wrench at which the loaded mechanism loses stability, or a
+hinge or strut reaches its allowable stress, whichever comes first.
+
+The path is followed in the load factor t (the platform load t * `direction`, a wrench [N, N*mm])
+with the sliders held at their inputs. At each factor: the equilibrium (`solve_forward`, from the
+rigid start: one batch over a grid of factors), its stability from the lowest eigenvalue of the
+tangent stiffness (`modes.modes_at`: the lowest frequency changes sign where the tangent stops
+being positive definite), and the peak hinge and strut stresses against their allowables
+(`design.allowable_stress`, `design.strut_allowable`). Each limit is bracketed on a grid of
+`points` factors over (0, `max_factor`], then the bracket is cut by a grid of the same size
+inside it, `rounds` times in all: the bracket's relative width is about (1 / points)^rounds.
+The factor reported is the bracket's lower end (a load that was checked to hold).
+
+The stability limit is either a bifurcation (the equilibrium goes on past it, unstable: a
+negative lowest eigenvalue) or a limit point (no converged equilibrium past it: the solve fails
+there); `Capacity.limit` says which the bracket's upper end showed. Both limits are taken to be
+crossed once along the path (stability lost for good, stress growing with the load): a path that
+regains stability inside a grid step is not seen.
+
+Units: loads N and N*mm, stresses MPa, the factor in multiples of `direction`.
+"""
+
+from typing import NamedTuple
+
+import numpy as np
+
+from ..beams.beam import BeamModel
+from ..compliant.equilibrium import solve_forward
+from ..compliant.modes import modes_at
+from ..core.newton import SolverConfig
+from ..core.solution import Result
+from ..design import Design, allowable_stress, strut_allowable
+
+
+class Capacity(NamedTuple):
+    """The load capacity of a mechanism held at its slider inputs (`critical_load`), batched over
+    the inputs (leading shape ...).
+
+    Attributes:
+        factor: (...) the first limit's load factor (the least of the two below), in multiples
+            of `direction`; NaN where neither lies within `max_factor` (NOT_BRACKETED).
+        stability_factor: (...) where the tangent loses positive definiteness or the path ends;
+            NaN where not within `max_factor`.
+        yield_factor: (...) where the peak hinge or strut stress reaches its allowable; NaN where
+            not within `max_factor`.
+        governing: (...) "stability", "yield", or "none" (neither within `max_factor`).
+        limit: (...) the stability limit's kind: "bifurcation" (an unstable equilibrium past it),
+            "limit point" (none converged past it), "" where not bracketed.
+        bracket: (..., 2, 2) the final brackets [[stability low, high], [yield low, high]].
+        mode: (..., 6) the platform's motion in the lowest mode at `stability_factor` [mm, rad]
+            (the mode that goes soft), NaN where not bracketed.
+        stress_ratio: (..., 2) peak hinge and strut stress over their allowables at `factor`.
+        result: (...) `Result` bits: NOT_BRACKETED where neither limit is within `max_factor`;
+            UNSTABLE where the unloaded mechanism itself is not stable (no capacity then).
+        evaluations: Equilibria solved in all (each probe a batch of 2 * points factors a row).
+    """
+
+    factor: np.ndarray
+    stability_factor: np.ndarray
+    yield_factor: np.ndarray
+    governing: np.ndarray
+    limit: np.ndarray
+    bracket: np.ndarray
+    mode: np.ndarray
+    stress_ratio: np.ndarray
+    result: np.ndarray
+    evaluations: int
+
+
+def _vector(name, value, shape_tail=(6,)):
+    value = np.asarray(value, np.float64)
+    if value.shape[-len(shape_tail):] != shape_tail or not np.all(np.isfinite(value)):
+        raise ValueError(f"{name} must be finite with shape (..., {shape_tail[0]}), got shape "
+                         f"{value.shape}")
+    return value
+
+
+def _probe(design, inputs, factors, direction, payload_kg, config, model):
+    """At each inputs row (n, 6) and factor (n, m): (converged & stable (n, m), within the
+    allowables (n, m), stress ratios (n, m, 2), lowest frequency (n, m), platform mode
+    (n, m, 6), converged (n, m))."""
+    n, m = factors.shape
+    loads = (factors[..., None] * direction).reshape(-1, 6)
+    eq = solve_forward(design, np.repeat(inputs, m, axis=0), loads, config=config, model=model)
+    modes = modes_at(design, eq, payload_kg, n_modes=1)
+    converged = np.asarray(eq.converged).reshape(n, m)
+    lowest = np.asarray(modes.frequencies_hz)[:, 0].reshape(n, m)
+    hinge = np.asarray(eq.hinge_stress).reshape(n, m, -1).max(axis=-1)
+    strut = np.asarray(eq.strut_stress).reshape(n, m, -1).max(axis=-1)
+    ratio = np.stack([hinge / float(allowable_stress(design)),
+                      strut / float(strut_allowable(design))], axis=-1)
+    stable = converged & np.isfinite(lowest) & (lowest > 0)
+    within = converged & np.all(ratio <= 1.0, axis=-1)
+    shapes = np.asarray(modes.platform_shapes)[:, 0].reshape(n, m, 6)
+    return stable, within, ratio, lowest, shapes, converged
+
+
+def _narrow(low, high, factors, holds):
+    """One bracket step per row: the factors (n, k) tried inside [low, high) (n,) and whether
+    the condition held at each; returns the new (low, high, crossed): high = inf while the
+    condition held everywhere so far."""
+    failing = ~holds
+    crossed = failing.any(axis=-1)
+    first = failing.argmax(axis=-1)
+    rows = np.arange(len(low))
+    below = np.where(first > 0, factors[rows, np.maximum(first - 1, 0)], low)
+    new_low = np.where(crossed, below, factors[:, -1])
+    new_high = np.where(crossed, factors[rows, first], high)
+    return new_low, new_high, crossed
+
+
+def critical_load(design: Design, inputs, direction, max_factor: float = 100.0,
+                  points: int = 16, rounds: int = 4, payload_kg: float = 0.0,
+                  config: SolverConfig = SolverConfig(),  # noqa: B008 (frozen, hashable)
+                  model: BeamModel = BeamModel()) -> Capacity:  # noqa: B008
+    """The load factors at which the mechanism held at `inputs` (6,) or (n, 6) mm loses
+    stability and reaches its allowable stress under the load t * `direction` (a wrench (6,)
+    [N, N*mm]), for t in (0, `max_factor`] (see the module docstring for the method).
+
+    Args:
+        payload_kg: A point mass at the platform centre for the modes (kg); it does not change
+            the stability (the tangent's sign), only the frequencies.
+        points, rounds: The grid and its refinements (relative bracket width (1/points)^rounds).
+
+    Raises:
+        ValueError: for a direction of zero length or not finite, non-finite inputs, a
+            non-positive `max_factor`, fewer than 2 `points` or fewer than 1 `rounds`.
+    """
+    direction = _vector("direction", direction)
+    if direction.shape != (6,) or not np.linalg.norm(direction) > 0:
+        raise ValueError(f"direction must be a nonzero wrench (6,) [N, N*mm], got {direction}")
+    inputs = _vector("inputs", inputs)
+    lead = inputs.shape[:-1]
+    inputs = inputs.reshape(-1, 6)
+    if not (np.isfinite(max_factor) and max_factor > 0):
+        raise ValueError(f"max_factor must be positive and finite, got {max_factor}")
+    if not (isinstance(points, int) and points >= 2 and isinstance(rounds, int) and rounds >= 1):
+        raise ValueError(f"points must be an int >= 2 and rounds an int >= 1, got {points}, "
+                         f"{rounds}")
+    n = len(inputs)
+
+    def probe(factors):
+        # every probe padded to 2 * points factors a row (its last repeated): one batch size,
+        # one compiled program for each solve
+        k = factors.shape[1]
+        padded = np.concatenate([factors, np.repeat(factors[:, -1:], 2 * points - k, axis=1)],
+                                axis=1)
+        out = _probe(design, inputs, padded, direction, payload_kg, config, model)
+        return tuple(o[:, :k] for o in out)
+
+    grid = np.broadcast_to(np.linspace(0.0, max_factor, points + 1), (n, points + 1))
+    stable, within, _, _, _, converged = probe(grid)
+    unstable_at_rest = ~stable[:, 0]
+    low, high = np.zeros((n, 2)), np.full((n, 2), np.inf)
+    kind = np.full(n, "", dtype=object)
+    evaluations = 2 * points * n
+    grid = grid[:, 1:]
+    tries = (grid, grid)
+    for r in range(rounds):
+        if r:
+            both = np.concatenate(tries, axis=1)
+            stable, within, _, _, _, converged = probe(both)
+            evaluations += 2 * points * n
+        else:
+            stable, within, converged = stable[:, 1:], within[:, 1:], converged[:, 1:]
+        width = tries[0].shape[1]
+        held = (stable, within) if r == 0 else (stable[:, :width], within[:, width:])
+        for j in range(2):
+            if r and not np.any(np.isfinite(high[:, j])):
+                continue
+            open_ = np.isfinite(high[:, j]) if r else np.ones(n, bool)
+            new_low, new_high, crossed = _narrow(low[:, j], high[:, j], tries[j], held[j])
+            low[:, j] = np.where(open_, new_low, low[:, j])
+            high[:, j] = np.where(open_, new_high, high[:, j])
+            if j == 0:
+                first = (~held[0]).argmax(axis=-1)
+                past = converged[np.arange(n), first]
+                kind = np.where(open_ & crossed, np.where(past, "bifurcation", "limit point"),
+                                kind)
+        # the next round's factors: points - 1 inside each open bracket (a closed one repeats
+        # its low end: solved again, unused)
+        steps = np.arange(1, points) / points
+        tries = tuple(np.where(np.isfinite(high[:, j])[:, None], low[:, j, None]
+                               + np.where(np.isfinite(high[:, j]), high[:, j] - low[:, j], 0.0)
+                               [:, None] * steps, low[:, j, None]) for j in range(2))
+    found = np.isfinite(high) & ~unstable_at_rest[:, None]
+    stability = np.where(found[:, 0], low[:, 0], np.nan)
+    yielding = np.where(found[:, 1], low[:, 1], np.nan)
+    none = ~found.any(axis=1)
+    factor = np.where(none, np.nan, np.fmin(stability, yielding))
+    governing = np.where(none, "none", np.where(found[:, 0] & ~(yielding < stability),
+                                                "stability", "yield"))
+    _, _, ratio, _, shapes, _ = probe(np.stack([np.where(none, 0.0, factor),
+                                                np.where(found[:, 0], stability, 0.0)], axis=1))
+    evaluations += 2 * points * n
+    mode = np.where(found[:, 0, None], shapes[:, 1], np.nan)
+    result = (np.where(none, int(Result.NOT_BRACKETED), 0)
+              | np.where(unstable_at_rest, int(Result.UNSTABLE), 0)).astype(np.int64)
+    kind = np.where(found[:, 0], kind, "")
+
+    def shaped(a, tail=()):
+        return np.asarray(a).reshape(lead + tail)
+
+    return Capacity(shaped(factor), shaped(stability), shaped(yielding), shaped(governing),
+                    shaped(kind), shaped(np.stack([low, high], axis=-1), (2, 2)),
+                    shaped(mode, (6,)), shaped(ratio[:, 0], (2,)), shaped(result), evaluations)

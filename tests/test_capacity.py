@@ -1,0 +1,92 @@
+"""Load capacity (`mechanism.analysis.capacity`): the stability limit it brackets is where the
+modal solve's own UNSTABLE flag switches on (a buckled equilibrium just above it, a stable one
+just below), the bracket is as narrow as its grid says, and bad input or a range without a limit
+is said so."""
+
+import numpy as np
+import pytest
+
+import mechanism as mech
+from mechanism import capacity
+
+
+LOAD = mech.reference.paper_load()      # 27 N along -z: the factor counts payloads
+TWIST = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 540.0])   # N*mm: 27 N at 20 mm about z
+PUSH = np.array([27.0, 0.0, 0.0, 0.0, 0.0, 0.0])     # N: the payload's weight sideways
+MAX_FACTOR, POINTS, ROUNDS = 200.0, 8, 3
+
+
+@pytest.fixture(scope="module")
+def capacities():
+    """(b) at home under a growing twist about z and a growing sideways push."""
+    b = mech.paper_design("b")
+    return b, {name: capacity.critical_load(b, np.zeros(6), d, max_factor=MAX_FACTOR,
+                                            points=POINTS, rounds=ROUNDS)
+               for name, d in (("twist", TWIST), ("push", PUSH))}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, kind", [("twist", "bifurcation"), ("push", "limit point")])
+def test_the_stability_limit_is_where_the_equilibrium_buckles(capacities, name, kind):
+    """Past the twist's stability factor the loaded equilibrium still converges and the modal
+    solve flags it UNSTABLE (a negative lowest eigenvalue: a buckled, bifurcated equilibrium);
+    past the push's no equilibrium converges (a limit point). At each bracket's lower end the
+    equilibrium converges and is stable. The bracket is no wider than its grid:
+    max_factor / points^rounds."""
+    b, caps = capacities
+    cap, direction = caps[name], {"twist": TWIST, "push": PUSH}[name]
+    assert cap.result == 0 and cap.limit == kind
+    low, high = cap.bracket[0]
+    assert 0 < low < high <= MAX_FACTOR and low == cap.stability_factor
+    assert high - low <= MAX_FACTOR / POINTS ** ROUNDS * (1 + 1e-12)
+    eq = mech.solve_forward(b, np.zeros((2, 6)), np.outer([low, high], direction))
+    modes = mech.modes_at(b, eq, n_modes=1)
+    converged, result = np.asarray(eq.converged), np.asarray(modes.result)
+    lowest = np.asarray(modes.frequencies_hz)[:, 0]
+    assert converged[0] and not result[0] & mech.Result.UNSTABLE and lowest[0] > 0
+    if kind == "bifurcation":
+        assert converged[1] and result[1] & mech.Result.UNSTABLE and lowest[1] < 0
+    else:
+        assert not converged[1]
+    assert np.all(np.isfinite(cap.mode)) and np.max(np.abs(cap.mode)) > 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["twist", "push"])
+def test_the_first_limit_governs_and_its_stresses_are_reported(capacities, name):
+    cap = capacities[1][name]
+    both = [f for f in (cap.stability_factor, cap.yield_factor) if np.isfinite(f)]
+    assert cap.factor == min(both)
+    assert cap.governing == ("stability" if cap.factor == cap.stability_factor else "yield")
+    # at the factor reported the stresses hold (it is the bracket's lower end), and one step of
+    # the yield bracket above it they do not
+    assert np.all(cap.stress_ratio <= 1.0) and np.all(cap.stress_ratio > 0)
+    if cap.governing == "yield":
+        b = capacities[0]
+        eq = mech.solve_forward(b, np.zeros(6), cap.bracket[1, 1] * {"twist": TWIST,
+                                                                      "push": PUSH}[name])
+        assert float(np.max(eq.hinge_stress)) > float(mech.design.allowable_stress(b)) or \
+            float(np.max(eq.strut_stress)) > float(mech.design.strut_allowable(b))
+
+
+def test_no_limit_within_the_range_is_said_so_never_a_number():
+    b = mech.paper_design("b")
+    cap = capacity.critical_load(b, np.zeros(6), LOAD, max_factor=0.5, points=2, rounds=1)
+    assert cap.result & mech.Result.NOT_BRACKETED
+    assert np.isnan(cap.factor) and cap.governing == "none"
+    assert np.isnan(cap.stability_factor) and np.isnan(cap.yield_factor)
+    assert "range" in mech.describe(cap.result)
+
+
+def test_bad_capacity_input_is_refused():
+    b = mech.paper_design("b")
+    with pytest.raises(ValueError, match="direction"):
+        capacity.critical_load(b, np.zeros(6), np.zeros(6))
+    with pytest.raises(ValueError, match="direction"):
+        capacity.critical_load(b, np.zeros(6), [0, 0, -1.0])
+    with pytest.raises(ValueError, match="inputs"):
+        capacity.critical_load(b, [0.0, np.nan, 0, 0, 0, 0], LOAD)
+    with pytest.raises(ValueError, match="max_factor"):
+        capacity.critical_load(b, np.zeros(6), LOAD, max_factor=0.0)
+    with pytest.raises(ValueError, match="points"):
+        capacity.critical_load(b, np.zeros(6), LOAD, points=1)
