@@ -90,3 +90,21 @@ def test_bad_capacity_input_is_refused():
         capacity.critical_load(b, np.zeros(6), LOAD, max_factor=0.0)
     with pytest.raises(ValueError, match="points"):
         capacity.critical_load(b, np.zeros(6), LOAD, points=1)
+
+
+@pytest.mark.slow
+def test_payload_capacity_is_the_least_over_the_poses():
+    """The stage positioned at home and at three poses about it, each carrying the paper's
+    payload, then loaded further: the least factor and its pose are those of the poses' own
+    capacities, and home (straight hinges: none of the allowable spent on the motion) carries
+    the most."""
+    b = mech.paper_design("b")
+    poses = np.concatenate([np.zeros((1, 6)), mech.workspace.random_poses(b, 3, 0, 1.0, 0.003)])
+    pc = capacity.payload_capacity(b, poses, max_factor=400.0, points=8, rounds=2)
+    per = pc.per_pose.factor
+    assert np.all(np.isfinite(per)) and pc.factor == np.min(per)
+    assert pc.index == int(np.argmin(per)) and np.array_equal(pc.pose, poses[pc.index])
+    assert pc.governing == pc.per_pose.governing[pc.index]
+    assert per[0] > np.max(per[1:])
+    with pytest.raises(ValueError, match="pose 1"):
+        capacity.payload_capacity(b, np.array([np.zeros(6), [40.0, 0, 0, 0, 0, 0]]))

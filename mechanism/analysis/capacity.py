@@ -24,11 +24,12 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .. import reference
 from ..beams.beam import BeamModel
-from ..compliant.equilibrium import solve_forward
+from ..compliant.equilibrium import solve_forward, solve_inverse
 from ..compliant.modes import modes_at
 from ..core.newton import SolverConfig
-from ..core.solution import Result
+from ..core.solution import Result, describe
 from ..design import Design, allowable_stress, strut_allowable
 
 
@@ -51,7 +52,8 @@ class Capacity(NamedTuple):
             (the mode that goes soft), NaN where not bracketed.
         stress_ratio: (..., 2) peak hinge and strut stress over their allowables at `factor`.
         result: (...) `Result` bits: NOT_BRACKETED where neither limit is within `max_factor`;
-            UNSTABLE where the unloaded mechanism itself is not stable (no capacity then).
+            UNSTABLE where the unloaded mechanism itself is not stable (no capacity then);
+            OVER_STRESS where it is above its allowable already unloaded (`yield_factor` 0).
         evaluations: Equilibria solved in all (each probe a batch of 2 * points factors a row).
     """
 
@@ -150,7 +152,7 @@ def critical_load(design: Design, inputs, direction, max_factor: float = 100.0,
 
     grid = np.broadcast_to(np.linspace(0.0, max_factor, points + 1), (n, points + 1))
     stable, within, _, _, _, converged = probe(grid)
-    unstable_at_rest = ~stable[:, 0]
+    unstable_at_rest, over_at_rest = ~stable[:, 0], converged[:, 0] & ~within[:, 0]
     low, high = np.zeros((n, 2)), np.full((n, 2), np.inf)
     kind = np.full(n, "", dtype=object)
     evaluations = 2 * points * n
@@ -184,8 +186,9 @@ def critical_load(design: Design, inputs, direction, max_factor: float = 100.0,
                                + np.where(np.isfinite(high[:, j]), high[:, j] - low[:, j], 0.0)
                                [:, None] * steps, low[:, j, None]) for j in range(2))
     found = np.isfinite(high) & ~unstable_at_rest[:, None]
+    found[:, 1] |= over_at_rest
     stability = np.where(found[:, 0], low[:, 0], np.nan)
-    yielding = np.where(found[:, 1], low[:, 1], np.nan)
+    yielding = np.where(over_at_rest, 0.0, np.where(found[:, 1], low[:, 1], np.nan))
     none = ~found.any(axis=1)
     factor = np.where(none, np.nan, np.fmin(stability, yielding))
     governing = np.where(none, "none", np.where(found[:, 0] & ~(yielding < stability),
@@ -195,7 +198,8 @@ def critical_load(design: Design, inputs, direction, max_factor: float = 100.0,
     evaluations += 2 * points * n
     mode = np.where(found[:, 0, None], shapes[:, 1], np.nan)
     result = (np.where(none, int(Result.NOT_BRACKETED), 0)
-              | np.where(unstable_at_rest, int(Result.UNSTABLE), 0)).astype(np.int64)
+              | np.where(unstable_at_rest, int(Result.UNSTABLE), 0)
+              | np.where(over_at_rest, int(Result.OVER_STRESS), 0)).astype(np.int64)
     kind = np.where(found[:, 0], kind, "")
 
     def shaped(a, tail=()):
@@ -204,3 +208,54 @@ def critical_load(design: Design, inputs, direction, max_factor: float = 100.0,
     return Capacity(shaped(factor), shaped(stability), shaped(yielding), shaped(governing),
                     shaped(kind), shaped(np.stack([low, high], axis=-1), (2, 2)),
                     shaped(mode, (6,)), shaped(ratio[:, 0], (2,)), shaped(result), evaluations)
+
+
+class PayloadCapacity(NamedTuple):
+    """The least load capacity over a set of poses (`payload_capacity`).
+
+    Attributes:
+        factor: The least first-limit factor over the poses (multiples of `direction`); NaN
+            where no pose has a limit within `max_factor` (each is above it then).
+        index: The pose where it is least (-1 where none is bracketed).
+        pose: (6,) that pose [mm, rad] (NaN where none).
+        governing: "stability", "yield" or "none" at that pose.
+        per_pose: `Capacity` of every pose (leading shape (n,)).
+    """
+
+    factor: float
+    index: int
+    pose: np.ndarray
+    governing: str
+    per_pose: Capacity
+
+
+def payload_capacity(design: Design, poses, direction=None, max_factor: float = 100.0,
+                     points: int = 16, rounds: int = 4, payload_kg: float = 0.0,
+                     config: SolverConfig = SolverConfig(),  # noqa: B008 (frozen, hashable)
+                     model: BeamModel = BeamModel()) -> PayloadCapacity:  # noqa: B008
+    """How many times `direction` (default the paper's payload, 27 N along -z:
+    `reference.paper_load`) the stage carries at the poses (n, 6) [mm, rad], and where the
+    least: at each pose the sliders are held at the compliant inverse's inputs that put the
+    platform there under one `direction` (the stage positioned, carrying its payload), then the
+    load grows (`critical_load`).
+
+    Raises:
+        ValueError: for a pose whose inverse does not converge or whose inputs lie beyond the
+            strokes (naming the first by its index), and as `critical_load` does.
+    """
+    direction = reference.paper_load() if direction is None else _vector("direction", direction)
+    poses = _vector("poses", poses).reshape(-1, 6)
+    eq = solve_inverse(design, poses, direction, config=config, model=model)
+    beyond = int(Result.OUTSIDE_STROKE | Result.UNREACHABLE)
+    bad = ~np.asarray(eq.converged) | (np.asarray(eq.result) & beyond != 0)
+    if np.any(bad):
+        k = int(np.flatnonzero(bad)[0])
+        why = describe(int(np.asarray(eq.result)[k]))
+        raise ValueError(f"pose {k} ({poses[k].tolist()}): {why} (the stage cannot be positioned "
+                         f"there under the load)")
+    cap = critical_load(design, np.asarray(eq.inputs), direction, max_factor, points, rounds,
+                        payload_kg, config, model)
+    if np.all(np.isnan(cap.factor)):
+        return PayloadCapacity(float("nan"), -1, np.full(6, np.nan), "none", cap)
+    k = int(np.nanargmin(cap.factor))
+    return PayloadCapacity(float(cap.factor[k]), k, poses[k], str(cap.governing[k]), cap)
