@@ -254,19 +254,22 @@ _MAP_QUANTITIES = {
     "hinge_stress": (1.0, "peak hinge von Mises stress (MPa)", "magma"),
     "stroke_share": (1.0, "needed extension / half the PZT stroke", "viridis"),
     "first_frequency": (1.0, "first natural frequency (Hz)", "cividis"),
+    "capacity": (1.0, "load capacity (multiples of the load)", "plasma"),
 }
 
 
 def plot_section_map(m, quantity: str = "correction", ax=None, allowable: float | None = None,
                      title: str | None = None):
     """One map over a workspace section (`maps.SectionMap`): the corrected values (um), the
-    peak hinge stress (MPa), the PZT stroke share or the first natural frequency (Hz), with the
-    kinematic boundary and, where given, the allowable hinge stress as a dashed line.
+    peak hinge stress (MPa), the PZT stroke share, the first natural frequency (Hz) or the load
+    capacity (multiples of the map's load), with the kinematic boundary and, where given, the
+    allowable hinge stress as a dashed line.
 
     Args:
         m: A `maps.SectionMap` (`maps.correction_map`, `maps.stroke_map`,
-            `maps.frequency_map`).
-        quantity: "correction", "hinge_stress", "stroke_share" or "first_frequency".
+            `maps.frequency_map`, `maps.capacity_map`).
+        quantity: "correction", "hinge_stress", "stroke_share", "first_frequency" or
+            "capacity".
         ax: Axes to draw into, or None for a new figure.
         allowable: Allowable hinge stress (MPa) to draw, or None.
         title: The title (default: the quantity, the plane and its range).
@@ -277,6 +280,8 @@ def plot_section_map(m, quantity: str = "correction", ax=None, allowable: float 
     if quantity not in _MAP_QUANTITIES:
         raise ValueError(f"quantity must be one of {sorted(_MAP_QUANTITIES)}, got {quantity!r}")
     scale, label, cmap = _MAP_QUANTITIES[quantity]
+    if getattr(m, quantity) is None:
+        raise ValueError(f"the map holds no {quantity} (see maps.capacity_map)")
     values = scale * np.asarray(getattr(m, quantity), float)
     if not np.isfinite(values).any():
         raise ValueError(f"the map holds no {quantity} (see maps.correction_map, stroke_map, "

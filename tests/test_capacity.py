@@ -108,3 +108,31 @@ def test_payload_capacity_is_the_least_over_the_poses():
     assert per[0] > np.max(per[1:])
     with pytest.raises(ValueError, match="pose 1"):
         capacity.payload_capacity(b, np.array([np.zeros(6), [40.0, 0, 0, 0, 0, 0]]))
+
+
+@pytest.mark.slow
+@pytest.mark.heavy   # 50-100 s: the map's programs compile
+def test_the_capacity_map_holds_each_points_capacity(tmp_path):
+    """A 5 x 5 capacity map of (b) over z = 0: each reachable point's value is its own
+    `critical_load` (the same inputs, the same grid); outside the section NaN; it draws, and a
+    map without capacities says so."""
+    from mechanism import maps, plot
+
+    b = mech.paper_design("b")
+    m = maps.capacity_map(b, "xy", 5, max_factor=400.0, points=4, rounds=2)
+    assert m.capacity.shape == (5, 5) and np.all(np.isnan(m.capacity[~m.inside]))
+    j, i = np.argwhere(m.inside & np.isfinite(m.capacity))[0]
+    pose = np.zeros(6)
+    pose[:2] = m.axis[i], m.axis[j]
+    inputs = np.asarray(mech.solve_inverse(b, pose, LOAD).inputs)
+    alone = capacity.critical_load(b, inputs, LOAD, 400.0, 4, 2)
+    assert m.capacity[j, i] == pytest.approx(float(alone.factor), rel=1e-9)
+    assert json_ready(m.to_dict()["capacity_factor"])
+    plot.plot_section_map(m, "capacity").savefig(tmp_path / "capacity.png")
+    assert (tmp_path / "capacity.png").stat().st_size > 10_000
+    with pytest.raises(ValueError, match="no capacity"):
+        plot.plot_section_map(maps.correction_map(b, "xy", 3), "capacity")
+
+
+def json_ready(grid):
+    return all(v is None or np.isfinite(v) for row in grid for v in row)

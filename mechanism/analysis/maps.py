@@ -1,5 +1,6 @@
-"""Maps over a workspace section: the corrected values, hinge stresses, PZT stroke needed and the
-first natural frequency on a grid of poses through home (`plot.plot_section_map`).
+"""Maps over a workspace section: the corrected values, hinge stresses, PZT stroke needed, the
+first natural frequency and the load capacity on a grid of poses through home
+(`plot.plot_section_map`).
 
 A grid point is solved where the rigid mechanism reaches it (real rigid IK within the slider
 strokes); elsewhere every map holds NaN. The grid is square, n x n, over the plane's two position
@@ -11,10 +12,12 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .. import reference
 from ..compliant.equilibrium import solve_inverse, solve_micro
 from ..compliant.modes import modes_at
 from ..design import Design
 from ..kinematics import rigid_ik, stroke_share, within_stroke
+from .capacity import critical_load
 from .workspace import workspace_section
 
 
@@ -39,6 +42,8 @@ class SectionMap(NamedTuple):
             (`frequency_map`; NaN outside or where not computed).
         result: (n, n) result codes (`solution.Result`), -1 outside.
         converged: Whether every solve inside converged.
+        capacity: (n, n) the load capacity, in multiples of the map's load (`capacity_map`;
+            NaN outside, where not computed or where no limit lies within its range), or None.
     """
 
     plane: str
@@ -51,6 +56,7 @@ class SectionMap(NamedTuple):
     first_frequency: np.ndarray
     result: np.ndarray
     converged: bool
+    capacity: np.ndarray | None = None
 
     def to_dict(self) -> dict:
         """JSON-ready lists, keys with units; NaN (outside, not computed) as None (JSON null),
@@ -64,7 +70,8 @@ class SectionMap(NamedTuple):
                 "stroke_share": listed(self.stroke_share),
                 "first_frequency_hz": listed(self.first_frequency),
                 "result": self.result.tolist(),
-                "converged": bool(self.converged)}
+                "converged": bool(self.converged),
+                "capacity_factor": None if self.capacity is None else listed(self.capacity)}
 
 
 def section_grid(design: Design, plane: str = "xy", n: int = 21, orientation=(0.0, 0.0, 0.0),
@@ -186,3 +193,31 @@ def frequency_map(design: Design, plane: str = "xy", n: int = 21, load=None, pay
     return _section_map(plane, axis, boundary, inside, eq,
                         frequency=np.asarray(m.frequencies_hz)[:, 0], result=m.result,
                         converged=m.converged)
+
+
+def capacity_map(design: Design, plane: str = "xy", n: int = 21, load=None,
+                 orientation=(0.0, 0.0, 0.0), extent=None, max_factor: float = 100.0,
+                 points: int = 8, rounds: int = 3, **options) -> SectionMap:
+    """The load capacity over a workspace section: at each grid point the sliders where the
+    compliant inverse puts the platform under one `load` (default the paper's payload,
+    `reference.paper_load`), then the load grows until the mechanism loses stability or reaches
+    its allowable stress (`capacity.critical_load`, with its `max_factor`, `points`, `rounds`).
+    Other arguments as `frequency_map`'s; `options` go to `solve_inverse` (`config`, `model`).
+
+    Returns:
+        SectionMap with `capacity` (multiples of `load`; NaN where no limit lies within
+        `max_factor`, `result` then NOT_BRACKETED) and `hinge_stress` (MPa, under one `load`);
+        `result` the inverse's and the capacity's codes together.
+    """
+    load = reference.paper_load() if load is None else np.asarray(load, np.float64)
+    axis, poses, boundary = section_grid(design, plane, n, orientation, extent)
+    _, inside = _reachable(design, poses)
+    if not inside.any():
+        raise ValueError("no point of the grid is reachable: the section is empty")
+    eq = solve_inverse(design, poses[inside], load, **options)
+    cap = critical_load(design, np.asarray(eq.inputs), load, max_factor, points, rounds,
+                        **options)
+    result = np.asarray(eq.result) | np.asarray(cap.result)
+    m = _section_map(plane, axis, boundary, inside, eq, result=result)
+    return m._replace(capacity=_fill(n, inside, np.where(np.asarray(eq.converged), cap.factor,
+                                                         np.nan)))
