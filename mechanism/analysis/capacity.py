@@ -12,8 +12,13 @@ inside it, `rounds` times in all: the bracket's relative width is about (1 / poi
 The factor reported is the bracket's lower end (a load that was checked to hold).
 
 The stability limit is either a bifurcation (the equilibrium goes on past it, unstable: a
-negative lowest eigenvalue) or a limit point (no converged equilibrium past it: the solve fails
-there); `Capacity.limit` says which the bracket's upper end showed. Both limits are taken to be
+negative lowest eigenvalue) or a limit point (no converged equilibrium past it); `Capacity.limit`
+says which the bracket's upper end showed. Each factor is solved from the rigid start, without
+continuation, so a "limit point" is where that solve stops converging: a snap-through (the path
+turns back; (b) pushed sideways at home converges again, with `SolverConfig.max_iterations` 200,
+on a far branch 2.5 x displaced beyond it) or a solve that fails short of one. It is then a
+lower bound of the stability factor; the lowest frequency falling towards the bracket (as the
+fourth root of the distance to a limit point) tells the two apart. Both limits are taken to be
 crossed once along the path (stability lost for good, stress growing with the load): a path that
 regains stability inside a grid step is not seen.
 
