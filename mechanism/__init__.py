@@ -62,6 +62,9 @@ Module map (module: the concept it holds):
     analysis.export         the mechanism as a solid model: STL (trimesh), STEP (build123d)
     analysis.capacity       load capacity: the load factor of a wrench at the loss of stability
                             or at the allowable stress, whichever comes first
+    analysis.fatigue        fatigue life: the hinges' and struts' stress cycles over the stage's
+                            moves, Goodman's mean-stress correction, the materials' S-N curves,
+                            the fatigue-limited workspace for a life
     analysis.derivative_cases  random designs and poses for derivative checks, the checks,
                             the benchmark's objective and its gradient
     verify.fe               the mechanism in OpenSees and CalculiX (independent checks): the
@@ -112,7 +115,7 @@ from .core import batching as _batching  # noqa: E402
 _batching.use_toolkit_xla_flags()   # before JAX's backend starts: see batching.XLA_FLAGS
 
 from . import design, design_file, geometry, kinematics, reference  # noqa: E402, F401
-from .analysis import capacity, clearance, export, maps, workspace  # noqa: E402, F401
+from .analysis import capacity, clearance, export, fatigue, maps, workspace  # noqa: E402, F401
 from .analysis.export import export_geometry as export_geometry  # noqa: E402
 from .analysis.workspace import (  # noqa: E402
     Workspace as Workspace,
