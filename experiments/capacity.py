@@ -1,0 +1,215 @@
+"""Load capacity and fatigue life of (a), (b) and the committed designs, with OpenSees' check of
+the stability limit.
+
+Run `python -m experiments.capacity [--quick] [--seed N] [--out results/capacity]`.
+
+1. Capacity (`mechanism.analysis.capacity.payload_capacity`): the stage positioned at home and at
+   poses inside its stress-limited workspace (`optimize.objectives.design_checking_poses`, a
+   spread of them), carrying one load, then loaded further: the least factor over the poses,
+   which limit comes first (stability or the allowable stress) and where. Three loads: the
+   paper's payload (27 N along -z), the same force sideways (+x: a process force, a tilted
+   mounting) and a twist of 540 N*mm about z (27 N at 20 mm).
+2. Fatigue (`mechanism.analysis.fatigue`): the life of each pose's cycle from home and back
+   under the payload, the least; the fatigue-limited workspace at 1e9 cycles beside the
+   stress-limited one.
+3. OpenSees (`mechanism.verify.fe.opensees_modes`, the same beams: `mech.PLAIN_COROTATIONAL`):
+   (b) twisted at home (and, in the full run, at two poses): the lowest eigenvalue of the loaded
+   tangent, (2 pi f_1)^2, at 80, 90 and 95 % of our stability factor (bracketed with the same
+   beams), its zero by a quadratic through the three, against our factor (and our own
+   eigenvalues extrapolated alike: the extrapolation's share). Exits 1 beyond 2 %.
+
+Writes capacity.json, fatigue.json, opensees.json, capacity.png and summary.json; see
+experiments/README.md.
+"""
+
+import json
+import time
+
+import numpy as np
+from matplotlib.figure import Figure
+
+import mechanism as mech
+from mechanism import capacity, fatigue, fe
+from mechanism.core.progress import progress_bar
+from optimize import objectives
+from optimize.study import committed_study
+
+from . import cli
+
+
+OPENSEES_BAR = 0.02
+LIFE = 1e9
+LOADS = {"payload -z": mech.reference.paper_load(),
+         "sideways +x": np.array([27.0, 0, 0, 0, 0, 0]),
+         "twist z": np.array([0, 0, 0, 0, 0, 540.0])}
+FULL = {"poses": 16, "points": 16, "rounds": 4, "max_factor": 400.0, "rays": (8, 16),
+        "opensees_poses": 3, "fractions": (0.80, 0.90, 0.95)}
+QUICK = {"poses": 4, "points": 8, "rounds": 3, "max_factor": 400.0, "rays": (4, 8),
+         "opensees_poses": 1, "fractions": (0.80, 0.90, 0.95)}
+
+
+def spread_poses(design, n):
+    """Home and n - 1 of the design's checking poses (both fractions of every ray, taken evenly):
+    the stage's own workspace, where its hinges are most bent at 0.9 of the boundary."""
+    poses = np.asarray(objectives.design_checking_poses(design))
+    keep = np.linspace(0, len(poses) - 1, n - 1).round().astype(int)
+    return np.concatenate([np.zeros((1, 6)), poses[keep]])
+
+
+def capacities(designs, plan, show):
+    out = {}
+    for name, d in progress_bar(designs.items(), desc="capacity", enabled=show):
+        poses = spread_poses(d, plan["poses"])
+        out[name] = {}
+        for load_name, direction in LOADS.items():
+            cap = capacity.payload_capacity(d, poses, direction, plan["max_factor"],
+                                            plan["points"], plan["rounds"])
+            per = cap.per_pose
+            out[name][load_name] = {
+                "factor": cap.factor, "governing": cap.governing, "pose": cap.pose.tolist(),
+                "home_factor": float(per.factor[0]), "home_governing": str(per.governing[0]),
+                "stability_factors": per.stability_factor.tolist(),
+                "yield_factors": per.yield_factor.tolist(),
+                "limits": per.limit.tolist(), "result": per.result.tolist()}
+    return out
+
+
+def lives(designs, plan, show):
+    out = {}
+    for name, d in progress_bar(designs.items(), desc="fatigue", enabled=show):
+        poses = spread_poses(d, plan["poses"])[1:]
+        f = fatigue.fatigue_life(d, poses)
+        opts = dict(n_theta=plan["rays"][0], n_phi=plan["rays"][1])
+        fw = fatigue.fatigue_limited_workspace(d, LIFE, **opts)
+        sw = mech.workspace.stress_limited_workspace(d, mech.reference.paper_load(),
+                                                     mech.design.allowable_stress(d), **opts)
+        out[name] = {"least_life": float(f.life.min()), "lives": f.life.tolist(),
+                     "governing": f.governing.tolist(),
+                     "fatigue_allowable_MPa": fw.allowable,
+                     "fatigue_limited_volume_mm3": float(fw.workspace.volume),
+                     "stress_limited_volume_mm3": float(sw.volume),
+                     "kinematic_volume_mm3": float(sw.kinematic_volume)}
+    return out
+
+
+def _zero_above(t, lam):
+    """The zero above t[-1] of the quadratic through (t, lam)."""
+    roots = np.roots(np.polyfit(t, lam, 2))
+    real = roots[np.isreal(roots)].real
+    above = real[real > t[-1]]
+    return float(above.min()) if len(above) else float("nan")
+
+
+def opensees_check(design, inputs, direction, factor, fractions, model):
+    """OpenSees' lowest eigenvalue of the loaded tangent at `fractions` of our stability
+    `factor`, and its zero by a quadratic through them (the factor OpenSees puts the limit at);
+    the same extrapolation of our own eigenvalues beside it (the extrapolation's own error)."""
+    payload = objectives.PAYLOAD_KG          # any mass: the eigenvalue's sign is the tangent's
+    t = np.asarray(fractions) * factor
+    lam = []
+    for ti in t:
+        m = fe.opensees_modes(design, inputs, ti * direction, payload, n_modes=1)
+        lam.append((2 * np.pi * float(m.frequencies_hz[0])) ** 2 if m.converged else np.nan)
+    eq = mech.solve_forward(design, np.repeat(inputs[None], len(t), 0), t[:, None] * direction,
+                            model=model)
+    ours = (2 * np.pi * np.asarray(mech.modes_at(design, eq, payload, n_modes=1)
+                                   .frequencies_hz)[:, 0]) ** 2
+    theirs = _zero_above(t, np.asarray(lam))
+    return {"factors": t.tolist(), "eigenvalues": lam, "our_eigenvalues": ours.tolist(),
+            "opensees_factor": theirs, "our_factor": factor,
+            "our_extrapolated_factor": _zero_above(t, ours), "relative": theirs / factor - 1.0}
+
+
+def opensees_agreement(plan, show):
+    b = mech.paper_design("b")
+    model = mech.PLAIN_COROTATIONAL
+    poses = np.array([[0, 0, 0, 0, 0, 0], [1.0, 0.5, 0, 0, 0, 0], [-0.5, 1.0, 0.5, 0, 0, 0]])
+    poses = poses[:plan["opensees_poses"]]
+    inputs = np.asarray(mech.rigid_ik(b, poses)[0])
+    direction = LOADS["twist z"]
+    cap = capacity.critical_load(b, inputs, direction, plan["max_factor"], 16, 4, model=model)
+    out = []
+    for k in progress_bar(range(len(poses)), desc="OpenSees", enabled=show):
+        row = opensees_check(b, inputs[k], direction, float(cap.stability_factor[k]),
+                             plan["fractions"], model)
+        out.append({"pose": poses[k].tolist(), "limit": str(cap.limit[k]), **row})
+    return out
+
+
+def plot_capacity(caps, life):
+    fig = Figure(figsize=(11, 4.2), layout="constrained")
+    ax, bx = fig.subplots(1, 2)
+    names = list(caps)
+    width = 0.8 / len(LOADS)
+    for j, load_name in enumerate(LOADS):
+        vals = [caps[n][load_name]["factor"] for n in names]
+        bars = ax.bar(np.arange(len(names)) + (j - 1) * width, vals, width, label=load_name)
+        for bar, n in zip(bars, names, strict=True):
+            ax.text(bar.get_x() + width / 2, bar.get_height(), caps[n][load_name]["governing"][0],
+                    ha="center", va="bottom", fontsize=8)
+    ax.axhline(3.0, color="k", ls=":", lw=1, label="3 x")
+    ax.set(yscale="log", xticks=range(len(names)), xticklabels=names,
+           ylabel="least load factor over the poses",
+           title="Capacity (y: yield first, s: stability first)")
+    ax.legend(fontsize=8)
+    x = np.arange(len(names))
+    bx.bar(x - 0.2, [life[n]["stress_limited_volume_mm3"] for n in names], 0.4,
+           label="stress-limited (yield / 1.5)")
+    bx.bar(x + 0.2, [life[n]["fatigue_limited_volume_mm3"] for n in names], 0.4,
+           label=f"fatigue-limited ({LIFE:.0e} cycles)")
+    bx.set(xticks=x, xticklabels=names, ylabel="workspace volume (mm^3)",
+           title="Workspace under the payload: static and fatigue limits")
+    bx.legend(fontsize=8)
+    return fig
+
+
+def main(argv=None):
+    parser = cli.parser(__doc__, "results/capacity",
+                        "4 poses a design, coarser brackets and rays, OpenSees at home only")
+    args = parser.parse_args(argv)
+    out = cli.start(args)
+    plan = QUICK if args.quick else FULL
+    show = not args.no_progress
+    t0 = time.perf_counter()
+    designs = {"(a)": mech.paper_design("a"), "(b)": mech.paper_design("b"),
+               "optimised": committed_study().design,
+               "buildable": committed_study(buildable=True).design}
+    caps = capacities(designs, plan, show)
+    (out / "capacity.json").write_text(json.dumps(caps, indent=1))
+    life = lives(designs, plan, show)
+    (out / "fatigue.json").write_text(json.dumps(life, indent=1))
+    plot_capacity(caps, life).savefig(out / "capacity.png", dpi=120)
+    agreement = None
+    if fe.opensees_available():
+        agreement = opensees_agreement(plan, show)
+        (out / "opensees.json").write_text(json.dumps(agreement, indent=1))
+    worst = max((abs(r["relative"]) for r in agreement), default=np.nan) if agreement else None
+    failed = agreement is not None and not worst <= OPENSEES_BAR
+    rows = []
+    for n in designs:
+        for load_name in LOADS:
+            c = caps[n][load_name]
+            rows.append((n, load_name, c["factor"], c["governing"], c["home_factor"]))
+    cli.summary_table("Summary: capacity (least factor over the poses; at home)", rows,
+                      ("design", "load", "least factor", "first", "at home"))
+    cli.summary_table("Summary: fatigue (cycles from home under 27 N)", [
+        (n, life[n]["least_life"], life[n]["fatigue_limited_volume_mm3"],
+         life[n]["stress_limited_volume_mm3"]) for n in designs],
+        ("design", "least life", f"volume at {LIFE:.0e} (mm^3)", "stress-limited (mm^3)"))
+    if agreement:
+        cli.summary_table("Summary: OpenSees, (b) twisted: the stability factor", [
+            (str(r["pose"][:3]), r["limit"], r["our_factor"], r["our_extrapolated_factor"],
+             r["opensees_factor"], r["relative"]) for r in agreement],
+            ("pose (mm)", "kind", "ours (bracket)", "ours (extrapolated)", "OpenSees",
+             "relative"))
+    summary = {"quick": args.quick, "seconds": time.perf_counter() - t0,
+               "opensees_worst_relative": worst, "opensees_bar": OPENSEES_BAR,
+               "failed": failed}
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    if failed:
+        print(f"OpenSees' stability factor differs from ours by {worst:.3g} > {OPENSEES_BAR}")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
