@@ -13,10 +13,12 @@ Run `python -m experiments.capacity [--quick] [--seed N] [--out results/capacity
    under the payload, the least; the fatigue-limited workspace at 1e9 cycles beside the
    stress-limited one.
 3. OpenSees (`mechanism.verify.fe.opensees_modes`, the same beams: `mech.PLAIN_COROTATIONAL`):
-   (b) twisted at home (and, in the full run, at two poses): the lowest eigenvalue of the loaded
-   tangent, (2 pi f_1)^2, at 80, 90 and 95 % of our stability factor (bracketed with the same
-   beams), its zero by a quadratic through the three, against our factor (and our own
-   eigenvalues extrapolated alike: the extrapolation's share). Exits 1 beyond 2 %.
+   (b) twisted at home (and, in the full run, at two poses): OpenSees' stability factor, the zero
+   of the lowest eigenvalue of its loaded tangent, (2 pi f_1)^2, on the line through 97 and 98 %
+   of ours (bracketed with the same beams to 0.03 %), against ours; our own eigenvalues
+   extrapolated alike beside it (the extrapolation's error). Past its bifurcation OpenSees' load
+   steps can land on a stable buckled branch, so bracketing its convergence would not do. Exits
+   1 beyond 2 %.
 
 Writes capacity.json, fatigue.json, opensees.json, capacity.png and summary.json; see
 experiments/README.md.
@@ -43,9 +45,9 @@ LOADS = {"payload -z": mech.reference.paper_load(),
          "sideways +x": np.array([27.0, 0, 0, 0, 0, 0]),
          "twist z": np.array([0, 0, 0, 0, 0, 540.0])}
 FULL = {"poses": 16, "points": 16, "rounds": 4, "max_factor": 400.0, "rays": (8, 16),
-        "opensees_poses": 3, "fractions": (0.80, 0.90, 0.95)}
+        "opensees_poses": 3, "fractions": (0.97, 0.98)}
 QUICK = {"poses": 4, "points": 8, "rounds": 3, "max_factor": 400.0, "rays": (4, 8),
-         "opensees_poses": 1, "fractions": (0.80, 0.90, 0.95)}
+         "opensees_poses": 1, "fractions": (0.97, 0.98)}
 
 
 def spread_poses(design, n):
@@ -92,32 +94,29 @@ def lives(designs, plan, show):
     return out
 
 
-def _zero_above(t, lam):
-    """The zero above t[-1] of the quadratic through (t, lam)."""
-    roots = np.roots(np.polyfit(t, lam, 2))
-    real = roots[np.isreal(roots)].real
-    above = real[real > t[-1]]
-    return float(above.min()) if len(above) else float("nan")
+def _zero(t, f):
+    """The zero of f^2 (the eigenvalue, up to the mass) on the line through the two points."""
+    lam = np.asarray(f) ** 2
+    return float(t[1] + lam[1] * (t[1] - t[0]) / (lam[0] - lam[1]))
 
 
 def opensees_check(design, inputs, direction, factor, fractions, model):
-    """OpenSees' lowest eigenvalue of the loaded tangent at `fractions` of our stability
-    `factor`, and its zero by a quadratic through them (the factor OpenSees puts the limit at);
-    the same extrapolation of our own eigenvalues beside it (the extrapolation's own error)."""
-    payload = objectives.PAYLOAD_KG          # any mass: the eigenvalue's sign is the tangent's
+    """OpenSees' stability factor: the zero of its lowest eigenvalue (2 pi f_1)^2 of the loaded
+    tangent, extrapolated on the line through two factors just below ours (`fractions` of our
+    bracketed `factor`; a bifurcation's eigenvalue falls linearly through zero). Ours
+    extrapolated alike beside it: the extrapolation's own error."""
     t = np.asarray(fractions) * factor
-    lam = []
+    theirs, ours = [], []
     for ti in t:
-        m = fe.opensees_modes(design, inputs, ti * direction, payload, n_modes=1)
-        lam.append((2 * np.pi * float(m.frequencies_hz[0])) ** 2 if m.converged else np.nan)
-    eq = mech.solve_forward(design, np.repeat(inputs[None], len(t), 0), t[:, None] * direction,
-                            model=model)
-    ours = (2 * np.pi * np.asarray(mech.modes_at(design, eq, payload, n_modes=1)
-                                   .frequencies_hz)[:, 0]) ** 2
-    theirs = _zero_above(t, np.asarray(lam))
-    return {"factors": t.tolist(), "eigenvalues": lam, "our_eigenvalues": ours.tolist(),
-            "opensees_factor": theirs, "our_factor": factor,
-            "our_extrapolated_factor": _zero_above(t, ours), "relative": theirs / factor - 1.0}
+        m = fe.opensees_modes(design, inputs, ti * direction, objectives.PAYLOAD_KG, n_modes=1)
+        theirs.append(float(m.frequencies_hz[0]) if m.converged else float("nan"))
+        eq = mech.solve_forward(design, inputs, ti * direction, model=model)
+        ours.append(float(mech.modes_at(design, eq, objectives.PAYLOAD_KG, n_modes=1)
+                          .frequencies_hz[0]))
+    opensees = _zero(t, theirs)
+    return {"factors": t.tolist(), "opensees_frequencies_hz": theirs,
+            "our_frequencies_hz": ours, "opensees_factor": opensees, "our_factor": factor,
+            "our_extrapolated_factor": _zero(t, ours), "relative": opensees / factor - 1.0}
 
 
 def opensees_agreement(plan, show):
@@ -200,8 +199,7 @@ def main(argv=None):
         cli.summary_table("Summary: OpenSees, (b) twisted: the stability factor", [
             (str(r["pose"][:3]), r["limit"], r["our_factor"], r["our_extrapolated_factor"],
              r["opensees_factor"], r["relative"]) for r in agreement],
-            ("pose (mm)", "kind", "ours (bracket)", "ours (extrapolated)", "OpenSees",
-             "relative"))
+            ("pose (mm)", "kind", "ours", "ours extrapolated", "OpenSees", "relative"))
     summary = {"quick": args.quick, "seconds": time.perf_counter() - t0,
                "opensees_worst_relative": worst, "opensees_bar": OPENSEES_BAR,
                "failed": failed}
