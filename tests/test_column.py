@@ -11,18 +11,20 @@ end held) or w' = 0 and zero shear (sway: the platform end guided, free to move 
 buckling load is the least P at which the 12 x 12 determinant of these conditions vanishes.
 """
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from scipy.optimize import brentq
 
 import mechanism as mech
 from mechanism.beams import frame as frame_mod
-from mechanism.beams.frame_solve import solve_frame
 from mechanism.beams.section import circular
 
 
-def closed_form(segments, sway):
-    """Least buckling load (N) of a column of segments [(EI N*mm^2, length mm)]."""
+def closed_form(segments, sway, near=None):
+    """Least buckling load (N) of a column of segments [(EI N*mm^2, length mm)]; `near`: a load
+    known to lie within 10 % of it (the search then stays there)."""
     def matrix(p):
         m = np.zeros((12, 12))
         rows = []
@@ -58,14 +60,15 @@ def closed_form(segments, sway):
         m = matrix(p)
         return np.linalg.det(m / np.abs(m).max(axis=1, keepdims=True))
 
-    grid = np.geomspace(1.0, 1e6, 4000)
+    grid = np.geomspace(1.0, 1e6, 2000) if near is None else np.geomspace(0.9 * near,
+                                                                           1.1 * near, 50)
     values = np.array([det(p) for p in grid])
     k = int(np.flatnonzero(np.sign(values[1:]) != np.sign(values[:-1]))[0])
     return brentq(det, grid[k], grid[k + 1], xtol=1e-12, rtol=1e-13)
 
 
 def limb_column(design, per_hinge, per_strut, model=mech.PLAIN_COROTATIONAL):
-    """The limb as a straight frame along x: (frame, number of nodes)."""
+    """The limb as a straight frame along x."""
     lf, ls = float(design.hinge_length), float(design.strut_length)
     xs = np.concatenate([np.linspace(0, lf, per_hinge + 1),
                          lf + np.linspace(0, ls, per_strut + 1)[1:],
@@ -84,27 +87,35 @@ def limb_column(design, per_hinge, per_strut, model=mech.PLAIN_COROTATIONAL):
     is_strut[per_hinge:per_hinge + per_strut] = True
     props = type(hinge.props)(*(np.where(is_strut.reshape((-1,) + (1,) * (np.ndim(h) - 1)), s, h)
                                 for h, s in zip(hinge.props, strut.props, strict=True)))
-    return hinge._replace(props=props), len(xs)
+    return hinge._replace(props=props)
 
 
-def lowest_eigenvalue(frame, n, p, sway):
-    """The least eigenvalue of the tangent (free dofs) of the straight limb under P (N)."""
+def eigenvalue_of_load(frame, sway):
+    """P (N) -> the least eigenvalue of the tangent (free dofs) of the straight limb under P,
+    compiled once: the straight state is the equilibrium, each element shortened by P l / EA
+    (exact for these elements' axial force EA / l times the stretch)."""
+    n = frame.nodes.shape[0]
     fixed = np.zeros((n, 6), bool)
     fixed[0] = True
     fixed[-1] = [False, not sway, not sway, True, True, True]
-    forces = np.zeros((n, 3))
-    forces[-1, 0] = -p
-    sol = solve_frame(frame, fixed, forces, np.zeros((n, 3)))
-    assert bool(sol.converged)
-    k = np.asarray(frame_mod.assemble_tangent(frame, sol.state))
-    free = ~fixed.reshape(-1)
-    return np.linalg.eigvalsh(k[np.ix_(free, free)])[0]
+    free = np.flatnonzero(~fixed.reshape(-1))
+    lengths, area_e = frame.props.length, frame.props.local_stiffness[:, 0, 0]
+
+    @jax.jit
+    def lowest(p):
+        steps = lengths * (1 - p / (area_e * lengths))
+        x = jnp.concatenate([jnp.zeros(1), jnp.cumsum(steps)])
+        state = frame_mod.FrameState(jnp.stack([x, 0 * x, 0 * x], axis=1),
+                                     jnp.broadcast_to(jnp.eye(3), (n, 3, 3)))
+        k = frame_mod.assemble_tangent(frame, state)
+        return jnp.linalg.eigvalsh(k[jnp.ix_(free, free)])[0]
+
+    return lambda p: float(lowest(p))
 
 
-def buckling_load(frame, n, sway, guess):
+def buckling_load(frame, sway, guess):
     """The load where that eigenvalue changes sign, bracketed around `guess` (N)."""
-    return brentq(lambda p: lowest_eigenvalue(frame, n, p, sway), 0.5 * guess, 1.5 * guess,
-                  xtol=1e-6 * guess)
+    return brentq(eigenvalue_of_load(frame, sway), 0.5 * guess, 1.5 * guess, xtol=1e-6 * guess)
 
 
 @pytest.mark.slow
@@ -129,10 +140,10 @@ def test_the_limb_buckles_where_the_stepped_column_does(sway):
     exact = inextensible
     for _ in range(8):     # the segments shortened by the load before they buckle: l (1 - P / EA)
         exact = closed_form([(ei_h, lf * (1 - exact / ea_h)), (ei_s, ls * (1 - exact / ea_s)),
-                             (ei_h, lf * (1 - exact / ea_h))], sway)
-    fine = buckling_load(*limb_column(b, 8, 8), sway, exact)
-    coarse = buckling_load(*limb_column(b, 2, 2), sway, exact)
-    default = buckling_load(*limb_column(b, b.elements_per_hinge, b.elements_per_strut), sway,
+                             (ei_h, lf * (1 - exact / ea_h))], sway, near=exact)
+    fine = buckling_load(limb_column(b, 8, 8), sway, exact)
+    coarse = buckling_load(limb_column(b, 2, 2), sway, exact)
+    default = buckling_load(limb_column(b, b.elements_per_hinge, b.elements_per_strut), sway,
                             exact)
     print(f"sway={sway}: closed form {inextensible:.2f} N inextensible, {exact:.2f} N on the "
           f"shortened lengths; hinge stress there {exact / area_h:.0f} MPa; ours 8/8: {fine:.2f}, "

@@ -91,7 +91,7 @@ def test_a_line_out_and_back_as_a_sequence_is_the_single_cycle(b):
     np.testing.assert_allclose(seq.hinge_amplitude, each.hinge_amplitude, rtol=1e-3)
 
 
-@pytest.mark.slow
+@pytest.mark.heavy   # 43 s in CI: its workspaces compile (the default run stays under 10 minutes)
 def test_the_fatigue_limited_workspace_of_b_at_1e9_cycles(b):
     """(b) under its 27 N at 1e9 cycles: the peak hinge stress allowed falls from 574.7 MPa
     (yield / 1.5) to 311 MPa (2 S / (1 + S / S_u), S = 183 MPa at 1e9), and the workspace
