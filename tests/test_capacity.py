@@ -136,3 +136,30 @@ def test_the_capacity_map_holds_each_points_capacity(tmp_path):
 
 def json_ready(grid):
     return all(v is None or np.isfinite(v) for row in grid for v in row)
+
+
+@pytest.mark.heavy   # 50 s: the values, the gradient and two more values compile and solve
+def test_the_yield_factor_is_differentiable_and_its_gradient_is_the_finite_difference():
+    """(b) twisted at home: `yield_factor` from the bracket's lower end converges inside the
+    bracket, and its derivative by the hinge radius (implicit: through the last Newton step)
+    equals central differences of the factor itself. The bound: each factor converged to a
+    step of 1e-9 of it, which over 2h = 2e-5 mm allows about 1e-9 * 26 / 2e-5 = 1.3e-3 of a
+    derivative near 49 per mm, 3e-5 of it (1e-4 asserted); central differences' own truncation
+    (h / r)^2 ~ 1e-10."""
+    import dataclasses
+
+    import jax
+
+    b = mech.paper_design("b")
+    cap = capacity.critical_load(b, np.zeros(6), TWIST, max_factor=MAX_FACTOR, points=POINTS,
+                                 rounds=ROUNDS)
+    low, high = cap.bracket[1]
+    t, ok = capacity.yield_factor(b, np.zeros(6), TWIST, low)
+    assert bool(ok) and low <= float(t) <= high
+    grad = jax.grad(lambda d: capacity.yield_factor(d, np.zeros(6), TWIST, low)[0])(b)
+    h = 1e-5
+    plus, minus = (float(capacity.yield_factor(dataclasses.replace(
+        b, hinge_radius=b.hinge_radius + s * h), np.zeros(6), TWIST, low)[0]) for s in (1, -1))
+    assert float(grad.hinge_radius) == pytest.approx((plus - minus) / (2 * h), rel=1e-4)
+    with pytest.raises(ValueError, match="start"):
+        capacity.yield_factor(b, np.zeros(6), TWIST, 0.0)

@@ -22,17 +22,24 @@ fourth root of the distance to a limit point) tells the two apart. Both limits a
 crossed once along the path (stability lost for good, stress growing with the load): a path that
 regains stability inside a grid step is not seen.
 
+The yield factor is differentiable in the design (`yield_factor`): Newton on the condition
+peak stress / allowable = 1 from a bracket's end, the last step taken with the design live, so
+that its derivative is the implicit one, -(d ratio / d design) / (d ratio / d t) at the root.
+
 Units: loads N and N*mm, stresses MPa, the factor in multiples of `direction`.
 """
 
 from typing import NamedTuple
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from .. import reference
 from ..beams.beam import BeamModel
 from ..compliant.equilibrium import solve_forward, solve_inverse
 from ..compliant.modes import modes_at
+from ..core.batching import is_traced as batching_is_traced
 from ..core.newton import SolverConfig
 from ..core.solution import Result, describe
 from ..design import Design, allowable_stress, strut_allowable
@@ -264,3 +271,53 @@ def payload_capacity(design: Design, poses, direction=None, max_factor: float = 
         return PayloadCapacity(float("nan"), -1, np.full(6, np.nan), "none", cap)
     k = int(np.nanargmin(cap.factor))
     return PayloadCapacity(float(cap.factor[k]), k, poses[k], str(cap.governing[k]), cap)
+
+
+def _stress_ratio(design, inputs, t, direction, config, model):
+    """The peak hinge or strut stress over its allowable at the load factor t (and whether the
+    solve converged)."""
+    eq = solve_forward(design, inputs, t * direction, config=config, model=model)
+    ratio = jnp.maximum(jnp.max(eq.hinge_stress) / allowable_stress(design),
+                        jnp.max(eq.strut_stress) / strut_allowable(design))
+    return ratio, jnp.all(eq.converged)
+
+
+def yield_factor(design: Design, inputs, direction, start, iterations: int = 6,
+                 config: SolverConfig = SolverConfig(),  # noqa: B008 (frozen, hashable)
+                 model: BeamModel = BeamModel()):  # noqa: B008
+    """The load factor t (multiples of the wrench `direction` [N, N*mm]) at which the peak hinge
+    or strut stress of the mechanism held at `inputs` (6,) mm reaches its allowable,
+    differentiable in the design (jax.grad, jvp): `iterations` Newton steps on the stress ratio
+    from `start` (e.g. `critical_load`'s yield bracket), values only, then one with the design
+    live (its derivative at the root is the implicit one). Returns (t, converged): converged
+    where every solve converged and the last step moved t by under 1e-9 of it.
+
+    Raises:
+        ValueError: for a zero direction, or a non-positive `start` (concrete values).
+    """
+    direction = jnp.asarray(direction, jnp.float64)
+    if not batching_is_traced(direction) and not float(jnp.linalg.norm(direction)) > 0:
+        raise ValueError("direction must be a nonzero wrench (6,) [N, N*mm]")
+    if not batching_is_traced(start) and not float(start) > 0:
+        raise ValueError(f"start must be a positive load factor, got {start}")
+    frozen = jax.lax.stop_gradient(design)
+    inputs = jnp.asarray(inputs, jnp.float64)
+
+    def ratio_and_slope(d, t):
+        (r, ok), (slope, _) = jax.jvp(
+            lambda tt: _stress_ratio(d, inputs, tt, direction, config, model), (t,),
+            (jnp.ones_like(t),))
+        return r, slope, ok
+
+    t = jnp.asarray(start, jnp.float64)
+    ok = jnp.asarray(True)
+    step = jnp.asarray(jnp.inf)
+    for _ in range(iterations):
+        r, slope, ok_k = ratio_and_slope(frozen, t)
+        step = (r - 1.0) / slope
+        t, ok = t - step, ok & ok_k
+    t = jax.lax.stop_gradient(t)
+    r, ok_k = _stress_ratio(design, inputs, t, direction, config, model)
+    _, slope, _ = ratio_and_slope(frozen, t)
+    converged = ok & ok_k & (jnp.abs(step) <= 1e-9 * jnp.abs(t))
+    return t - (r - 1.0) / jax.lax.stop_gradient(slope), converged
