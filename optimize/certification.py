@@ -73,7 +73,8 @@ def pose_constraint_names(estimator: Estimator) -> list:
     return (["hinge_stress", "strut_stress", "stroke", "condition"]
             + (["pose_stiffness"] if estimator.pose_stiffness else [])
             + (["first_frequency"] if estimator.dynamics else [])
-            + (list(objectives.CLEARANCE_CONSTRAINTS) if estimator.clearances else []))
+            + (list(objectives.CLEARANCE_CONSTRAINTS) if estimator.clearances else [])
+            + (["capacity"] if estimator.capacity_factor else []))
 
 
 def _pose_values(design, poses, limits, estimator, load_n, reduced):
@@ -82,7 +83,8 @@ def _pose_values(design, poses, limits, estimator, load_n, reduced):
     load = objectives.load_wrench(load_n)
     eq = mech.solve_inverse(design, poses, load)
     half = 0.5 * (design.stroke_max - design.stroke_min)
-    cols = [jnp.max(eq.hinge_stress, axis=(-2, -1)) / objectives.allowable_stress(design) - 1.0,
+    cols = [jnp.max(eq.hinge_stress, axis=(-2, -1)) / objectives.hinge_allowable(design, estimator)
+            - 1.0,
             jnp.max(eq.strut_stress, axis=-1) / objectives.strut_allowable(design) - 1.0,
             jnp.max(jnp.maximum(eq.inputs - design.stroke_max, design.stroke_min - eq.inputs),
                     axis=-1) / half,
@@ -105,6 +107,10 @@ def _pose_values(design, poses, limits, estimator, load_n, reduced):
         c = mech_clearance.equilibrium_clearances(design, eq, estimator.carriage)
         cols += [(gap - value) / objectives.CLEARANCE_SCALE_MM
                  for gap, value in zip(estimator.gaps, c, strict=True)]
+    if estimator.capacity_factor:
+        ratio, ok = objectives.capacity_ratio(design, poses, estimator.capacity_factor * load)
+        cols.append(ratio - 1.0)
+        converged = converged & ok
     values = jnp.stack([jnp.broadcast_to(v, converged.shape) for v in cols], axis=-1)
     return values, converged, result
 
@@ -128,7 +134,8 @@ def _ascent_program(design, poses, which, limits, estimator, load_n, reduced):
 @functools.partial(batching.jit, static_argnames=("estimator",))
 def _radii_program(design, directions, load_n, estimator):
     return mech.workspace.stress_limited_radii(
-        design, objectives.load_wrench(load_n), objectives.allowable_stress(design), directions,
+        design, objectives.load_wrench(load_n), objectives.hinge_allowable(design, estimator),
+        directions,
         n_samples=estimator.n_samples, n_refine=estimator.n_refine)
 
 
@@ -379,7 +386,9 @@ def _check_region(design, estimator, name):
 def _physical(name, value, design, limits, estimator):
     """A normalised constraint value back in its own unit (the least / largest value)."""
     if name == "hinge_stress":
-        return float((value + 1.0) * objectives.allowable_stress(design))
+        return float((value + 1.0) * objectives.hinge_allowable(design, estimator))
+    if name == "capacity":
+        return float(value + 1.0)
     if name == "strut_stress":
         return float((value + 1.0) * objectives.strut_allowable(design))
     if name == "stroke":

@@ -42,6 +42,7 @@ import numpy as np
 
 import mechanism as mech
 from mechanism import batching, clearance as mech_clearance, modes as mech_modes
+from mechanism.analysis.fatigue import C17200_TF00, peak_for_life
 from mechanism.analysis.workspace import stress_limited_workspace
 from mechanism.compliant.linear_model import home_stiffness, min_eigenvalue  # noqa: F401 (its name here too)
 from mechanism.core import smooth
@@ -150,6 +151,18 @@ class Estimator:
             translation lies in the stress-limited workspace at zero orientation and whose
             angles lie within +-orientation_range each (`optimize.certification`); 0: zero
             orientation only.
+        life_cycles: A fatigue life the claimed region must last, cycles (each pose reached
+            from a stress-free rest and back); 0: none. The region is then the fatigue-limited
+            workspace: the hinge allowable everywhere (the workspace, the stress constraint, the
+            certificate) is the least of yield / 1.5 and the peak that lasts this life on
+            C17200's S-N curve (`hinge_allowable`, `mechanism.analysis.fatigue.peak_for_life`:
+            311 MPa at 1e9 cycles).
+        capacity_factor: The payload multiple every checking pose must carry within the
+            allowables (yield / 1.5, hinge and strut): the constraint "capacity", the peak
+            stress ratio under capacity_factor x the load at the poses where the stage is
+            positioned under it (one more inverse solve per pose); 0: none. Stability is not
+            checked there: yield came first in every case measured (experiments/README.md,
+            capacity).
     """
 
     n_theta: int = 4
@@ -170,8 +183,18 @@ class Estimator:
     pose_stiffness: bool = False
     active_poses: int = 0
     orientation_range: float = 0.0
+    life_cycles: float = 0.0
+    capacity_factor: float = 0.0
 
     def __post_init__(self):
+        if not (self.life_cycles == 0 or (math.isfinite(self.life_cycles)
+                                          and self.life_cycles >= 1e3)):
+            raise ValueError(f"Estimator.life_cycles must be 0 (none) or a finite life >= 1e3 "
+                             f"cycles, got {self.life_cycles!r}")
+        if not (self.capacity_factor == 0 or (math.isfinite(self.capacity_factor)
+                                              and self.capacity_factor > 0)):
+            raise ValueError(f"Estimator.capacity_factor must be 0 (none) or a positive payload "
+                             f"multiple, got {self.capacity_factor!r}")
         if self.reduced_modes and not (self.dynamics and self.payload_kg > 0):
             raise ValueError("Estimator.reduced_modes needs dynamics=True and a payload_kg > 0: "
                              "the reduced modal problem's error bound holds with a payload only")
@@ -236,6 +259,16 @@ STIFFNESS_TEMPERATURE = 0.5
 poses, 0.6 % of (b)'s 466): conservative."""
 
 
+def hinge_allowable(design, estimator: Estimator):
+    """The hinge allowable of an estimator's problem, MPa: yield / `SAFETY_FACTOR`, or with
+    `Estimator.life_cycles` the least of that and the peak of a cycle from a stress-free rest
+    that lasts the life on C17200's S-N curve (the toolkit's hinge material)."""
+    static = allowable_stress(design)
+    if not estimator.life_cycles:
+        return static
+    return jnp.minimum(static, peak_for_life(C17200_TF00, estimator.life_cycles))
+
+
 class Measures(NamedTuple):
     """A design's measures (see the module docstring); units mm, mm^3, MPa, N/mm.
 
@@ -274,6 +307,9 @@ class Measures(NamedTuple):
             the loaded platform stiffness's eigenvalues (rotations scaled by r), N/mm.
         reduced_share: With `Estimator.reduced_modes`: the largest limb share of the reduced
             first mode's energy over the poses (a diagnostic).
+        capacity_stress: With `Estimator.capacity_factor`: the peak hinge or strut stress over
+            its allowable (yield / 1.5) at the poses where the stage is positioned under that
+            multiple of the load (`capacity_ratio`); None otherwise.
         clearance: With `Estimator.clearances`: each clearance of
             `mechanism.analysis.clearance.Clearances` (in its order, `CLEARANCE_CONSTRAINTS`), its
             smooth minimum over the checking poses' equilibria and home (the straight limbs), mm
@@ -300,6 +336,7 @@ class Measures(NamedTuple):
     max_strut_stress: jax.Array | None = None
     pose_stiffness: jax.Array | None = None
     reduced_share: jax.Array | None = None
+    capacity_stress: jax.Array | None = None
 
 
 def scaled_stiffness_eigenvalues(design, k):
@@ -321,7 +358,7 @@ def region_poses(design, coordinates, load, estimator):
     Returns (poses, converged, result bits); differentiable in the design through R."""
     d = coordinates[:, :3] / jnp.linalg.norm(coordinates[:, :3], axis=1, keepdims=True)
     radii, _, ok, bits = mech.workspace.stress_limited_radii(
-        design, load, allowable_stress(design), d, n_samples=estimator.n_samples,
+        design, load, hinge_allowable(design, estimator), d, n_samples=estimator.n_samples,
         n_refine=estimator.n_refine)
     return jnp.concatenate([coordinates[:, 3:4] * radii[:, None] * d, coordinates[:, 4:]],
                            axis=1), ok, bits
@@ -446,7 +483,7 @@ def design_checking_poses(design, estimator: Estimator = LOOP, load_n=LOAD_N) ->
 
 
 def _design_checking(design, estimator, load_n):
-    ws = stress_limited_workspace(design, load_wrench(load_n), allowable_stress(design),
+    ws = stress_limited_workspace(design, load_wrench(load_n), hinge_allowable(design, estimator),
                                   n_theta=estimator.n_theta, n_phi=estimator.n_phi,
                                   n_samples=estimator.n_samples, n_refine=estimator.n_refine)
     return checking_poses(ws, estimator)
@@ -464,7 +501,7 @@ def measures(design, estimator: Estimator = LOOP, load_n=LOAD_N, active=None) ->
     correction. Differentiable in the design (jit, grad); where a compliant solve did not
     converge, `converged` is False and the derivatives of what depends on it are zero."""
     load = load_wrench(load_n)
-    allowable = allowable_stress(design)
+    allowable = hinge_allowable(design, estimator)
     ws = stress_limited_workspace(design, load, allowable, n_theta=estimator.n_theta,
                                   n_phi=estimator.n_phi, n_samples=estimator.n_samples,
                                   n_refine=estimator.n_refine)
@@ -520,6 +557,10 @@ def measures(design, estimator: Estimator = LOOP, load_n=LOAD_N, active=None) ->
         if scaled_k is None:                 # else the reduced modes' condensation's
             scaled_k = scaled_stiffness_eigenvalues(design, mech.stiffness_at(design, eq))
         pose_k = mech_modes.smooth_min(jnp.ravel(scaled_k), STIFFNESS_TEMPERATURE)
+    capacity = None
+    if estimator.capacity_factor:
+        ratio, capacity_ok = capacity_ratio(design, poses, estimator.capacity_factor * load)
+        capacity, converged = jnp.max(ratio), converged & jnp.all(capacity_ok)
     return Measures(
         workspace=ws.volume,
         kinematic_workspace=ws.kinematic_volume,
@@ -542,7 +583,18 @@ def measures(design, estimator: Estimator = LOOP, load_n=LOAD_N, active=None) ->
         max_strut_stress=strut,
         pose_stiffness=pose_k,
         reduced_share=share,
+        capacity_stress=capacity,
     )
+
+
+def capacity_ratio(design, poses, load):
+    """The peak hinge or strut stress over its allowable (yield / 1.5) where the stage is
+    positioned at `poses` (n, 6) under `load` (a multiple of the payload), per pose (n,), and
+    whether each solve converged (n,)."""
+    eq = mech.solve_inverse(design, poses, load)
+    ratio = jnp.maximum(jnp.max(eq.hinge_stress, axis=(-2, -1)) / allowable_stress(design),
+                        jnp.max(eq.strut_stress, axis=-1) / strut_allowable(design))
+    return ratio, eq.converged
 
 
 class Limits(NamedTuple):
@@ -592,7 +644,8 @@ def constraints(m: Measures, limits: Limits, gaps=mech_clearance.Gaps(), strut_l
     clearance`): (least gap - clearance) / `CLEARANCE_SCALE_MM`, each (`CLEARANCE_CONSTRAINTS`),
     the least gaps `gaps` (`Estimator.gaps`); with the pose stiffness: strut_stress: peak /
     `strut_limit` (MPa, `strut_allowable`) - 1 and pose_stiffness: 1 - smooth min /
-    `Limits.min_pose_stiffness`."""
+    `Limits.min_pose_stiffness`; with `Estimator.capacity_factor`: capacity: the stress ratio
+    under that multiple of the load - 1."""
     if m.pose_stiffness is not None and strut_limit is None:
         raise ValueError("constraints of measures with the pose stiffness need strut_limit, "
                          "MPa (`strut_allowable(design)`)")
@@ -614,6 +667,8 @@ def constraints(m: Measures, limits: Limits, gaps=mech_clearance.Gaps(), strut_l
                              f"{least!r}: set it, N/mm (> 0)")
         extra.append(jnp.stack([m.max_strut_stress / strut_limit - 1.0,
                                 1.0 - m.pose_stiffness / least]))
+    if m.capacity_stress is not None:
+        extra.append(jnp.reshape(m.capacity_stress - 1.0, (1,)))
     return jnp.concatenate([jnp.stack([
         m.max_hinge_stress / limits.allowable - 1.0,
         1.0 - m.min_stiffness / limits.min_stiffness,
@@ -630,11 +685,13 @@ def reference_limits(load_n=LOAD_N, estimator: Estimator | None = None) -> Limit
     an `estimator` that measures the dynamics, also the least first frequency: (b)'s own
     (`Measures.first_frequency` at that estimator, the smooth minimum over its checking poses
     with the estimator's payload), so that a design must resonate no lower than (b); likewise
-    the platform stiffness over the poses (`Estimator.pose_stiffness`). Over (b)'s whole region
+    the platform stiffness over the poses (`Estimator.pose_stiffness`); the allowable is the
+    estimator's (`hinge_allowable`: with a fatigue life, its peak). Over (b)'s whole region
     instead of its checking poses: `optimize.certification.certified_limits`."""
     b = mech.paper_design("b")
     stiffness, deflection = _home_stiffness_jit(b, load_wrench(load_n))
-    limits = Limits(float(allowable_stress(b)), float(stiffness), float(deflection))
+    allowable = allowable_stress(b) if estimator is None else hinge_allowable(b, estimator)
+    limits = Limits(float(allowable), float(stiffness), float(deflection))
     if estimator is not None and (estimator.dynamics or estimator.pose_stiffness):
         m = evaluate(b, estimator, load_n)
         if estimator.dynamics:
@@ -663,7 +720,8 @@ def constraint_names(design, estimator: Estimator = LOOP) -> list:
             + (["micro_stroke"] if estimator.micro else [])
             + (["first_frequency"] if estimator.dynamics else [])
             + (list(CLEARANCE_CONSTRAINTS) if estimator.clearances else [])
-            + (["strut_stress", "pose_stiffness"] if estimator.pose_stiffness else []))
+            + (["strut_stress", "pose_stiffness"] if estimator.pose_stiffness else [])
+            + (["capacity"] if estimator.capacity_factor else []))
 
 
 ACTIVE_TOL = 0.01
