@@ -61,7 +61,8 @@ Module map (module: the concept it holds):
     analysis.collision      the parts' distances by python-fcl (the clearances' independent check)
     analysis.export         the mechanism as a solid model: STL (trimesh), STEP (build123d)
     analysis.capacity       load capacity: the load factor of a wrench at the loss of stability
-                            or at the allowable stress, whichever comes first
+                            or at the allowable stress, whichever comes first; both factors
+                            differentiable in the design
     analysis.fatigue        fatigue life: the hinges' and struts' stress cycles over the stage's
                             moves, Goodman's mean-stress correction, the materials' S-N curves,
                             the fatigue-limited workspace for a life

@@ -163,3 +163,27 @@ def test_the_yield_factor_is_differentiable_and_its_gradient_is_the_finite_diffe
     assert float(grad.hinge_radius) == pytest.approx((plus - minus) / (2 * h), rel=1e-4)
     with pytest.raises(ValueError, match="start"):
         capacity.yield_factor(b, np.zeros(6), TWIST, 0.0)
+
+
+@pytest.mark.heavy   # 90 s: modal solves under the values, the gradient and two more values
+def test_the_bifurcation_factor_is_differentiable_through_the_eigenvalue():
+    """(b) twisted at home: `stability_factor` (Newton on the lowest eigenvalue from the
+    bracket's lower end) lands inside `critical_load`'s stability bracket, where the modal
+    solve's UNSTABLE flag switches on, and its derivative by the hinge radius equals central
+    differences of the factor (the bound as for the yield factor's: the Newton tolerance 1e-9
+    over 2h)."""
+    import dataclasses
+
+    import jax
+
+    b = mech.paper_design("b")
+    cap = capacity.critical_load(b, np.zeros(6), TWIST, max_factor=MAX_FACTOR, points=POINTS,
+                                 rounds=ROUNDS)
+    low, high = cap.bracket[0]
+    t, ok = capacity.stability_factor(b, np.zeros(6), TWIST, low)
+    assert bool(ok) and low <= float(t) <= high
+    grad = jax.grad(lambda d: capacity.stability_factor(d, np.zeros(6), TWIST, low)[0])(b)
+    h = 1e-5
+    plus, minus = (float(capacity.stability_factor(dataclasses.replace(
+        b, hinge_radius=b.hinge_radius + s * h), np.zeros(6), TWIST, low)[0]) for s in (1, -1))
+    assert float(grad.hinge_radius) == pytest.approx((plus - minus) / (2 * h), rel=1e-4)

@@ -58,7 +58,8 @@ def test_first_frequency_constraint_is_normalised_and_needs_its_limit():
     m = objectives.Measures(**{**fields, "margins": jnp.zeros(n_margins),
                                "micro_stroke": None, "first_frequency": jnp.asarray(72.0),
                                "clearance": None, "max_strut_stress": None,
-                               "pose_stiffness": None, "reduced_share": None})
+                               "pose_stiffness": None, "reduced_share": None,
+                               "capacity_stress": None})
     limits = objectives.Limits(500.0, 1.0, 1.0)
     with pytest.raises(ValueError, match="min_frequency"):
         objectives.constraints(m, limits)

@@ -22,9 +22,10 @@ fourth root of the distance to a limit point) tells the two apart. Both limits a
 crossed once along the path (stability lost for good, stress growing with the load): a path that
 regains stability inside a grid step is not seen.
 
-The yield factor is differentiable in the design (`yield_factor`): Newton on the condition
-peak stress / allowable = 1 from a bracket's end, the last step taken with the design live, so
-that its derivative is the implicit one, -(d ratio / d design) / (d ratio / d t) at the root.
+Both factors are differentiable in the design (`yield_factor`, `stability_factor`): Newton on
+the critical condition (peak stress / allowable = 1; the lowest eigenvalue = 0) from a bracket's
+end, the last step taken with the design live, so that its derivative is the implicit one,
+-(dg / d design) / (dg / dt) at the root.
 
 Units: loads N and N*mm, stresses MPa, the factor in multiples of `direction`.
 """
@@ -282,42 +283,83 @@ def _stress_ratio(design, inputs, t, direction, config, model):
     return ratio, jnp.all(eq.converged)
 
 
-def yield_factor(design: Design, inputs, direction, start, iterations: int = 6,
-                 config: SolverConfig = SolverConfig(),  # noqa: B008 (frozen, hashable)
-                 model: BeamModel = BeamModel()):  # noqa: B008
-    """The load factor t (multiples of the wrench `direction` [N, N*mm]) at which the peak hinge
-    or strut stress of the mechanism held at `inputs` (6,) mm reaches its allowable,
-    differentiable in the design (jax.grad, jvp): `iterations` Newton steps on the stress ratio
-    from `start` (e.g. `critical_load`'s yield bracket), values only, then one with the design
-    live (its derivative at the root is the implicit one). Returns (t, converged): converged
-    where every solve converged and the last step moved t by under 1e-9 of it.
-
-    Raises:
-        ValueError: for a zero direction, or a non-positive `start` (concrete values).
-    """
-    direction = jnp.asarray(direction, jnp.float64)
-    if not batching_is_traced(direction) and not float(jnp.linalg.norm(direction)) > 0:
-        raise ValueError("direction must be a nonzero wrench (6,) [N, N*mm]")
-    if not batching_is_traced(start) and not float(start) > 0:
-        raise ValueError(f"start must be a positive load factor, got {start}")
+def _implicit_root(condition, design, start, iterations):
+    """The load factor t where condition(design, t) = (g, converged) has g = 0: `iterations`
+    Newton steps from `start` with the design held (values only), then one with it live, whose
+    derivative at the root is the implicit one, -(dg / d design) / (dg / dt). Returns (t,
+    converged): every solve converged and the last held step moved t by under 1e-9 of it."""
     frozen = jax.lax.stop_gradient(design)
-    inputs = jnp.asarray(inputs, jnp.float64)
 
-    def ratio_and_slope(d, t):
-        (r, ok), (slope, _) = jax.jvp(
-            lambda tt: _stress_ratio(d, inputs, tt, direction, config, model), (t,),
-            (jnp.ones_like(t),))
-        return r, slope, ok
+    def value_and_slope(t):
+        (g, ok), (slope, _) = jax.jvp(lambda tt: condition(frozen, tt), (t,), (jnp.ones_like(t),))
+        return g, slope, ok
 
     t = jnp.asarray(start, jnp.float64)
     ok = jnp.asarray(True)
     step = jnp.asarray(jnp.inf)
     for _ in range(iterations):
-        r, slope, ok_k = ratio_and_slope(frozen, t)
-        step = (r - 1.0) / slope
+        g, slope, ok_k = value_and_slope(t)
+        step = g / slope
         t, ok = t - step, ok & ok_k
     t = jax.lax.stop_gradient(t)
-    r, ok_k = _stress_ratio(design, inputs, t, direction, config, model)
-    _, slope, _ = ratio_and_slope(frozen, t)
+    g, ok_k = condition(design, t)
+    _, slope, _ = value_and_slope(t)
     converged = ok & ok_k & (jnp.abs(step) <= 1e-9 * jnp.abs(t))
-    return t - (r - 1.0) / jax.lax.stop_gradient(slope), converged
+    return t - g / jax.lax.stop_gradient(slope), converged
+
+
+def _check_root_input(direction, start):
+    direction = jnp.asarray(direction, jnp.float64)
+    if not batching_is_traced(direction) and not float(jnp.linalg.norm(direction)) > 0:
+        raise ValueError("direction must be a nonzero wrench (6,) [N, N*mm]")
+    if not batching_is_traced(start) and not float(start) > 0:
+        raise ValueError(f"start must be a positive load factor, got {start}")
+    return direction
+
+
+def yield_factor(design: Design, inputs, direction, start, iterations: int = 6,
+                 config: SolverConfig = SolverConfig(),  # noqa: B008 (frozen, hashable)
+                 model: BeamModel = BeamModel()):  # noqa: B008
+    """The load factor t (multiples of the wrench `direction` [N, N*mm]) at which the peak hinge
+    or strut stress of the mechanism held at `inputs` (6,) mm reaches its allowable,
+    differentiable in the design (jax.grad, jvp): Newton on the stress ratio from `start` (e.g.
+    `critical_load`'s yield bracket), the last step with the design live (`_implicit_root`).
+    Returns (t, converged).
+
+    Raises:
+        ValueError: for a zero direction, or a non-positive `start` (concrete values).
+    """
+    direction = _check_root_input(direction, start)
+    inputs = jnp.asarray(inputs, jnp.float64)
+
+    def condition(d, t):
+        ratio, ok = _stress_ratio(d, inputs, t, direction, config, model)
+        return ratio - 1.0, ok
+
+    return _implicit_root(condition, design, start, iterations)
+
+
+def stability_factor(design: Design, inputs, direction, start, iterations: int = 8,
+                     payload_kg: float = 0.0,
+                     config: SolverConfig = SolverConfig(),  # noqa: B008 (frozen, hashable)
+                     model: BeamModel = BeamModel()):  # noqa: B008
+    """The load factor t at which the loaded tangent's lowest eigenvalue reaches zero (a
+    bifurcation: the equilibrium goes on past it), differentiable in the design through that
+    eigenvalue: Newton on f_1 |f_1| (the lowest frequency, signed: the eigenvalue over
+    (2 pi)^2 and the mode's mass, whose zero the mass does not move) from `start` (e.g.
+    `critical_load`'s stability bracket), the last step with the design live. At a limit point
+    no equilibrium converges past it: converged is False there. Returns (t, converged).
+
+    Raises:
+        ValueError: for a zero direction, or a non-positive `start` (concrete values).
+    """
+    direction = _check_root_input(direction, start)
+    inputs = jnp.asarray(inputs, jnp.float64)
+
+    def condition(d, t):
+        eq = solve_forward(d, inputs, t * direction, config=config, model=model)
+        m = modes_at(d, eq, payload_kg, n_modes=1)
+        f = m.frequencies_hz[0]
+        return f * jnp.abs(f), eq.converged & m.converged
+
+    return _implicit_root(condition, design, start, iterations)
