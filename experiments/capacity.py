@@ -3,9 +3,13 @@ the stability limit.
 
 Run `python -m experiments.capacity [--quick] [--seed N] [--out results/capacity]`.
 
+The designs: (a), (b), the optimised, the buildable and the buildable one chosen under a life of
+1e9 cycles and 3 x the payload (`optimize.study.life_design`).
+
 1. Capacity (`mechanism.analysis.capacity.payload_capacity`): the stage positioned at home and at
-   poses inside its stress-limited workspace (`optimize.objectives.design_checking_poses`, a
-   spread of them), carrying one load, then loaded further: the least factor over the poses,
+   poses inside the region it claims (`optimize.objectives.design_checking_poses`, a spread of
+   them; the stress-limited workspace, the fatigue-limited one for the design chosen under a
+   life), carrying one load, then loaded further: the least factor over the poses,
    which limit comes first (stability or the allowable stress) and where. Three loads: the
    paper's payload (27 N along -z), the same force sideways (+x: a process force, a tilted
    mounting) and a twist of 540 N*mm about z (27 N at 20 mm).
@@ -24,6 +28,7 @@ Writes capacity.json, fatigue.json, opensees.json, capacity.png and summary.json
 experiments/README.md.
 """
 
+import dataclasses
 import json
 import time
 
@@ -34,7 +39,7 @@ import mechanism as mech
 from mechanism import capacity, fatigue, fe
 from mechanism.core.progress import progress_bar
 from optimize import objectives
-from optimize.study import committed_study
+from optimize.study import committed_study, life_design
 
 from . import cli
 
@@ -50,10 +55,16 @@ QUICK = {"poses": 4, "points": 8, "rounds": 3, "max_factor": 400.0, "rays": (4, 
          "opensees_poses": 1, "fractions": (0.97, 0.98)}
 
 
-def spread_poses(design, n):
-    """Home and n - 1 of the design's checking poses (both fractions of every ray, taken evenly):
-    the stage's own workspace, where its hinges are most bent at 0.9 of the boundary."""
-    poses = np.asarray(objectives.design_checking_poses(design))
+CLAIMED = {"buildable, life": dataclasses.replace(objectives.LOOP, life_cycles=LIFE)}
+"""The region a design claims where it is not its stress-limited workspace: the design chosen
+under a life (`optimize.study.life_design`) claims the fatigue-limited one."""
+
+
+def spread_poses(design, n, estimator=objectives.LOOP):
+    """Home and n - 1 of the design's checking poses (both fractions of every ray, taken evenly)
+    in the region `estimator` claims (its stress-limited workspace; the fatigue-limited one with
+    `Estimator.life_cycles`), where its hinges are most bent at 0.9 of the boundary."""
+    poses = np.asarray(objectives.design_checking_poses(design, estimator))
     keep = np.linspace(0, len(poses) - 1, n - 1).round().astype(int)
     return np.concatenate([np.zeros((1, 6)), poses[keep]])
 
@@ -61,7 +72,7 @@ def spread_poses(design, n):
 def capacities(designs, plan, show):
     out = {}
     for name, d in progress_bar(designs.items(), desc="capacity", enabled=show):
-        poses = spread_poses(d, plan["poses"])
+        poses = spread_poses(d, plan["poses"], CLAIMED.get(name, objectives.LOOP))
         out[name] = {}
         for load_name, direction in LOADS.items():
             cap = capacity.payload_capacity(d, poses, direction, plan["max_factor"],
@@ -79,7 +90,7 @@ def capacities(designs, plan, show):
 def lives(designs, plan, show):
     out = {}
     for name, d in progress_bar(designs.items(), desc="fatigue", enabled=show):
-        poses = spread_poses(d, plan["poses"])[1:]
+        poses = spread_poses(d, plan["poses"], CLAIMED.get(name, objectives.LOOP))[1:]
         f = fatigue.fatigue_life(d, poses)
         opts = dict(n_theta=plan["rays"][0], n_phi=plan["rays"][1])
         fw = fatigue.fatigue_limited_workspace(d, LIFE, **opts)
@@ -135,21 +146,38 @@ def opensees_agreement(plan, show):
     return out
 
 
-def plot_capacity(caps, life):
+def factor_text(factor, result, max_factor):
+    """A load factor for the tables: "> max_factor" where no limit lies within it (the factor is
+    NaN and the result `Result.NOT_BRACKETED` alone), the result in words where NaN otherwise."""
+    if not np.isnan(factor):
+        return f"{factor:.4g}"
+    return f"> {max_factor:g}" if result == int(mech.Result.NOT_BRACKETED) else mech.describe(
+        result)
+
+
+def plot_capacity(caps, life, max_factor):
     fig = Figure(figsize=(11, 4.2), layout="constrained")
     ax, bx = fig.subplots(1, 2)
     names = list(caps)
     width = 0.8 / len(LOADS)
     for j, load_name in enumerate(LOADS):
-        vals = [caps[n][load_name]["factor"] for n in names]
-        bars = ax.bar(np.arange(len(names)) + (j - 1) * width, vals, width, label=load_name)
-        for bar, n in zip(bars, names, strict=True):
-            ax.text(bar.get_x() + width / 2, bar.get_height(), caps[n][load_name]["governing"][0],
+        vals = np.array([caps[n][load_name]["factor"] for n in names])
+        above = np.isnan(vals) & np.array([     # no limit within max_factor: drawn at it, hatched
+            np.bitwise_or.reduce(caps[n][load_name]["result"]) == int(mech.Result.NOT_BRACKETED)
+            for n in names])
+        bars = ax.bar(np.arange(len(names)) + (j - 1) * width, np.where(above, max_factor, vals),
+                      width, label=load_name)
+        for bar, n, up in zip(bars, names, above, strict=True):
+            bar.set_hatch("//" if up else None)
+            ax.text(bar.get_x() + width / 2, bar.get_height(),
+                    ">" if up else caps[n][load_name]["governing"][0],
                     ha="center", va="bottom", fontsize=8)
     ax.axhline(3.0, color="k", ls=":", lw=1, label="3 x")
     ax.set(yscale="log", xticks=range(len(names)), xticklabels=names,
-           ylabel="least load factor over the poses",
-           title="Capacity (y: yield first, s: stability first)")
+           ylabel="least load factor over the poses", xlabel=(
+               "poses in each design's stress-limited workspace;\n" + ", ".join(
+                   f"{n}: its fatigue-limited one" for n in CLAIMED if n in names)),
+           title=f"Capacity (y: yield first, s: stability first; >: above {max_factor:g})")
     ax.legend(fontsize=8)
     x = np.arange(len(names))
     bx.bar(x - 0.2, [life[n]["stress_limited_volume_mm3"] for n in names], 0.4,
@@ -172,12 +200,13 @@ def main(argv=None):
     t0 = time.perf_counter()
     designs = {"(a)": mech.paper_design("a"), "(b)": mech.paper_design("b"),
                "optimised": committed_study().design,
-               "buildable": committed_study(buildable=True).design}
+               "buildable": committed_study(buildable=True).design,
+               "buildable, life": life_design()}
     caps = capacities(designs, plan, show)
     (out / "capacity.json").write_text(json.dumps(caps, indent=1))
     life = lives(designs, plan, show)
     (out / "fatigue.json").write_text(json.dumps(life, indent=1))
-    plot_capacity(caps, life).savefig(out / "capacity.png", dpi=120)
+    plot_capacity(caps, life, plan["max_factor"]).savefig(out / "capacity.png", dpi=120)
     agreement = None
     if fe.opensees_available():
         agreement = opensees_agreement(plan, show)
@@ -188,7 +217,10 @@ def main(argv=None):
     for n in designs:
         for load_name in LOADS:
             c = caps[n][load_name]
-            rows.append((n, load_name, c["factor"], c["governing"], c["home_factor"]))
+            every = int(np.bitwise_or.reduce(c["result"]))   # NaN least: no pose bracketed
+            rows.append((n, load_name, factor_text(c["factor"], every, plan["max_factor"]),
+                         c["governing"], factor_text(c["home_factor"], c["result"][0],
+                                                     plan["max_factor"])))
     cli.summary_table("Summary: capacity (least factor over the poses; at home)", rows,
                       ("design", "load", "least factor", "first", "at home"))
     cli.summary_table("Summary: fatigue (cycles from home under 27 N)", [

@@ -19,7 +19,11 @@ Run `python -m experiments.optimize_layout [--quick] [--seed N] [--out results/o
 natural frequency with the 2.752 kg payload no lower than (b)'s, beside stress, stiffness,
 deflection and conditioning) within the bounds from making
 (`optimize.parametrization.BUILDABLE_BOUNDS`); the rows name the constraints active at each design
-("active_constraints").
+("active_constraints"). `--life CYCLES` and `--capacity FACTOR` (with `--buildable`): the
+estimators' optional fatigue life (the claimed region the fatigue-limited workspace for that many
+cycles, `Estimator.life_cycles`) and payload capacity (every checking pose carries that multiple
+of the 27 N within the allowable, `Estimator.capacity_factor`); (b)'s limits and the certificates
+at the same.
 
 Writes pareto.json, summary.json, pareto.png, designs.png (the chosen design beside (b)), the
 designs as JSON files (designs/), the sweep's checkpoints (checkpoints/) and history.json; see
@@ -190,12 +194,15 @@ class Setting(NamedTuple):
     certified_limits: objectives.Limits | None = None
 
 
-def setting(buildable: bool = False, gaps=None) -> Setting:
+def setting(buildable: bool = False, gaps=None, life: float = 0.0,
+            capacity: float = 0.0) -> Setting:
     """The problem of step 1, from (b) at the loop estimator; `buildable`: with every constraint
     of a buildable design (`objectives.BUILDABLE`: clearances, the first frequency with the
     2.752 kg payload no lower than (b)'s) and the bounds from making
     (`parametrization.BUILDABLE_BOUNDS`); `gaps`: {clearance field: least gap, mm} replacing
-    `mechanism.analysis.clearance.Gaps`' defaults (a relaxed limit's study)."""
+    `mechanism.analysis.clearance.Gaps`' defaults (a relaxed limit's study); `life` (cycles) and
+    `capacity` (payload multiple): `Estimator.life_cycles` and `Estimator.capacity_factor` of
+    every estimator (0: none)."""
     b, a = mech.paper_design("b"), mech.paper_design("a")
     par = Parametrization(b, bounds=dict(BUILDABLE_BOUNDS if buildable else BOUNDS))
     certified = certified_limits = None
@@ -205,6 +212,10 @@ def setting(buildable: bool = False, gaps=None) -> Setting:
         if gaps:
             least = loop.gaps._replace(**gaps)
             loop, certified, fine = (dataclasses.replace(e, gaps=least)
+                                     for e in (loop, certified, fine))
+        if life or capacity:
+            loop, certified, fine = (dataclasses.replace(e, life_cycles=life,
+                                                         capacity_factor=capacity)
                                      for e in (loop, certified, fine))
         t0 = time.perf_counter()
         limits = fine_limits = certified_limits = certification.certified_limits(b, certified)
@@ -326,6 +337,10 @@ def main(argv=None):
         "a least clearance other than the default (--buildable), e.g. limb_platform=1.5"))
     parser.add_argument("--no-baselines", action="store_true", help=(
         "the gradient sweep alone (no NSGA-II, CMA-ES): a relaxed limit's study"))
+    parser.add_argument("--life", type=float, default=0.0, metavar="CYCLES", help=(
+        "a fatigue life the claimed region must last (--buildable), e.g. 1e9"))
+    parser.add_argument("--capacity", type=float, default=0.0, metavar="FACTOR", help=(
+        "a payload multiple every checking pose must carry (--buildable), e.g. 3"))
     args = parser.parse_args(argv)
     gaps = {}
     for item in args.gap:
@@ -336,6 +351,12 @@ def main(argv=None):
         gaps[field] = float(value)
     if gaps and not args.buildable:
         parser.error("--gap needs --buildable")
+    if (args.life or args.capacity) and not args.buildable:
+        parser.error("--life and --capacity need --buildable")
+    if args.life and not (math.isfinite(args.life) and args.life >= 1e3):
+        parser.error(f"--life must be a finite life >= 1e3 cycles, got {args.life}")
+    if args.capacity and not (math.isfinite(args.capacity) and args.capacity > 0):
+        parser.error(f"--capacity must be a positive payload multiple, got {args.capacity}")
     if args.points is not None and args.points < 2:
         parser.error(f"--points must be at least 2, got {args.points}")
     if args.steps is not None and min(args.steps) < 1:
@@ -357,7 +378,7 @@ def main(argv=None):
     progress = not args.no_progress
     t_start = time.perf_counter()
 
-    s = setting(args.buildable, gaps)
+    s = setting(args.buildable, gaps, args.life, args.capacity)
     eps, sweep = gradient_front(s, plan, progress, out)
     if args.no_baselines:
         single, single_wall = sweep.runs[0], 0.0

@@ -58,3 +58,12 @@ def precise_design() -> Design:
     max correction at a workspace no smaller than (b)'s, 0.437 x (b)'s correction at 1.80 x its
     workspace."""
     return load_design(DATA / "buildable_precise.json")
+
+
+def life_design() -> Design:
+    """The buildable study under a fatigue life and a payload capacity
+    (`optimize_layout --buildable --life 1e9 --capacity 3`, 6 points, 2026-12-24;
+    `data/buildable_life.json`): the largest certified fatigue-limited workspace (1e9 cycles) at a
+    max correction no larger than (b)'s in its own, 174.4 mm^3 (4.30 x (b)'s 40.6) at 6.75 um
+    (0.68 x (b)'s 9.97), every checking pose carrying 3 x the 27 N within the allowable."""
+    return load_design(DATA / "buildable_life.json")
