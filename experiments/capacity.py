@@ -24,7 +24,11 @@ The designs: (a), (b), the optimised, the buildable and the buildable one chosen
    steps can land on a stable buckled branch, so bracketing its convergence would not do. Exits
    1 beyond 2 %.
 
-Writes capacity.json, fatigue.json, opensees.json, capacity.png and summary.json; see
+The full run also maps (b)'s capacity over the section z = 0 under the payload and sideways
+(capacity_map.png).
+
+Writes capacity.json, fatigue.json, opensees.json, capacity.png, capacity_map.png (full run) and
+summary.json; see
 experiments/README.md.
 """
 
@@ -36,6 +40,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 import mechanism as mech
+import mechanism.plot  # noqa: F401
 from mechanism import capacity, fatigue, fe
 from mechanism.core.progress import progress_bar
 from optimize import objectives
@@ -50,9 +55,10 @@ LOADS = {"payload -z": mech.reference.paper_load(),
          "sideways +x": np.array([27.0, 0, 0, 0, 0, 0]),
          "twist z": np.array([0, 0, 0, 0, 0, 540.0])}
 FULL = {"poses": 16, "points": 16, "rounds": 4, "max_factor": 400.0, "rays": (8, 16),
-        "opensees_poses": 3, "fractions": (0.97, 0.98)}
+        "opensees_poses": 3, "fractions": (0.97, 0.98), "map": 13}
 QUICK = {"poses": 4, "points": 8, "rounds": 3, "max_factor": 400.0, "rays": (4, 8),
-         "opensees_poses": 1, "fractions": (0.97, 0.98)}
+         "opensees_poses": 1, "fractions": (0.97, 0.98), "map": 0}
+MAP_LOADS = ("payload -z", "sideways +x")
 
 
 CLAIMED = {"buildable, life": dataclasses.replace(objectives.LOOP, life_cycles=LIFE)}
@@ -146,6 +152,33 @@ def opensees_agreement(plan, show):
     return out
 
 
+def capacity_maps(plan, path, show):
+    """(b)'s capacity over the section z = 0 (`maps.capacity_map`, plan["map"] points a side)
+    under the payload and the same force sideways, with the allowable stress's contour under one
+    load (the stress-limited workspace's edge), drawn to `path`; each map's least and most."""
+    b = mech.paper_design("b")
+    allowable = float(mech.design.allowable_stress(b))
+    fig = Figure(figsize=(11.5, 4.8), layout="constrained")
+    out = {}
+    for ax, name in zip(fig.subplots(1, 2), progress_bar(MAP_LOADS, desc="maps", enabled=show),
+                        strict=True):
+        m = mech.maps.capacity_map(b, "xy", plan["map"], load=LOADS[name],
+                                   max_factor=plan["max_factor"])
+        values, codes = np.asarray(m.capacity), np.asarray(m.result)
+        reached = codes >= 0                                  # -1: outside the section
+        out[name] = {"least": float(np.nanmin(values)), "most": float(np.nanmax(values)),
+                     "least_nonzero": float(np.nanmin(np.where(values > 0, values, np.nan))),
+                     "points": int(reached.sum()),
+                     "over_the_allowable_under_one_load": int(np.sum(values == 0)),
+                     "above_range": int(np.sum(reached & np.isnan(values) & (
+                         (codes & int(mech.Result.NOT_BRACKETED)) != 0)))}
+        mech.plot.plot_section_map(m, "capacity", ax=ax, allowable=allowable, log=True, title=(
+            f"(b), {name} (27 N): capacity, section z = 0\n{out[name]['least']:.3g} .. "
+            f"{out[name]['most']:.3g} x the load"))
+    fig.savefig(path, dpi=120)
+    return out
+
+
 def factor_text(factor, result, max_factor):
     """A load factor for the tables: "> max_factor" where no limit lies within it (the factor is
     NaN and the result `Result.NOT_BRACKETED` alone), the result in words where NaN otherwise."""
@@ -207,11 +240,13 @@ def main(argv=None):
     life = lives(designs, plan, show)
     (out / "fatigue.json").write_text(json.dumps(life, indent=1))
     plot_capacity(caps, life, plan["max_factor"]).savefig(out / "capacity.png", dpi=120)
+    maps = capacity_maps(plan, out / "capacity_map.png", show) if plan["map"] else None
     agreement = None
     if fe.opensees_available():
         agreement = opensees_agreement(plan, show)
         (out / "opensees.json").write_text(json.dumps(agreement, indent=1))
-    worst = max((abs(r["relative"]) for r in agreement), default=np.nan) if agreement else None
+    # a NaN row (OpenSees unconverged) fails the check: np.max keeps it where max() would not
+    worst = float(np.max(np.abs([r["relative"] for r in agreement]))) if agreement else None
     failed = agreement is not None and not worst <= OPENSEES_BAR
     rows = []
     for n in designs:
@@ -233,7 +268,7 @@ def main(argv=None):
              r["opensees_factor"], r["relative"]) for r in agreement],
             ("pose (mm)", "kind", "ours", "ours extrapolated", "OpenSees", "relative"))
     summary = {"quick": args.quick, "seconds": time.perf_counter() - t0,
-               "opensees_worst_relative": worst, "opensees_bar": OPENSEES_BAR,
+               "opensees_worst_relative": worst, "opensees_bar": OPENSEES_BAR, "maps": maps,
                "failed": failed}
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     if failed:

@@ -259,7 +259,7 @@ _MAP_QUANTITIES = {
 
 
 def plot_section_map(m, quantity: str = "correction", ax=None, allowable: float | None = None,
-                     title: str | None = None):
+                     title: str | None = None, log: bool = False):
     """One map over a workspace section (`maps.SectionMap`): the corrected values (um), the
     peak hinge stress (MPa), the PZT stroke share, the first natural frequency (Hz) or the load
     capacity (multiples of the map's load), with the kinematic boundary and, where given, the
@@ -273,6 +273,7 @@ def plot_section_map(m, quantity: str = "correction", ax=None, allowable: float 
         ax: Axes to draw into, or None for a new figure.
         allowable: Allowable hinge stress (MPa) to draw, or None.
         title: The title (default: the quantity, the plane and its range).
+        log: A logarithmic colour scale (a capacity spanning decades).
 
     Returns:
         The matplotlib Figure.
@@ -287,8 +288,18 @@ def plot_section_map(m, quantity: str = "correction", ax=None, allowable: float 
         raise ValueError(f"the map holds no {quantity} (see maps.correction_map, stroke_map, "
                          "frequency_map)")
     fig, ax = figure_and_axes(ax, (5.8, 4.8))
-    mesh = ax.pcolormesh(m.axis, m.axis, values, cmap=cmap, shading="auto")
-    fig.colorbar(mesh, ax=ax, label=label)
+    norm, zero = None, np.zeros(values.shape, bool)
+    if log:                 # zeros (none of the quantity) drawn grey, below the scale
+        positive = values[values > 0]
+        norm = matplotlib.colors.LogNorm(positive.min(), positive.max())
+        zero = values <= 0
+        values = np.where(zero, positive.min() / 10, values)
+        cmap = matplotlib.colormaps[cmap].with_extremes(under="0.7")
+    mesh = ax.pcolormesh(m.axis, m.axis, values, cmap=cmap, shading="auto", norm=norm)
+    fig.colorbar(mesh, ax=ax, label=label, extend="min" if zero.any() else "neither")
+    if zero.any():
+        ax.fill([], [], color="0.7", label="none (0)")
+    values = np.where(zero, 0.0, values)
     ax.plot(*np.asarray(m.boundary).T, color="0.4", lw=1, label="kinematic workspace")
     stress = np.asarray(m.hinge_stress, float)
     if allowable is not None and np.nanmax(stress) >= allowable:

@@ -90,6 +90,23 @@ def test_bad_capacity_input_is_refused():
         capacity.critical_load(b, np.zeros(6), LOAD, max_factor=0.0)
     with pytest.raises(ValueError, match="points"):
         capacity.critical_load(b, np.zeros(6), LOAD, points=1)
+    with pytest.raises(ValueError, match="direction"):       # before any solve
+        capacity.payload_capacity(b, np.zeros((1, 6)), np.zeros(6))
+
+
+def test_a_pose_unstable_unloaded_has_no_capacity(monkeypatch):
+    """Where one pose's unloaded mechanism is not stable (`critical_load`'s UNSTABLE, its factor
+    NaN), the least capacity is 0 there, not the least of the other poses: the capacity of a
+    real run with that pose's result marked so."""
+    b = mech.paper_design("b")
+    real = capacity.critical_load(b, np.zeros((2, 6)), LOAD, max_factor=400.0, points=4,
+                                  rounds=1)
+    assert np.all(np.isfinite(real.factor))
+    marked = real._replace(factor=np.array([real.factor[0], np.nan]),
+                           result=np.array([0, int(mech.Result.UNSTABLE)]))
+    monkeypatch.setattr(capacity, "critical_load", lambda *args, **kw: marked)
+    pc = capacity.payload_capacity(b, np.zeros((2, 6)))
+    assert pc.factor == 0.0 and pc.index == 1 and pc.governing == "stability"
 
 
 @pytest.mark.slow

@@ -121,8 +121,12 @@ def test_bad_input_is_named(b):
         fatigue.fatigue_limited_workspace(b, 0.0)
     with pytest.raises(ValueError, match="cycles"):
         fatigue.fatigue_limited_workspace(b, -1e9)
-    with pytest.raises(ValueError, match=r"poses\[1\]"):
-        fatigue.fatigue_life(b, np.array([[0.5, 0, 0, 0, 0, 0], [40.0, 0, 0, 0, 0, 0]]))
+    with pytest.raises(ValueError, match="cycles"):
+        fatigue.peak_for_life(fatigue.C17200_TF00, 0.0)
+    for cycle in ("each", "sequence"):
+        with pytest.raises(ValueError, match=r"poses\[1\]"):
+            fatigue.fatigue_life(b, np.array([[0.5, 0, 0, 0, 0, 0], [40.0, 0, 0, 0, 0, 0]]),
+                                 cycle=cycle)
     with pytest.raises(ValueError, match="cycle"):
         fatigue.fatigue_life(b, np.zeros((1, 6)), cycle="rainflow")
     with pytest.raises(ValueError, match="poses"):

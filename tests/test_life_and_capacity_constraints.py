@@ -22,6 +22,7 @@ def test_off_by_default_and_bad_values_refused():
     assert float(obj.hinge_allowable(b, life)) == pytest.approx(
         fatigue.peak_for_life(fatigue.C17200_TF00, 1e9), rel=1e-12)
     for field, value in (("life_cycles", 10.0), ("life_cycles", float("inf")),
+                         ("life_cycles", -1e9), ("capacity_factor", float("inf")),
                          ("capacity_factor", -3.0), ("capacity_factor", float("nan"))):
         with pytest.raises(ValueError, match=field):
             dataclasses.replace(obj.LOOP, **{field: value})

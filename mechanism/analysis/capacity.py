@@ -227,8 +227,9 @@ class PayloadCapacity(NamedTuple):
     """The least load capacity over a set of poses (`payload_capacity`).
 
     Attributes:
-        factor: The least first-limit factor over the poses (multiples of `direction`); NaN
-            where no pose has a limit within `max_factor` (each is above it then).
+        factor: The least first-limit factor over the poses (multiples of `direction`); 0 where
+            a pose is not stable unloaded (UNSTABLE in its `per_pose.result`); NaN where no pose
+            has a limit within `max_factor` (each is above it then).
         index: The pose where it is least (-1 where none is bracketed).
         pose: (6,) that pose [mm, rad] (NaN where none).
         governing: "stability", "yield" or "none" at that pose.
@@ -253,10 +254,13 @@ def payload_capacity(design: Design, poses, direction=None, max_factor: float = 
     load grows (`critical_load`).
 
     Raises:
-        ValueError: for a pose whose inverse does not converge or whose inputs lie beyond the
-            strokes (naming the first by its index), and as `critical_load` does.
+        ValueError: for a direction of zero length, for a pose whose inverse does not converge
+            or whose inputs lie beyond the strokes (naming the first by its index), and as
+            `critical_load` does.
     """
     direction = reference.paper_load() if direction is None else _vector("direction", direction)
+    if direction.shape != (6,) or not np.linalg.norm(direction) > 0:
+        raise ValueError(f"direction must be a nonzero wrench (6,) [N, N*mm], got {direction}")
     poses = _vector("poses", poses).reshape(-1, 6)
     eq = solve_inverse(design, poses, direction, config=config, model=model)
     beyond = int(Result.OUTSIDE_STROKE | Result.UNREACHABLE)
@@ -268,6 +272,10 @@ def payload_capacity(design: Design, poses, direction=None, max_factor: float = 
                          f"there under the load)")
     cap = critical_load(design, np.asarray(eq.inputs), direction, max_factor, points, rounds,
                         payload_kg, config, model)
+    unstable = np.flatnonzero(np.asarray(cap.result) & int(Result.UNSTABLE))
+    if len(unstable):            # a pose not stable even unloaded: no capacity there
+        k = int(unstable[0])
+        return PayloadCapacity(0.0, k, poses[k], "stability", cap)
     if np.all(np.isnan(cap.factor)):
         return PayloadCapacity(float("nan"), -1, np.full(6, np.nan), "none", cap)
     k = int(np.nanargmin(cap.factor))
